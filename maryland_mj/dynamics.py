@@ -1,0 +1,164 @@
+"""Inverse dynamics of the manipulator: the Lagrangian oracle (eqs. 6–16, SPEC §2)
+and the same torques computed by MuJoCo itself, so each checks the other.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .kinematics import _ROT, limb_state, limb_vectors, state_from_platform
+from .params import Params
+
+__all__ = [
+    "InverseDynamics",
+    "inverse_dynamics",
+    "lagrangian",
+    "mujoco_inverse_dynamics",
+]
+
+
+@dataclass(frozen=True)
+class InverseDynamics:
+    """Oracle result, arrays of shape (..., 3).
+
+    torque: load torque τ_i at input axis i (N·m), eqs. 14–16;
+    multipliers: Lagrange multipliers λ_i of the constraints Γ_i (N/m);
+    theta, theta_dot, theta_ddot: the input motion (rad, rad/s, rad/s²).
+    """
+
+    torque: NDArray[np.float64]
+    multipliers: NDArray[np.float64]
+    theta: NDArray[np.float64]
+    theta_dot: NDArray[np.float64]
+    theta_ddot: NDArray[np.float64]
+
+
+def lagrangian(
+    p: ArrayLike,
+    v: ArrayLike,
+    a: ArrayLike,
+    params: Params | None = None,
+    external_force: ArrayLike | None = None,
+) -> InverseDynamics:
+    """Solve the lumped Lagrange equations (8) with multipliers for a platform motion.
+
+    Platform rows: (m_p + 3m_b)(p̈ + g e_z) + Σ_i λ_i ∂Γ_i/∂p = F_ext, solved for λ;
+    input rows: τ_i = I θ̈_i + (½m_a + m_b) g a cos θ_i + λ_i ∂Γ_i/∂θ_i, with
+    I = I_m + m_a a²/3 + m_b a², Γ_i = |C_i − B_i|² − b², ∂Γ_i/∂p = 2 R_i u_i and
+    ∂Γ_i/∂θ_i = 2a (c_x sin θ_i − c_z cos θ_i) (limb frame; SPEC's geometric sign).
+    """
+    prm = Params() if params is None else params
+    p = np.asarray(p, dtype=float)
+    v = np.broadcast_to(np.asarray(v, dtype=float), p.shape)
+    a = np.broadcast_to(np.asarray(a, dtype=float), p.shape)
+    force = np.zeros(p.shape) if external_force is None else np.asarray(external_force, float)
+    ls = limb_state(p, v, a, prm)
+    theta = ls.theta
+    c = limb_vectors(p, prm)
+    u = c.copy()
+    u[..., 0] -= prm.a * np.cos(theta)
+    u[..., 2] -= prm.a * np.sin(theta)
+    dgamma_dp = 2.0 * np.einsum("lij,...lj->...li", _ROT, u)  # (..., limb, xyz)
+    dgamma_dtheta = 2.0 * prm.a * (c[..., 0] * np.sin(theta) - c[..., 2] * np.cos(theta))
+    gravity = np.array([0.0, 0.0, prm.g])
+    rhs = force - prm.moving_mass * (a + gravity)
+    # Σ_i λ_i ∂Γ_i/∂p = rhs: columns of the 3×3 matrix are ∂Γ_i/∂p.
+    lam = np.linalg.solve(np.swapaxes(dgamma_dp, -1, -2), rhs[..., None])[..., 0]
+    tau = (
+        prm.input_inertia * ls.theta_ddot
+        + (0.5 * prm.m_a + prm.m_b) * prm.g * prm.a * np.cos(theta)
+        + lam * dgamma_dtheta
+    )
+    return InverseDynamics(
+        torque=tau,
+        multipliers=lam,
+        theta=theta,
+        theta_dot=ls.theta_dot,
+        theta_ddot=ls.theta_ddot,
+    )
+
+
+def inverse_dynamics(
+    p: ArrayLike, v: ArrayLike, a: ArrayLike, params: Params | None = None
+) -> NDArray[np.float64]:
+    """Oracle load torques τ_i (N·m) to move the platform along (p, ṗ, p̈), shape (..., 3).
+
+    Inputs in m, m/s, m/s², shape (..., 3). Eqs. 14–16 with the geometric `r − h`.
+    """
+    return lagrangian(p, v, a, params).torque
+
+
+def closure_jacobian(model: mujoco.MjModel, data: mujoco.MjData) -> NDArray[np.float64]:
+    """Jacobian (3·neq, nv) of the connect constraints' residual site1 − site2 at data.qpos.
+
+    Requires `mj_kinematics` and `mj_comPos` (or `mj_forward`) to have run.
+    """
+    rows = []
+    jac1 = np.zeros((3, model.nv))
+    jac2 = np.zeros((3, model.nv))
+    for k in range(model.neq):
+        if (
+            model.eq_type[k] != mujoco.mjtEq.mjEQ_CONNECT
+            or model.eq_objtype[k] != mujoco.mjtObj.mjOBJ_SITE
+        ):
+            raise ValueError(f"equality {k} is not a site connect constraint")
+        mujoco.mj_jacSite(model, data, jac1, None, int(model.eq_obj1id[k]))
+        mujoco.mj_jacSite(model, data, jac2, None, int(model.eq_obj2id[k]))
+        rows.append(jac1 - jac2)
+    return np.vstack(rows)
+
+
+def mujoco_inverse_dynamics(
+    model: mujoco.MjModel,
+    p: ArrayLike,
+    v: ArrayLike,
+    a: ArrayLike,
+    *,
+    include_motor: bool = False,
+) -> NDArray[np.float64]:
+    """The input torques (N·m) that MuJoCo's own dynamics needs for the motion (p, ṗ, p̈).
+
+    For each sample: a consistent (qpos, qvel, qacc) from `state_from_platform`;
+    `mj_inverse` with constraints disabled gives the tree's generalised force
+    f = M q̈ + c − passive; the actuated torques τ solve Nᵀ S τ = Nᵀ f, with N a
+    basis of the null space of the loop-closure Jacobian (the constraint forces Jᵀλ
+    drop out). With include_motor=False the rotor's Jm θ̈ + Bm θ̇ (armature and
+    damping) is removed, leaving the load torque comparable with the oracle.
+    """
+    from .model import joint_layout, model_params
+
+    prm = model_params(model)
+    p = np.asarray(p, dtype=float)
+    shape = p.shape
+    p = p.reshape(-1, 3)
+    v = np.broadcast_to(np.asarray(v, dtype=float), shape).reshape(-1, 3)
+    a = np.broadcast_to(np.asarray(a, dtype=float), shape).reshape(-1, 3)
+    layout = joint_layout(model)
+    data = mujoco.MjData(model)
+    saved = model.opt.disableflags
+    out = np.empty((p.shape[0], 3))
+    select = np.zeros((model.nv, 3))
+    select[layout.input_dof, np.arange(3)] = 1.0
+    try:
+        model.opt.disableflags = saved | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+        for n in range(p.shape[0]):
+            qpos, qvel, qacc = state_from_platform(model, p[n], v[n], a[n])
+            data.qpos[:], data.qvel[:], data.qacc[:] = qpos, qvel, qacc
+            mujoco.mj_inverse(model, data)
+            jac = closure_jacobian(model, data)
+            _, sing, vt = np.linalg.svd(jac)
+            rank = int(np.sum(sing > sing[0] * 1e-10))
+            null = vt[rank:].T
+            if null.shape[1] != 3:
+                raise RuntimeError(f"closure Jacobian has a {null.shape[1]}-dim null space, not 3")
+            tau = np.linalg.solve(null.T @ select, null.T @ data.qfrc_inverse)
+            if not include_motor:
+                tau -= prm.motor.jm * qacc[layout.input_dof] + prm.motor.bm * qvel[layout.input_dof]
+            out[n] = tau
+    finally:
+        model.opt.disableflags = saved
+    return out.reshape(shape)

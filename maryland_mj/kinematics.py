@@ -1,0 +1,280 @@
+"""Kinematics of the Maryland manipulator (paper eqs. 1–5, SPEC §1).
+
+All functions are vectorised over leading axes: `p` has shape (..., 3) in metres,
+`theta` shape (..., 3) in radians (θ_i of limb i = 0, 1, 2 at φ_i = 0°, 120°, 240°).
+
+Conventions: limb frame i has x_i radially outward through A_i, z_i = z and
+y_i = z × x_i. In it, c_i = C_i − A_i = R_iᵀ p + (r − h, 0, 0). The paper prints
+`h − r` (eqs. 3, 14–16); with h the base radius the geometry gives `r − h`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .params import Params
+
+__all__ = [
+    "LIMB_ANGLES",
+    "LimbState",
+    "forward",
+    "inverse",
+    "jacobian",
+    "limb_rotations",
+    "limb_state",
+    "state_from_platform",
+]
+
+LIMB_ANGLES = np.deg2rad([0.0, 120.0, 240.0])
+"""φ_i, the limbs' angles about the vertical axis (rad)."""
+
+# Tolerance on the IK's cosine: beyond it the pose is unreachable.
+_REACH_EPS = 1e-12
+
+
+def limb_rotations() -> NDArray[np.float64]:
+    """R_i (3, 3, 3): columns are x_i, y_i, z_i of limb frame i in world coordinates."""
+    c, s = np.cos(LIMB_ANGLES), np.sin(LIMB_ANGLES)
+    rot = np.zeros((3, 3, 3))
+    rot[:, 0, 0], rot[:, 1, 0] = c, s
+    rot[:, 0, 1], rot[:, 1, 1] = -s, c
+    rot[:, 2, 2] = 1.0
+    return rot
+
+
+_ROT = limb_rotations()
+
+
+def _params(params: Params | None) -> Params:
+    return Params() if params is None else params
+
+
+def limb_vectors(p: ArrayLike, params: Params | None = None) -> NDArray[np.float64]:
+    """c_i = C_i − A_i in limb frame i (eq. 3 with the sign fixed), shape (..., 3 limbs, 3)."""
+    prm = _params(params)
+    p = np.asarray(p, dtype=float)
+    c = np.einsum("lji,...j->...li", _ROT, p)
+    c[..., 0] += prm.r - prm.h
+    return c
+
+
+def _unreachable(p: NDArray, bad: NDArray, what: str) -> ValueError:
+    idx = np.argwhere(bad)[0]
+    point = p[tuple(idx[:-1])]
+    limb = int(idx[-1])
+    where = f" (sample {tuple(int(i) for i in idx[:-1])})" if idx.size > 1 else ""
+    return ValueError(
+        f"platform position p=({point[0]:.6g}, {point[1]:.6g}, {point[2]:.6g}) m{where} is "
+        f"unreachable by limb {limb}: {what}"
+    )
+
+
+def inverse(p: ArrayLike, params: Params | None = None) -> NDArray[np.float64]:
+    """Input-link angles θ_i (rad) for platform position p (m), eqs. 2–5, elbow outward.
+
+    Per limb, |c_i − a(cos θ, 0, sin θ)| = b gives c_x cos θ + c_z sin θ = K with
+    K = (|c|² + a² − b²)/(2a); the outward branch has the knee B_i outside the line
+    A_i C_i, i.e. c_x sin θ − c_z cos θ < 0. Raises ValueError for an unreachable p.
+    """
+    prm = _params(params)
+    p = np.asarray(p, dtype=float)
+    if p.shape[-1:] != (3,):
+        raise ValueError(f"platform position must have shape (..., 3), got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("platform position contains NaN or inf")
+    c = limb_vectors(p, prm)
+    cx, cz = c[..., 0], c[..., 2]
+    k = (np.sum(c * c, axis=-1) + prm.a**2 - prm.b**2) / (2.0 * prm.a)
+    rho = np.hypot(cx, cz)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cosine = k / rho
+    bad = ~(np.abs(cosine) <= 1.0 - _REACH_EPS)
+    if np.any(bad):
+        raise _unreachable(
+            p, bad, f"|C_i - B_i| = b = {prm.b} m has no solution for the input angle"
+        )
+    return np.arctan2(cz, cx) - np.arccos(cosine)
+
+
+def knee_positions(theta: ArrayLike, params: Params | None = None) -> NDArray[np.float64]:
+    """B_i in world coordinates (m), shape (..., 3 limbs, 3)."""
+    prm = _params(params)
+    theta = np.asarray(theta, dtype=float)
+    local = np.stack(
+        [prm.h + prm.a * np.cos(theta), np.zeros_like(theta), prm.a * np.sin(theta)], axis=-1
+    )
+    return np.einsum("lij,...lj->...li", _ROT, local)
+
+
+def forward(
+    theta: ArrayLike, params: Params | None = None, *, tol: float = 1e-14, max_iter: int = 50
+) -> NDArray[np.float64]:
+    """Platform position p (m) for input angles θ (rad): the intersection of three spheres.
+
+    |p + r e_i − B_i| = b for the three limbs; the solution above the knees is taken
+    (the manipulator's working branch). Closed form, refined by Newton to `tol`.
+    """
+    prm = _params(params)
+    theta = np.asarray(theta, dtype=float)
+    if theta.shape[-1:] != (3,):
+        raise ValueError(f"input angles must have shape (..., 3), got {theta.shape}")
+    # Shift each knee inward by r: then |p − centre_i| = b.
+    centres = knee_positions(theta, prm) - prm.r * _ROT[:, :, 0]
+    c1, c2, c3 = centres[..., 0, :], centres[..., 1, :], centres[..., 2, :]
+    ex = c2 - c1
+    d = np.linalg.norm(ex, axis=-1, keepdims=True)
+    ex = ex / d
+    i = np.sum(ex * (c3 - c1), axis=-1, keepdims=True)
+    ey = c3 - c1 - i * ex
+    j = np.linalg.norm(ey, axis=-1, keepdims=True)
+    ey = ey / j
+    ez = np.cross(ex, ey)
+    x = d / 2.0
+    y = (i**2 + j**2 - 2.0 * i * x) / (2.0 * j)
+    z2 = prm.b**2 - x**2 - y**2
+    if np.any(z2 < 0):
+        raise ValueError("input angles admit no platform position: the three rods cannot meet")
+    z = np.sqrt(z2)
+    # Pick the branch with the larger world height.
+    sign = np.where(ez[..., 2:3] >= 0, 1.0, -1.0)
+    p = c1 + x * ex + y * ey + sign * z * ez
+    for _ in range(max_iter):
+        diff = p[..., None, :] - centres
+        resid = 0.5 * (np.sum(diff * diff, axis=-1) - prm.b**2)
+        if np.max(np.abs(resid)) < tol * prm.b:
+            break
+        p = p - np.linalg.solve(diff, resid[..., None])[..., 0]
+    return p
+
+
+def jacobian(p: ArrayLike, params: Params | None = None) -> NDArray[np.float64]:
+    """J(p) with θ̇ = J ṗ (rad/m), shape (..., 3, 3); from Γ_i = |u_i|² − b² = 0."""
+    prm = _params(params)
+    p = np.asarray(p, dtype=float)
+    theta = inverse(p, prm)
+    c = limb_vectors(p, prm)
+    e = np.stack([np.cos(theta), np.zeros_like(theta), np.sin(theta)], axis=-1)
+    de = np.stack([-np.sin(theta), np.zeros_like(theta), np.cos(theta)], axis=-1)
+    u = c - prm.a * e
+    # u·ċ = a θ̇ (u·e'), ċ = R_iᵀ ṗ  =>  row i of J is R_i u_i / (a u_i·e'_i).
+    u_world = np.einsum("lij,...lj->...li", _ROT, u)
+    return u_world / (prm.a * np.sum(u * de, axis=-1))[..., None]
+
+
+@dataclass(frozen=True)
+class LimbState:
+    """Every joint of every limb at a platform state: angles (rad), rates, accelerations.
+
+    Arrays have shape (..., 3 limbs). `rod` is the rods' hinge angle β = π/2 − θ_3
+    (paper's θ_3i measured from y_i); `bar` is the paper's θ_2i (B_i hinge).
+    """
+
+    theta: NDArray[np.float64]
+    bar: NDArray[np.float64]
+    rod: NDArray[np.float64]
+    theta_dot: NDArray[np.float64]
+    bar_dot: NDArray[np.float64]
+    rod_dot: NDArray[np.float64]
+    theta_ddot: NDArray[np.float64]
+    bar_ddot: NDArray[np.float64]
+    rod_ddot: NDArray[np.float64]
+
+
+def limb_state(
+    p: ArrayLike,
+    v: ArrayLike | None = None,
+    a: ArrayLike | None = None,
+    params: Params | None = None,
+) -> LimbState:
+    """Angles, rates and accelerations of all limb joints for a level platform moving as (p, ṗ, p̈).
+
+    From Γ_i = |u_i|² − b², u_i = c_i − a e(θ_i): differentiating u·u = b² twice gives
+    θ̇ = u·ċ/(a u·e') and θ̈ = (|u̇|² + u·c̈ + a θ̇² u·e)/(a u·e'). The rod direction
+    d = u/b gives the passive angles: ψ = θ_1 + θ_2 = atan2(d_z, d_x), β = asin(d_y).
+    """
+    prm = _params(params)
+    p = np.asarray(p, dtype=float)
+    v = np.zeros_like(p) if v is None else np.broadcast_to(np.asarray(v, dtype=float), p.shape)
+    acc = np.zeros_like(p) if a is None else np.broadcast_to(np.asarray(a, dtype=float), p.shape)
+    theta = inverse(p, prm)
+    c = limb_vectors(p, prm)
+    cd = np.einsum("lji,...j->...li", _ROT, v)
+    cdd = np.einsum("lji,...j->...li", _ROT, acc)
+    zero = np.zeros_like(theta)
+    e = np.stack([np.cos(theta), zero, np.sin(theta)], axis=-1)
+    de = np.stack([-np.sin(theta), zero, np.cos(theta)], axis=-1)
+    u = c - prm.a * e
+    ude = prm.a * np.sum(u * de, axis=-1)
+    thd = np.sum(u * cd, axis=-1) / ude
+    ud = cd - prm.a * de * thd[..., None]
+    thdd = (
+        np.sum(ud * ud, axis=-1)
+        + np.sum(u * cdd, axis=-1)
+        + prm.a * thd**2 * np.sum(u * e, axis=-1)
+    ) / ude
+    udd = cdd - prm.a * de * thdd[..., None] + prm.a * e * (thd**2)[..., None]
+    d, dd, ddd = u / prm.b, ud / prm.b, udd / prm.b
+    # ψ = atan2(d_z, d_x)
+    s = d[..., 0] ** 2 + d[..., 2] ** 2
+    n = d[..., 0] * dd[..., 2] - d[..., 2] * dd[..., 0]
+    nd = d[..., 0] * ddd[..., 2] - d[..., 2] * ddd[..., 0]
+    sd = 2.0 * (d[..., 0] * dd[..., 0] + d[..., 2] * dd[..., 2])
+    psi = np.arctan2(d[..., 2], d[..., 0])
+    psid = n / s
+    psidd = (nd * s - n * sd) / s**2
+    # β = asin(d_y)
+    beta = np.arcsin(np.clip(d[..., 1], -1.0, 1.0))
+    cb = np.cos(beta)
+    betad = dd[..., 1] / cb
+    betadd = (ddd[..., 1] + np.sin(beta) * betad**2) / cb
+    return LimbState(
+        theta=theta,
+        bar=psi - theta,
+        rod=beta,
+        theta_dot=thd,
+        bar_dot=psid - thd,
+        rod_dot=betad,
+        theta_ddot=thdd,
+        bar_ddot=psidd - thdd,
+        rod_ddot=betadd,
+    )
+
+
+def state_from_platform(
+    model, p: ArrayLike, v: ArrayLike | None = None, a: ArrayLike | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """(qpos, qvel, qacc) of the whole MuJoCo model for a level platform at (p, ṗ, p̈).
+
+    Every loop is closed: the equality constraints' residual is zero, J·qvel = 0 and
+    J·qacc = −J̇·qvel. `p`, `v`, `a` are single 3-vectors (m, m/s, m/s²). The model
+    must come from `maryland_mj.load_model` (its joint layout and Params are used).
+    """
+    from .model import joint_layout, model_params
+
+    prm = model_params(model)
+    p = np.asarray(p, dtype=float)
+    if p.shape != (3,):
+        raise ValueError(f"state_from_platform takes one position of shape (3,), got {p.shape}")
+    ls = limb_state(p, v, a, prm)
+    v = np.zeros(3) if v is None else np.asarray(v, dtype=float)
+    a = np.zeros(3) if a is None else np.asarray(a, dtype=float)
+    layout = joint_layout(model)
+    qpos = np.array(model.qpos0, dtype=float)
+    qvel = np.zeros(model.nv)
+    qacc = np.zeros(model.nv)
+    qpos[layout.platform_qpos : layout.platform_qpos + 7] = [*p, 1.0, 0.0, 0.0, 0.0]
+    qvel[layout.platform_dof : layout.platform_dof + 6] = [*v, 0.0, 0.0, 0.0]
+    qacc[layout.platform_dof : layout.platform_dof + 6] = [*a, 0.0, 0.0, 0.0]
+    for i in range(3):
+        for kind, (ang, rate, accel) in {
+            "input": (ls.theta, ls.theta_dot, ls.theta_ddot),
+            "bar": (ls.bar, ls.bar_dot, ls.bar_ddot),
+            "rod_a": (ls.rod, ls.rod_dot, ls.rod_ddot),
+            "rod_b": (ls.rod, ls.rod_dot, ls.rod_ddot),
+        }.items():
+            qadr, dadr = layout.joints[i][kind]
+            qpos[qadr], qvel[dadr], qacc[dadr] = ang[i], rate[i], accel[i]
+    return qpos, qvel, qacc

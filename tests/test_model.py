@@ -1,0 +1,170 @@
+import subprocess
+import sys
+import zipfile
+
+import mujoco
+import numpy as np
+import pytest
+
+from maryland_mj import Params, load_model, model_params
+from maryland_mj.dynamics import inverse_dynamics
+from maryland_mj.kinematics import state_from_platform
+from maryland_mj.model import VARIANTS, joint_layout, model_file, model_variant
+
+CUSTOM = Params(
+    a=0.22,
+    b=0.37,
+    h=0.16,
+    r=0.06,
+    w=0.025,
+    m_a=0.12,
+    m_b=0.04,
+    m_p=0.5,
+    i_m=1e-4,
+    g=9.7,
+    home_height=0.33,
+).replace(motor={"jm": 0.005, "bm": 0.05})
+
+
+@pytest.mark.parametrize("prm", [Params(), CUSTOM], ids=["default", "custom"])
+def test_compiled_model_equals_params(prm):
+    m = load_model(prm)
+    assert model_params(m) == prm
+    for i in range(3):
+        np.testing.assert_allclose(np.linalg.norm(m.body(f"limb{i}_input").pos), prm.h, atol=1e-12)
+        np.testing.assert_allclose(m.body(f"limb{i}_bar").pos, [prm.a, 0, 0], atol=1e-12)
+        np.testing.assert_allclose(m.site(f"limb{i}_rod_a_tip").pos, [prm.b, 0, 0], atol=1e-12)
+        np.testing.assert_allclose(m.body(f"limb{i}_rod_a").pos, [0, prm.w, 0], atol=1e-12)
+        np.testing.assert_allclose(m.body(f"limb{i}_rod_b").pos, [0, -prm.w, 0], atol=1e-12)
+        c = m.site(f"limb{i}_c_a").pos
+        assert np.hypot(*c[:2]) == pytest.approx(np.hypot(prm.r, prm.w), abs=1e-12)
+        assert m.body(f"limb{i}_input").mass[0] == pytest.approx(prm.m_a, abs=1e-15)
+        assert m.body(f"limb{i}_rod_a").mass[0] == pytest.approx(prm.m_b, abs=1e-15)
+        assert m.body(f"limb{i}_bar").mass[0] < 1e-8
+        # Input link: uniform rod, m_a a²/3 about the hinge.
+        inp = m.body(f"limb{i}_input")
+        i_hinge = inp.inertia[1] + inp.mass[0] * inp.ipos[0] ** 2
+        assert i_hinge == pytest.approx(prm.m_a * prm.a**2 / 3, rel=1e-12)
+        # Lumped rod: two point masses m_b/2 at the ends.
+        rod = m.body(f"limb{i}_rod_a")
+        assert rod.inertia[2] == pytest.approx(prm.m_b * prm.b**2 / 4, rel=1e-12)
+        assert rod.ipos[0] == pytest.approx(prm.b / 2)
+        jnt = m.joint(f"limb{i}_input")
+        assert jnt.armature[0] == pytest.approx(prm.motor.jm + prm.i_m)
+        assert jnt.damping[0] == pytest.approx(prm.motor.bm)
+    assert m.body("platform").mass[0] == pytest.approx(prm.m_p)
+    np.testing.assert_allclose(m.opt.gravity, [0, 0, -prm.g])
+    total = prm.m_p + 3 * (prm.m_a + 2 * prm.m_b)
+    assert m.body_subtreemass[0] == pytest.approx(total, abs=1e-8)
+
+
+def test_model_file_as_written_equals_defaults():
+    raw = mujoco.MjModel.from_xml_path(str(model_file()))
+    built = load_model()
+    for name in (
+        "body_pos",
+        "body_quat",
+        "body_mass",
+        "body_inertia",
+        "body_ipos",
+        "qpos0",
+        "dof_armature",
+        "dof_damping",
+        "site_pos",
+        "geom_size",
+        "key_qpos",
+    ):
+        np.testing.assert_allclose(
+            getattr(raw, name), getattr(built, name), atol=2e-8, err_msg=name
+        )
+
+
+def test_names_options_and_keyframe(model):
+    assert [model.actuator(k).name for k in range(3)] == [f"limb{i}_motor" for i in range(3)]
+    assert [model.joint(int(model.actuator_trnid[k, 0])).name for k in range(3)] == [
+        f"limb{i}_input" for i in range(3)
+    ]
+    assert model.neq == 6 and model.nv == 18
+    assert model.opt.timestep == 0.0005
+    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert model.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON
+    assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    assert np.all(model.eq_solref[:, 0] >= 2 * model.opt.timestep)
+    qpos, _, _ = state_from_platform(model, np.array([0, 0, 0.35]))
+    np.testing.assert_allclose(model.key("home").qpos, qpos, atol=1e-14)
+    np.testing.assert_allclose(model.qpos0, qpos, atol=1e-14)
+    layout = joint_layout(model)
+    np.testing.assert_allclose(qpos[layout.input_qpos], np.full(3, 0.6288358), atol=1e-7)
+
+
+def test_variants():
+    assert set(VARIANTS) == {"lumped", "uniform", "massive_bars"}
+    uni = load_model(variant="uniform")
+    assert model_variant(uni) == "uniform"
+    prm = Params()
+    assert uni.body("limb0_rod_a").inertia[2] == pytest.approx(prm.m_b * prm.b**2 / 12)
+    heavy = load_model(variant="massive_bars")
+    assert heavy.body("limb1_bar").mass[0] == pytest.approx(prm.bar_mass)
+    assert heavy.body("platform").mass[0] == pytest.approx(prm.m_p + 3 * prm.bar_mass)
+    with pytest.raises(ValueError, match=r"unknown model variant 'steel'"):
+        load_model(variant="steel")
+    with pytest.raises(TypeError, match=r"params must be maryland_mj\.Params"):
+        load_model({"a": 1})
+
+
+def test_scene_compiles_with_same_mechanism(model):
+    scene = load_model(scene=True)
+    assert scene.nv == model.nv and scene.neq == model.neq
+    assert scene.geom("floor").id >= 0
+
+
+def _closure(model, data):
+    return np.abs(data.site_xpos[model.eq_obj1id] - data.site_xpos[model.eq_obj2id]).max()
+
+
+def _tilt(quat):
+    return 2 * np.arcsin(min(1.0, np.linalg.norm(quat[1:])))
+
+
+def test_held_at_home_by_oracle_torques(model):
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    data.ctrl[:] = inverse_dynamics(np.array([0, 0, 0.35]), np.zeros(3), np.zeros(3))
+    layout = joint_layout(model)
+    worst_closure = worst_tilt = 0.0
+    for _ in range(int(2.0 / model.opt.timestep)):
+        mujoco.mj_step(model, data)
+        worst_closure = max(worst_closure, _closure(model, data))
+        quat = data.qpos[layout.platform_qpos + 3 : layout.platform_qpos + 7]
+        worst_tilt = max(worst_tilt, _tilt(quat))
+    assert worst_closure < 1e-7
+    assert worst_tilt < 1e-6
+    # Held, not drifting: the platform stays within 1 µm of home.
+    p = data.qpos[layout.platform_qpos : layout.platform_qpos + 3]
+    assert np.abs(p - [0, 0, 0.35]).max() < 1e-6
+
+
+def test_wheel_ships_the_models(tmp_path):
+    root = model_file().parents[1]
+    if not (root / "pyproject.toml").is_file():
+        pytest.skip("not a source checkout")
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(tmp_path),
+            str(root),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    (wheel,) = tmp_path.glob("*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    assert "maryland_mj/models/maryland.xml" in names
+    assert "maryland_mj/models/scene.xml" in names
