@@ -39,7 +39,9 @@ def _cmd_model(args: argparse.Namespace) -> int:
     rel = np.abs(mj - oracle).max() / np.abs(oracle).max()
     print(f"maryland-mj {__version__}, mujoco {mujoco.__version__}")
     print(f"model variant: {args.variant} ({VARIANTS[args.variant]})")
-    print(f"oracle load torque on the paper trajectory: {oracle.min():.4f} .. {oracle.max():.4f} N·m")
+    print(
+        f"oracle load torque on the paper trajectory: {oracle.min():.4f} .. {oracle.max():.4f} N·m"
+    )
     print(f"MuJoCo inverse dynamics vs oracle: max relative difference {rel:.2e}")
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
@@ -50,7 +52,9 @@ def _cmd_model(args: argparse.Namespace) -> int:
         mujoco.mj_step(model, data)
     elapsed = time.perf_counter() - start
     closure = np.abs(data.site_xpos[model.eq_obj1id] - data.site_xpos[model.eq_obj2id]).max()
-    print(f"held at home for 2 s: closure violation {closure:.2e} m; {steps / elapsed:,.0f} steps/s")
+    print(
+        f"held at home for 2 s: closure violation {closure:.2e} m; {steps / elapsed:,.0f} steps/s"
+    )
     ok = rel < 1e-5 if args.variant == "lumped" else True
     return 0 if ok else 1
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from .actuator import MOTORS, add_motors
 from .kinematics import LIMB_ANGLES, limb_state
 from .params import MotorParams, Params
 
@@ -71,11 +72,14 @@ def load_spec(
     variant: str = "lumped",
     scene: bool = False,
     timestep: float | None = None,
+    motor: str = "torque",
 ) -> mujoco.MjSpec:
     """The model as an editable `mujoco.MjSpec`, with `params` written in (see `load_model`)."""
     prm = Params() if params is None else params
     if not isinstance(prm, Params):
         raise TypeError(f"params must be maryland_mj.Params, got {type(prm).__name__}")
+    if motor not in MOTORS:
+        raise ValueError(f"unknown motor {motor!r}; choose one of {sorted(MOTORS)}")
     if variant not in VARIANTS:
         raise ValueError(f"unknown model variant {variant!r}; choose one of {sorted(VARIANTS)}")
     spec = mujoco.MjSpec.from_file(str(model_file("scene.xml" if scene else "maryland.xml")))
@@ -149,6 +153,7 @@ def load_spec(
         qpos += [home.theta[i], home.bar[i], home.rod[i], home.rod[i]]
     key.qpos = [*qpos, *prm.home, 1.0, 0.0, 0.0, 0.0]
 
+    add_motors(spec, prm.motor, motor)
     spec.add_text(name=PARAMS_TEXT, data=json.dumps({"params": prm.to_dict(), "variant": variant}))
     return spec
 
@@ -159,15 +164,21 @@ def load_model(
     variant: str = "lumped",
     scene: bool = False,
     timestep: float | None = None,
+    motor: str = "torque",
 ) -> mujoco.MjModel:
     """Compile the manipulator for `params` (defaults: SPEC §1).
 
     variant: mass distribution, one of `VARIANTS` ("lumped" matches the oracle
     exactly). scene: include floor, light and camera (`models/scene.xml`).
-    timestep: override the 0.5 ms default (s). Loop closures are equality
-    constraints; qpos0 and the keyframe "home" are the home pose.
+    timestep: override the 0.5 ms default (s). motor: the input actuators, one of
+    `actuator.MOTORS` — "torque" (ctrl in N·m, as the MJCF file is written),
+    "python" (DC motor through a Python callback) or "native" (MuJoCo's <dcmotor>);
+    for the DC motors ctrl is the voltage (V) and the activation the current (A).
+    Loop closures are equality constraints; qpos0 and the keyframe "home" are the
+    home pose.
     """
-    return load_spec(params, variant=variant, scene=scene, timestep=timestep).compile()
+    spec = load_spec(params, variant=variant, scene=scene, timestep=timestep, motor=motor)
+    return spec.compile()
 
 
 def _stored(model: mujoco.MjModel) -> dict:

@@ -1,0 +1,107 @@
+"""The controller interface: one controller drives the three joints at once.
+
+A controller is a small class with two methods (see `Controller`). The runner calls
+`reset(control_period, v_max)` once before a run and `update(obs)` exactly once per
+control period; `update` returns the three motor voltages (V). The runner clips them
+to ±v_max before they reach the motors. Controllers never import MuJoCo: they see
+only the `Observation`, so the same class drives the MuJoCo plant and the
+decoupled one.
+
+Writing your own::
+
+    import numpy as np
+    from controllers import JointController
+
+    class MyPD(JointController):
+        def __init__(self, kp=50.0, kd=1.0, error="position"):
+            super().__init__(error=error)
+            self.kp, self.kd = kp, kd
+
+        def update(self, obs):
+            e = obs.theta_des - obs.theta
+            return self.kp * e + self.kd * (obs.omega_des - obs.omega)
+
+and run it with ``maryland-bench compare --controllers pid,mymodule:MyPD``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["ERROR_SIGNALS", "Controller", "JointController", "Observation"]
+
+ERROR_SIGNALS = ("speed", "position")
+"""`"speed"`: e = θ̇_d − θ̇ (rad/s), the paper's; `"position"`: e = θ_d − θ (rad)."""
+
+
+def _zeros() -> NDArray[np.float64]:
+    return np.zeros(3)
+
+
+@dataclass
+class Observation:
+    """What a controller sees at one control instant; arrays have shape (3,), limb order.
+
+    The runner reuses one Observation and overwrites it in place every period: read it
+    during `update`, copy what you want to keep.
+    """
+
+    t: float = 0.0
+    """Time (s)."""
+    theta: NDArray[np.float64] = field(default_factory=_zeros)
+    """Measured input-link angles θ (rad)."""
+    omega: NDArray[np.float64] = field(default_factory=_zeros)
+    """Measured input-link speeds θ̇ (rad/s)."""
+    theta_des: NDArray[np.float64] = field(default_factory=_zeros)
+    """Desired angles θ_d (rad), from inverse kinematics of the trajectory."""
+    omega_des: NDArray[np.float64] = field(default_factory=_zeros)
+    """Desired speeds θ̇_d (rad/s)."""
+    alpha_des: NDArray[np.float64] = field(default_factory=_zeros)
+    """Desired accelerations θ̈_d (rad/s²)."""
+    torque_des: NDArray[np.float64] = field(default_factory=_zeros)
+    """Desired motor torque Tm_des = τ_oracle + Jm θ̈_d + Bm θ̇_d (N·m), for feed-forward."""
+    voltage_ff: NDArray[np.float64] = field(default_factory=_zeros)
+    """Voltage that produces Tm_des in steady electrics: Ra Tm_des/Kt + Kv θ̇_d (V)."""
+
+
+class Controller(ABC):
+    """Base class of all controllers. Subclasses implement `update` (and `reset` if stateful)."""
+
+    name: str = "controller"
+
+    control_period: float = 0.0
+    v_max: float = np.inf
+
+    def reset(self, control_period: float, v_max: float) -> None:
+        """Clear every memory before a run. control_period in s, v_max in V."""
+        if not control_period > 0:
+            raise ValueError(f"control_period must be > 0 s, got {control_period!r}")
+        self.control_period = float(control_period)
+        self.v_max = float(v_max)
+
+    @abstractmethod
+    def update(self, obs: Observation) -> NDArray[np.float64]:
+        """Motor voltages (V), shape (3,), for the observation at one control instant."""
+
+    def describe(self) -> dict:
+        """Parameters that identify this controller (for result files)."""
+        return {"class": f"{type(self).__module__}.{type(self).__qualname__}", "name": self.name}
+
+
+class JointController(Controller):
+    """A controller acting on an error signal per joint: `"speed"` or `"position"`."""
+
+    def __init__(self, error: str = "speed") -> None:
+        if error not in ERROR_SIGNALS:
+            raise ValueError(f"error must be one of {ERROR_SIGNALS}, got {error!r}")
+        self.error_signal = error
+
+    def error(self, obs: Observation) -> NDArray[np.float64]:
+        """e = θ̇_d − θ̇ (speed, rad/s) or θ_d − θ (position, rad)."""
+        if self.error_signal == "speed":
+            return obs.omega_des - obs.omega
+        return obs.theta_des - obs.theta

@@ -1,0 +1,399 @@
+"""The closed-loop runner: a controller, a trajectory, a plant (SPEC §3–§5).
+
+`simulate` is the one place where control laws and physics meet. Per control
+period Tc: read θ, θ̇ at t_k, call `controller.update` exactly once, clip the
+voltage to ±V_max, hold it for Tc while the plant advances Tc/dt physics steps.
+
+Plants:
+- "mujoco": the coupled mechanism in MuJoCo (loop closures, full dynamics), motors
+  as the Python callback ("python") or MuJoCo's <dcmotor> ("native");
+- "decoupled": the paper's independent-joint model — each motor alone (Jm, Bm,
+  eq. 17) with the oracle's load torque along the *desired* motion as an exogenous
+  input, integrated exactly (zero-order hold) at dt.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import expm
+
+from controllers.base import Controller, Observation
+
+from .actuator import python_motor_callbacks
+from .dynamics import inverse_dynamics
+from .kinematics import forward, limb_state, state_from_platform
+from .model import joint_layout, load_model
+from .params import Params
+from .trajectories import Trajectory, check_reachable, get_trajectory
+
+__all__ = ["PLANTS", "SimulationDiverged", "SimulationResult", "simulate"]
+
+PLANTS = {
+    "mujoco": "coupled mechanism simulated by MuJoCo (closed loops, full dynamics)",
+    "decoupled": "the paper's model: each motor alone, the oracle's desired load torque as input",
+}
+
+CLOSURE_LIMIT_M = 1e-3
+"""A loop-closure violation beyond this means the mechanism came apart: divergence."""
+
+_BAD_WARNINGS = {
+    mujoco.mjtWarning.mjWARN_BADQACC: "bad acceleration (NaN/inf or huge qacc)",
+    mujoco.mjtWarning.mjWARN_BADQPOS: "bad qpos (NaN/inf or huge)",
+    mujoco.mjtWarning.mjWARN_BADQVEL: "bad qvel (NaN/inf or huge)",
+    mujoco.mjtWarning.mjWARN_BADCTRL: "bad ctrl (NaN/inf)",
+}
+
+
+class SimulationDiverged(RuntimeError):
+    """A run that went unstable; carries the time (s) and the reason. No numbers come with it."""
+
+    def __init__(self, time: float, reason: str) -> None:
+        super().__init__(f"simulation diverged at t={time:.4f} s: {reason}")
+        self.time = time
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """A run, sampled at the control period. Per-joint series have shape (N, 3), limb order.
+
+    t (s); theta, theta_des (rad); omega, omega_des (rad/s); voltage (V, as applied,
+    after clipping); current (A); torque = Kt·i (N·m); torque_des = τ_oracle(desired)
+    + Jm θ̈_d + Bm θ̇_d (N·m); platform, platform_des (N, 3) (m); closure_violation (N,)
+    largest loop-closure residual (m); tilt (N,) platform rotation angle (rad). For the
+    decoupled plant, platform is FK(θ) and closure_violation, tilt are zero.
+    """
+
+    t: NDArray[np.float64]
+    theta: NDArray[np.float64]
+    theta_des: NDArray[np.float64]
+    omega: NDArray[np.float64]
+    omega_des: NDArray[np.float64]
+    voltage: NDArray[np.float64]
+    current: NDArray[np.float64]
+    torque: NDArray[np.float64]
+    torque_des: NDArray[np.float64]
+    platform: NDArray[np.float64]
+    platform_des: NDArray[np.float64]
+    closure_violation: NDArray[np.float64]
+    tilt: NDArray[np.float64]
+    controller: str
+    trajectory: str
+    plant: str
+    motor: str
+    variant: str
+    dt: float
+    control_period: float
+    params: Params
+    switch_times: tuple[float, ...] = ()
+    controller_config: dict[str, Any] = field(default_factory=dict)
+    wall_time_s: float = 0.0
+    physics_steps: int = 0
+
+    def config(self) -> dict[str, Any]:
+        """Everything needed to reproduce the run (JSON-serialisable)."""
+        return {
+            "controller": self.controller,
+            "controller_config": self.controller_config,
+            "trajectory": self.trajectory,
+            "plant": self.plant,
+            "motor": self.motor,
+            "variant": self.variant,
+            "dt": self.dt,
+            "control_period": self.control_period,
+            "duration": float(self.t[-1]),
+            "params": self.params.to_dict(),
+        }
+
+
+@dataclass(frozen=True)
+class _Reference:
+    t: NDArray[np.float64]
+    p: NDArray[np.float64]
+    theta: NDArray[np.float64]
+    omega: NDArray[np.float64]
+    alpha: NDArray[np.float64]
+    torque_des: NDArray[np.float64]
+    voltage_ff: NDArray[np.float64]
+
+
+def _reference(traj: Trajectory, t: NDArray, prm: Params) -> _Reference:
+    p, v, a = traj(t)
+    ls = limb_state(p, v, a, prm)
+    motor = prm.motor
+    tau = inverse_dynamics(p, v, a, prm)
+    torque_des = tau + motor.jm * ls.theta_ddot + motor.bm * ls.theta_dot
+    voltage_ff = motor.ra * torque_des / motor.kt + motor.kv * ls.theta_dot
+    return _Reference(t, p, ls.theta, ls.theta_dot, ls.theta_ddot, torque_des, voltage_ff)
+
+
+def _steps_per_period(dt: float, control_period: float) -> int:
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0 s, got {dt!r}")
+    if not control_period > 0:
+        raise ValueError(f"control_period must be > 0 s, got {control_period!r}")
+    ratio = control_period / dt
+    n_sub = round(ratio)
+    if n_sub < 1 or abs(ratio - n_sub) > 1e-9 * ratio:
+        raise ValueError(
+            f"control_period={control_period!r} s must be a whole multiple of dt={dt!r} s"
+        )
+    return n_sub
+
+
+def simulate(
+    controller: Controller,
+    trajectory: str | Trajectory = "paper",
+    *,
+    plant: str = "mujoco",
+    motor: str = "python",
+    duration: float | None = None,
+    params: Params | None = None,
+    dt: float = 0.0005,
+    control_period: float = 0.001,
+    variant: str = "lumped",
+) -> SimulationResult:
+    """Run `controller` on `trajectory` in `plant`; see the module docstring.
+
+    duration defaults to the trajectory's (s). dt is the physics step (s) and
+    control_period the controller's (s), a whole multiple of dt. Raises ValueError for
+    bad input (before simulating) and SimulationDiverged when the run goes unstable.
+    """
+    if not isinstance(controller, Controller):
+        raise TypeError(
+            f"controller must be a controllers.Controller, got {type(controller).__name__}"
+        )
+    if plant not in PLANTS:
+        raise ValueError(f"unknown plant {plant!r}; choose one of {sorted(PLANTS)}")
+    if motor not in ("python", "native"):
+        raise ValueError(f"unknown motor {motor!r}; choose 'python' or 'native'")
+    prm = Params() if params is None else params
+    traj = get_trajectory(trajectory)
+    duration = traj.duration if duration is None else float(duration)
+    if not duration > 0 or not math.isfinite(duration):
+        raise ValueError(f"duration must be > 0 s, got {duration!r}")
+    n_sub = _steps_per_period(dt, control_period)
+    n = math.floor(duration / control_period + 1e-9) + 1
+    t = np.arange(n) * control_period
+    fine = np.arange((n - 1) * n_sub + 1) * dt
+    check_reachable(traj, fine, prm)
+    ref = _reference(traj, t, prm)
+    controller.reset(control_period, prm.motor.v_max)
+
+    start = time.perf_counter()
+    if plant == "mujoco":
+        rec = _run_mujoco(controller, ref, prm, n_sub, dt, motor, variant)
+    else:
+        rec = _run_decoupled(controller, ref, traj, prm, n_sub, dt)
+    wall = time.perf_counter() - start
+    return SimulationResult(
+        t=t,
+        theta_des=ref.theta,
+        omega_des=ref.omega,
+        torque_des=ref.torque_des,
+        platform_des=ref.p,
+        controller=controller.name,
+        controller_config=controller.describe(),
+        trajectory=traj.name,
+        plant=plant,
+        motor=motor if plant == "mujoco" else "decoupled",
+        variant=variant if plant == "mujoco" else "lumped",
+        dt=dt,
+        control_period=control_period,
+        params=prm,
+        switch_times=tuple(s for s in traj.switch_times if s <= duration),
+        wall_time_s=wall,
+        physics_steps=(n - 1) * n_sub,
+        **rec,
+    )
+
+
+class _Feed:
+    """Per-sample references as lists of rows, so the loop indexes lists, not arrays."""
+
+    def __init__(self, ref: _Reference) -> None:
+        self.t = ref.t.tolist()
+        self.theta, self.omega, self.alpha = list(ref.theta), list(ref.omega), list(ref.alpha)
+        self.torque, self.voltage = list(ref.torque_des), list(ref.voltage_ff)
+
+
+def _apply(controller: Controller, feed: _Feed, k: int, obs: Observation, v_max: float):
+    """Fill obs with the references at sample k, call the controller once, clip its voltage."""
+    obs.t = feed.t[k]
+    obs.theta_des = feed.theta[k]
+    obs.omega_des = feed.omega[k]
+    obs.alpha_des = feed.alpha[k]
+    obs.torque_des = feed.torque[k]
+    obs.voltage_ff = feed.voltage[k]
+    volt = controller.update(obs)
+    if not isinstance(volt, np.ndarray) or volt.shape != (3,):
+        volt = np.asarray(volt, dtype=float)
+        if volt.shape != (3,):
+            raise ValueError(
+                f"controller {controller.name!r} returned voltage of shape {volt.shape}, not (3,)"
+            )
+    values = volt.tolist()  # plain floats: far cheaper than NumPy reductions on 3 items
+    if not (max(values) <= v_max and min(values) >= -v_max):  # also catches NaN
+        if not np.isfinite(volt).all():
+            raise ValueError(f"controller {controller.name!r} returned non-finite voltage {values}")
+        volt = np.minimum(np.maximum(volt, -v_max), v_max)
+    return volt
+
+
+def _run_mujoco(controller, ref, prm, n_sub, dt, motor, variant) -> dict[str, NDArray]:
+    model = load_model(prm, variant=variant, motor=motor, timestep=dt)
+    # A diverging run must be reported, not silently reset to qpos0 by MuJoCo.
+    model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
+    data = mujoco.MjData(model)
+    layout = joint_layout(model)
+    qpos0, _, _ = state_from_platform(model, ref.p[0])
+    data.qpos[:] = qpos0
+    mujoco.mj_forward(model, data)
+    n = ref.t.size
+    nres = 3 * model.neq
+    qpos_log = np.empty((n, model.nq))
+    qvel_log = np.empty((n, model.nv))
+    current = np.empty((n, 3))
+    voltage = np.empty((n, 3))
+    residual = np.empty((n, nres))
+    # efc arrays live on MuJoCo's arena and move between steps: fetch them each time.
+    qpos, qvel, act, ctrl = data.qpos, data.qvel, data.act, data.ctrl
+    iq, iv = layout.input_qpos, layout.input_dof
+    obs = Observation()
+    feed = _Feed(ref)
+    v_max = prm.motor.v_max
+    check_every, checked = 100, 0
+    step = mujoco.mj_step
+    callbacks = (
+        python_motor_callbacks(model, data, prm.motor)
+        if motor == "python"
+        else contextlib.nullcontext()
+    )
+    with callbacks:
+        for k in range(n):
+            qpos_log[k] = qpos
+            qvel_log[k] = qvel
+            current[k] = act
+            residual[k] = data.efc_pos[:nres]
+            obs.theta = qpos[iq]
+            obs.omega = qvel[iv]
+            volt = _apply(controller, feed, k, obs, v_max)
+            voltage[k] = volt
+            if k == n - 1:
+                break
+            ctrl[:] = volt
+            step(model, data, n_sub)
+            if k % check_every == 0:
+                _check_mujoco(data, ref.t, checked, k, qpos_log, residual)
+                checked = k
+    _check_mujoco(data, ref.t, checked, n - 1, qpos_log, residual)
+    pose = qpos_log[:, layout.platform_qpos : layout.platform_qpos + 7]
+    tilt = 2.0 * np.arcsin(np.clip(np.linalg.norm(pose[:, 4:7], axis=1), 0.0, 1.0))
+    return {
+        "theta": qpos_log[:, iq],
+        "omega": qvel_log[:, iv],
+        "voltage": voltage,
+        "current": current,
+        "torque": prm.motor.kt * current,
+        "platform": pose[:, :3].copy(),
+        "closure_violation": np.abs(residual).max(axis=1),
+        "tilt": tilt,
+    }
+
+
+def _check_mujoco(data, t, start, k, qpos_log, residual) -> None:
+    """Raise SimulationDiverged at the first bad sample in start..k (earlier ones were checked)."""
+    window = slice(start, k + 1)
+    for code, what in _BAD_WARNINGS.items():
+        if data.warning[code].number > 0:
+            bad = ~np.isfinite(qpos_log[window]).all(axis=1)
+            when = t[start + int(np.argmax(bad))] if bad.any() else data.time
+            raise SimulationDiverged(float(when), f"MuJoCo warning: {what}")
+    finite = np.isfinite(qpos_log[window]).all(axis=1) & np.isfinite(residual[window]).all(axis=1)
+    if not finite.all():
+        first = start + int(np.argmin(finite))
+        raise SimulationDiverged(float(t[first]), "state became NaN/inf")
+    worst = np.abs(residual[window]).max(axis=1)
+    if worst.max() > CLOSURE_LIMIT_M:
+        first = int(np.argmax(worst > CLOSURE_LIMIT_M))
+        raise SimulationDiverged(
+            float(t[start + first]),
+            f"loop-closure violation {worst[first]:.3g} m exceeds {CLOSURE_LIMIT_M} m "
+            "(the constraint solver lost the mechanism)",
+        )
+
+
+def _motor_discretisation(prm: Params, dt: float) -> tuple[NDArray, NDArray]:
+    """Exact ZOH matrices of x = (i, ω, θ), u = (V, τ_load): x⁺ = Ad x + Bd u (eq. 17)."""
+    m = prm.motor
+    a = np.array(
+        [
+            [-m.ra / m.la, -m.kv / m.la, 0.0],
+            [m.kt / m.jm, -m.bm / m.jm, 0.0],
+            [0.0, 1.0, 0.0],
+        ]
+    )
+    b = np.array([[1.0 / m.la, 0.0], [0.0, -1.0 / m.jm], [0.0, 0.0]])
+    aug = np.zeros((5, 5))
+    aug[:3, :3], aug[:3, 3:] = a, b
+    phi = expm(aug * dt)
+    return phi[:3, :3], phi[:3, 3:]
+
+
+def _run_decoupled(controller, ref, traj, prm, n_sub, dt) -> dict[str, NDArray]:
+    ad, bd = _motor_discretisation(prm, dt)
+    adt, bdt = ad.T, bd.T
+    n = ref.t.size
+    # The load torque along the desired motion, at every physics step.
+    fine = np.arange((n - 1) * n_sub + 1) * dt
+    p, v, a = traj(fine)
+    load = inverse_dynamics(p, v, a, prm)
+    x = np.zeros((3, 3))  # rows: joints; columns: i, ω, θ
+    x[:, 2] = ref.theta[0]
+    theta = np.empty((n, 3))
+    omega = np.empty((n, 3))
+    voltage = np.empty((n, 3))
+    current = np.empty((n, 3))
+    obs = Observation()
+    feed = _Feed(ref)
+    v_max = prm.motor.v_max
+    u = np.zeros((3, 2))
+    for k in range(n):
+        current[k], omega[k], theta[k] = x[:, 0], x[:, 1], x[:, 2]
+        obs.theta, obs.omega = theta[k], omega[k]
+        volt = _apply(controller, feed, k, obs, v_max)
+        voltage[k] = volt
+        if k == n - 1:
+            break
+        u[:, 0] = volt
+        base = k * n_sub
+        for j in range(n_sub):
+            u[:, 1] = load[base + j]
+            x = x @ adt + u @ bdt
+        if not np.isfinite(x).all():
+            raise SimulationDiverged(float(ref.t[k + 1]), "state became NaN/inf")
+    try:
+        platform = forward(theta, prm)
+    except ValueError:
+        platform = np.full((n, 3), np.nan)
+        for k in range(n):
+            with contextlib.suppress(ValueError):
+                platform[k] = forward(theta[k], prm)
+    return {
+        "theta": theta,
+        "omega": omega,
+        "voltage": voltage,
+        "current": current,
+        "torque": prm.motor.kt * current,
+        "platform": platform,
+        "closure_violation": np.zeros(n),
+        "tilt": np.zeros(n),
+    }
