@@ -99,8 +99,10 @@ def grunwald_letnikov_weights(alpha: float, n: int) -> NDArray[np.float64]:
 
 def gamma_weights(alpha: float, n: int) -> NDArray[np.float64]:
     """Reference for the GL weights from the Gamma function (α not a non-negative integer)."""
-    j = np.arange(int(n))
-    return special.gamma(j - alpha) / (special.gamma(-alpha) * special.gamma(j + 1.0))
+    j = np.arange(int(n), dtype=float)
+    log = special.gammaln(j - alpha) - special.gammaln(j + 1.0) - special.gammaln(-alpha)
+    sign = special.gammasgn(j - alpha) * special.gammasgn(-alpha)
+    return sign * np.exp(log)
 
 
 class DiscreteStateSpace:

@@ -243,6 +243,8 @@ def _apply(controller: Controller, feed: _Feed, k: int, obs: Observation, v_max:
     values = volt.tolist()  # plain floats: far cheaper than NumPy reductions on 3 items
     if not (max(values) <= v_max and min(values) >= -v_max):  # also catches NaN
         if not np.isfinite(volt).all():
+            if not (np.isfinite(obs.theta).all() and np.isfinite(obs.omega).all()):
+                raise SimulationDiverged(obs.t, "state became NaN/inf")
             raise ValueError(f"controller {controller.name!r} returned non-finite voltage {values}")
         volt = np.minimum(np.maximum(volt, -v_max), v_max)
     return volt
@@ -285,7 +287,11 @@ def _run_mujoco(controller, ref, prm, n_sub, dt, motor, variant) -> dict[str, ND
             residual[k] = data.efc_pos[:nres]
             obs.theta = qpos[iq]
             obs.omega = qvel[iv]
-            volt = _apply(controller, feed, k, obs, v_max)
+            try:
+                volt = _apply(controller, feed, k, obs, v_max)
+            except SimulationDiverged:
+                _check_mujoco(data, ref.t, checked, k, qpos_log, residual)  # names the cause
+                raise
             voltage[k] = volt
             if k == n - 1:
                 break

@@ -1,0 +1,176 @@
+import numpy as np
+import pytest
+
+from controllers import PID, Controller
+from maryland_mj import Params, SimulationDiverged, simulate
+from maryland_mj.dynamics import inverse_dynamics
+from maryland_mj.trajectories import Circle
+
+
+def stiff_pid():
+    """A stiff position PID (V/rad, V/(rad·s), V·s/rad) that tracks the paper trajectory."""
+    return PID(kp=300.0, ki=3000.0, kd=10.0, error="position")
+
+
+@pytest.fixture(scope="module")
+def paper_run():
+    return simulate(stiff_pid(), "paper")
+
+
+def test_result_shapes_and_sampling(paper_run):
+    r = paper_run
+    n = 15001
+    assert r.t.shape == (n,) and r.t[-1] == pytest.approx(15.0)
+    for name in (
+        "theta",
+        "theta_des",
+        "omega",
+        "omega_des",
+        "voltage",
+        "current",
+        "torque",
+        "torque_des",
+        "platform",
+        "platform_des",
+    ):
+        assert getattr(r, name).shape == (n, 3), name
+    assert r.closure_violation.shape == r.tilt.shape == (n,)
+    assert r.physics_steps == 30000
+    np.testing.assert_allclose(r.torque, Params().motor.kt * r.current)
+    assert np.abs(r.voltage).max() <= 36.0
+
+
+def test_stiff_position_pid_tracks_paper_trajectory(paper_run):
+    r = paper_run
+    t = r.t
+    # After the start (currents begin at zero) and away from the two jumps of the
+    # desired pose, the stiff PID holds the platform to the path.
+    settled = (t > 2.0) & ~((t > 5.0) & (t < 6.0)) & ~((t > 10.0) & (t < 11.0))
+    angle_error = np.abs(r.theta - r.theta_des).max(axis=1)
+    assert np.rad2deg(angle_error[settled]).max() < 0.1
+    cart = np.linalg.norm(r.platform - r.platform_des, axis=1)
+    assert cart[settled].max() < 5e-4
+    # Loop closures and platform tilt (SPEC §6): tilt stays below 1e-5 rad throughout,
+    # the closure below 1e-6 m except in the saturated transients after the jumps,
+    # where it peaks at ~6e-6 m (MuJoCo's soft constraints at dt = 0.5 ms; see README).
+    assert r.tilt.max() < 1e-5
+    calm = ~((t > 5.0) & (t < 6.0)) & ~((t > 10.0) & (t < 11.0))
+    assert r.closure_violation[calm].max() < 1e-6
+    assert r.closure_violation.max() < 1e-5
+
+
+def test_torque_des_is_oracle_plus_rotor(paper_run):
+    r = paper_run
+    prm = Params()
+    p, v, a = (np.array(x) for x in _paper_samples(r.t[::500]))
+    tau = inverse_dynamics(p, v, a)
+    from maryland_mj.kinematics import limb_state
+
+    ls = limb_state(p, v, a)
+    expected = tau + prm.motor.jm * ls.theta_ddot + prm.motor.bm * ls.theta_dot
+    np.testing.assert_allclose(r.torque_des[::500], expected, rtol=1e-12)
+
+
+def _paper_samples(t):
+    from maryland_mj.trajectories import PaperTrajectory
+
+    return PaperTrajectory()(t)
+
+
+@pytest.mark.parametrize("plant", ["mujoco", "decoupled"])
+def test_holding_current_equals_oracle_torque_over_kt(plant):
+    r = simulate(stiff_pid(), "hold", duration=3.0, plant=plant)
+    tau = inverse_dynamics(np.array([0, 0, 0.35]), np.zeros(3), np.zeros(3))
+    np.testing.assert_allclose(r.current[-1], tau / Params().motor.kt, rtol=1e-6)
+    assert np.abs(r.omega[-1]).max() < 1e-6
+
+
+def test_python_and_native_motor_agree_in_closed_loop():
+    py = simulate(stiff_pid(), "helix", duration=4.0, motor="python")
+    nat = simulate(stiff_pid(), "helix", duration=4.0, motor="native")
+    # Measured: 2e-6 rad and 4e-4 A over the run.
+    assert np.abs(py.theta - nat.theta).max() < 1e-5
+    assert np.abs(py.current - nat.current).max() < 2e-3
+    assert py.closure_violation.max() < 1e-6
+
+
+def test_decoupled_plant_matches_mujoco_when_tracking_is_good():
+    """With good tracking the coupled load ≈ the oracle's along the desired motion."""
+    traj = Circle(radius=0.04, omega=1.0, duration=4.0)
+    mj = simulate(stiff_pid(), traj, plant="mujoco")
+    dec = simulate(stiff_pid(), traj, plant="decoupled")
+    late = mj.t > 2.0
+    scale = np.abs(mj.torque_des).max()
+    assert np.abs(mj.torque - dec.torque)[late].max() < 0.05 * scale
+    assert np.abs(mj.torque - mj.torque_des)[late].max() < 0.05 * scale
+
+
+class Counting(Controller):
+    name = "counting"
+
+    def __init__(self):
+        self.calls = []
+
+    def update(self, obs):
+        self.calls.append(obs.t)
+        return np.zeros(3)
+
+
+@pytest.mark.parametrize(("dt", "period"), [(0.0005, 0.001), (0.0005, 0.005), (0.001, 0.001)])
+def test_controller_updates_once_per_control_period(dt, period):
+    ctrl = Counting()
+    r = simulate(ctrl, "hold", duration=0.2, dt=dt, control_period=period)
+    assert len(ctrl.calls) == r.t.size == round(0.2 / period) + 1
+    np.testing.assert_allclose(np.diff(ctrl.calls), period, rtol=1e-9)
+    assert r.physics_steps == round(0.2 / dt)
+
+
+class Runaway(Controller):
+    """Positive feedback on speed: drives the mechanism apart when the supply allows."""
+
+    name = "runaway"
+
+    def update(self, obs):
+        return 1e4 * (obs.omega + 1.0)
+
+
+def test_divergence_is_reported_with_time_and_reason():
+    prm = Params().replace(motor={"v_max": 1e6})
+    with pytest.raises(SimulationDiverged, match=r"diverged at t=\d+\.\d+ s: ") as info:
+        simulate(Runaway(), "hold", duration=2.0, params=prm)
+    assert 0.0 < info.value.time < 2.0
+    assert info.value.reason
+
+
+def test_bad_input_is_rejected_before_simulating():
+    with pytest.raises(ValueError, match="whole multiple of dt"):
+        simulate(stiff_pid(), "hold", duration=0.1, control_period=0.0007)
+    with pytest.raises(ValueError, match="unknown plant"):
+        simulate(stiff_pid(), plant="rigid")
+    with pytest.raises(ValueError, match="duration must be > 0"):
+        simulate(stiff_pid(), duration=-1.0)
+    with pytest.raises(ValueError, match=r"leaves the workspace at t="):
+        simulate(stiff_pid(), Circle(radius=0.5))
+    with pytest.raises(TypeError, match=r"controllers\.Controller"):
+        simulate(lambda obs: np.zeros(3))
+
+    class Bad(Controller):
+        def update(self, obs):
+            return np.zeros(2)
+
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        simulate(Bad(), "hold", duration=0.01)
+
+    class NaNs(Controller):
+        def update(self, obs):
+            return np.full(3, np.nan)
+
+    with pytest.raises(ValueError, match="non-finite voltage"):
+        simulate(NaNs(), "hold", duration=0.01)
+
+
+def test_same_run_twice_is_identical():
+    a = simulate(stiff_pid(), "helix", duration=1.0)
+    b = simulate(stiff_pid(), "helix", duration=1.0)
+    np.testing.assert_array_equal(a.theta, b.theta)
+    np.testing.assert_array_equal(a.current, b.current)
