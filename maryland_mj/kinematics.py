@@ -110,12 +110,18 @@ def knee_positions(theta: ArrayLike, params: Params | None = None) -> NDArray[np
 
 
 def forward(
-    theta: ArrayLike, params: Params | None = None, *, tol: float = 1e-14, max_iter: int = 50
+    theta: ArrayLike,
+    params: Params | None = None,
+    *,
+    tol: float = 1e-14,
+    max_iter: int = 50,
+    invalid: str = "raise",
 ) -> NDArray[np.float64]:
     """Platform position p (m) for input angles θ (rad): the intersection of three spheres.
 
     |p + r e_i − B_i| = b for the three limbs; the solution above the knees is taken
     (the manipulator's working branch). Closed form, refined by Newton to `tol`.
+    Angles the rods cannot join raise ValueError, or give NaN with invalid="nan".
     """
     prm = _params(params)
     theta = np.asarray(theta, dtype=float)
@@ -135,17 +141,23 @@ def forward(
     x = d / 2.0
     y = (i**2 + j**2 - 2.0 * i * x) / (2.0 * j)
     z2 = prm.b**2 - x**2 - y**2
-    if np.any(z2 < 0):
-        raise ValueError("input angles admit no platform position: the three rods cannot meet")
+    bad = ~(z2 >= 0)
+    if np.any(bad):
+        if invalid == "raise":
+            raise ValueError("input angles admit no platform position: the three rods cannot meet")
+        z2 = np.where(bad, np.nan, z2)
     z = np.sqrt(z2)
     # Pick the branch with the larger world height.
     sign = np.where(ez[..., 2:3] >= 0, 1.0, -1.0)
     p = c1 + x * ex + y * ey + sign * z * ez
+    good = ~bad[..., 0]
     for _ in range(max_iter):
         diff = p[..., None, :] - centres
         resid = 0.5 * (np.sum(diff * diff, axis=-1) - prm.b**2)
-        if np.max(np.abs(resid)) < tol * prm.b:
+        if not np.any(good) or np.max(np.abs(resid[good])) < tol * prm.b:
             break
+        diff = np.where(good[..., None, None], diff, np.eye(3))
+        resid = np.where(good[..., None], resid, 0.0)
         p = p - np.linalg.solve(diff, resid[..., None])[..., 0]
     return p
 

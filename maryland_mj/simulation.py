@@ -356,12 +356,20 @@ def _motor_discretisation(prm: Params, dt: float) -> tuple[NDArray, NDArray]:
 
 def _run_decoupled(controller, ref, traj, prm, n_sub, dt) -> dict[str, NDArray]:
     ad, bd = _motor_discretisation(prm, dt)
-    adt, bdt = ad.T, bd.T
     n = ref.t.size
-    # The load torque along the desired motion, at every physics step.
+    # One control period at once: x_{k+1} = Φ x_k + Γ V_k + w_k, with Φ = Ad^n, Γ the
+    # voltage column summed over the n steps, and w_k the load torque's effect — the load
+    # (the oracle along the *desired* motion, at every physics step) is exogenous, so all
+    # w_k are computed before the loop.
+    powers = [np.linalg.matrix_power(ad, j) for j in range(n_sub + 1)]
+    phi = powers[n_sub]
+    gamma_v = sum(powers[n_sub - 1 - j] @ bd[:, 0] for j in range(n_sub))
+    gamma_tau = np.stack([powers[n_sub - 1 - j] @ bd[:, 1] for j in range(n_sub)])  # (n_sub, 3)
     fine = np.arange((n - 1) * n_sub + 1) * dt
     p, v, a = traj(fine)
-    load = inverse_dynamics(p, v, a, prm)
+    load = inverse_dynamics(p, v, a, prm)[:-1].reshape(n - 1, n_sub, 3)
+    w = np.einsum("kjl,js->kls", load, gamma_tau)  # (period, joint, state)
+    phit = phi.T
     x = np.zeros((3, 3))  # rows: joints; columns: i, ω, θ
     x[:, 2] = ref.theta[0]
     theta = np.empty((n, 3))
@@ -371,7 +379,6 @@ def _run_decoupled(controller, ref, traj, prm, n_sub, dt) -> dict[str, NDArray]:
     obs = Observation()
     feed = _Feed(ref)
     v_max = prm.motor.v_max
-    u = np.zeros((3, 2))
     for k in range(n):
         current[k], omega[k], theta[k] = x[:, 0], x[:, 1], x[:, 2]
         obs.theta, obs.omega = theta[k], omega[k]
@@ -379,20 +386,11 @@ def _run_decoupled(controller, ref, traj, prm, n_sub, dt) -> dict[str, NDArray]:
         voltage[k] = volt
         if k == n - 1:
             break
-        u[:, 0] = volt
-        base = k * n_sub
-        for j in range(n_sub):
-            u[:, 1] = load[base + j]
-            x = x @ adt + u @ bdt
-        if not np.isfinite(x).all():
-            raise SimulationDiverged(float(ref.t[k + 1]), "state became NaN/inf")
-    try:
-        platform = forward(theta, prm)
-    except ValueError:
-        platform = np.full((n, 3), np.nan)
-        for k in range(n):
-            with contextlib.suppress(ValueError):
-                platform[k] = forward(theta[k], prm)
+        x = x @ phit + volt[:, None] * gamma_v + w[k]
+    if not np.isfinite(theta).all():
+        first = int(np.argmin(np.isfinite(theta).all(axis=1)))
+        raise SimulationDiverged(float(ref.t[first]), "state became NaN/inf")
+    platform = forward(theta, prm, invalid="nan")
     return {
         "theta": theta,
         "omega": omega,
