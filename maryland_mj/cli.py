@@ -1,4 +1,8 @@
-"""`maryland-bench`: the project's command line (also `python -m maryland_mj`)."""
+"""`maryland-bench`: the project's command line (also `python -m maryland_mj`).
+
+Exit codes: 0 success; 1 a run failed or the regression check found drift; 2 bad
+input (the message names what was wrong; nothing is written).
+"""
 
 from __future__ import annotations
 
@@ -6,10 +10,157 @@ import argparse
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
 from . import __version__
+
+DEFAULT_BASELINE = Path("benchmarks") / "baseline.json"
+
+
+class Timer:
+    """Wall-time split of a command (s)."""
+
+    def __init__(self) -> None:
+        self.parts: dict[str, float] = {}
+        self.start = time.perf_counter()
+
+    def add(self, name: str, seconds: float) -> None:
+        self.parts[name] = self.parts.get(name, 0.0) + seconds
+
+    def summary(self) -> str:
+        total = time.perf_counter() - self.start
+        parts = ", ".join(f"{k} {v:.2f} s" for k, v in self.parts.items())
+        return f"wall time {total:.2f} s ({parts})"
+
+
+def _figures_for(records, trajectory_name, jobs):
+    from . import plots
+
+    def render(folder: Path) -> list[Path]:
+        return plots.render_study_figures(records, trajectory_name, folder, jobs=jobs)
+
+    return render
+
+
+def _import_plotting() -> None:
+    """Import matplotlib while the simulations run in worker processes."""
+    from . import plots  # noqa: F401
+
+
+def _finish(args, records, command: str, timer: Timer, trajectory_name: str, extra=None) -> int:
+    from .study import write_outputs
+
+    if args.rerun:
+        from .recording import record_runs
+
+        t0 = time.perf_counter()
+        record_runs(records, args.rerun, spawn=args.spawn)
+        timer.add("recording", time.perf_counter() - t0)
+        print(f"Rerun recording: {args.rerun}")
+    t0 = time.perf_counter()
+    figures = None if args.no_figures else _figures_for(records, trajectory_name, args.jobs)
+    written = write_outputs(Path(args.out), records, command, figures=figures, extra=extra)
+    timer.add("figures and files", time.perf_counter() - t0)
+    print(f"wrote {len(written)} files to {args.out}/ (metrics.json, metrics.csv, figures)")
+    failed = [r for r in records if r.status != "ok"]
+    for r in failed:
+        print(f"FAILED {r.spec.name}: {r.reason}", file=sys.stderr)
+    print(timer.summary())
+    return 1 if failed else 0
+
+
+def _simulate(specs, args, timer: Timer):
+    from .study import run_all
+
+    t0 = time.perf_counter()
+    warm = None if args.no_figures else _import_plotting
+    records = run_all(specs, jobs=args.jobs, progress=not args.quiet, while_waiting=warm)
+    timer.add("simulation", time.perf_counter() - t0)
+    timer.add("metrics", sum(r.metrics_time_s for r in records))
+    return records
+
+
+def _cmd_paper(args: argparse.Namespace) -> int:
+    """The paper's study (Section V): PID and PI^λD^μ, coupled and decoupled plant."""
+    from .report import paper_table
+    from .study import paper_runs
+
+    timer = Timer()
+    if args.rerun:
+        _check_rerun_target(args.rerun)
+    records = _simulate(paper_runs(), args, timer)
+    for plant in ("mujoco", "decoupled"):
+        print(paper_table(records, plant))
+        print()
+    return _finish(args, records, "maryland-bench paper", timer, "paper")
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    """Any controllers on any trajectory and plant(s)."""
+    from .params import Params
+    from .registry import split_specs
+    from .report import runs_table
+    from .study import RunSpec
+
+    timer = Timer()
+    params = Params.from_file(args.params).to_dict() if args.params else None
+    plants = [p.strip() for p in args.plant.split(",") if p.strip()]
+    specs = [
+        RunSpec(
+            controller=c,
+            trajectory=args.trajectory,
+            plant=plant,
+            motor=args.motor,
+            variant=args.variant,
+            duration=args.duration,
+            dt=args.dt,
+            control_period=args.control_period,
+            params=params,
+        )
+        for plant in plants
+        for c in split_specs(args.controllers)
+    ]
+    if args.rerun:
+        _check_rerun_target(args.rerun)
+    records = _simulate(specs, args, timer)
+    print(runs_table(records))
+    print()
+    return _finish(
+        args, records, "maryland-bench " + " ".join(sys.argv[1:]), timer, args.trajectory
+    )
+
+
+def _check_rerun_target(path: str) -> None:
+    from .recording import check_target
+
+    check_target(path)
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    """Rerun what the baseline covers; non-zero exit when a metric drifts."""
+    from . import baseline
+    from .study import run_all
+
+    path = Path(args.baseline)
+    if args.update_baseline:
+        specs = baseline.baseline_runs() if not path.exists() else baseline.load(path)[0]
+        records = run_all(specs, jobs=args.jobs, progress=not args.quiet)
+        doc = baseline.make_baseline(records)
+        baseline.write(path, doc)
+        print(f"baseline rewritten: {path} ({len(records)} runs)")
+        return 0
+    specs, doc = baseline.load(path)
+    records = run_all(specs, jobs=args.jobs, progress=not args.quiet)
+    problems = baseline.compare(doc, records)
+    if problems:
+        print(f"regression check FAILED against {path}:")
+        for p in problems:
+            print(f"  {p}")
+        return 1
+    print(f"regression check passed: {len(records)} runs agree with {path} within tolerance")
+    return 0
 
 
 def _cmd_model(args: argparse.Namespace) -> int:
@@ -19,21 +170,12 @@ def _cmd_model(args: argparse.Namespace) -> int:
     from .dynamics import inverse_dynamics, mujoco_inverse_dynamics
     from .model import VARIANTS, load_model, model_params
     from .params import Params
+    from .trajectories import PaperTrajectory
 
     params = Params.from_file(args.params) if args.params else Params()
     model = load_model(params, variant=args.variant)
     prm = model_params(model)
-    t = np.linspace(0.0, 15.0, 61)
-    # The paper's trajectory (SPEC §5), evaluated segment by segment.
-    first, second = t <= 5, (t > 5) & (t <= 10)
-    third = ~(first | second)
-    p, v, a = np.zeros((3, t.size, 3))
-    p[first, 2], v[first, 2], a[first, 2] = 0.35 + t[first] ** 2 / 1000, t[first] / 500, 1 / 500
-    ts = t[second]
-    p[second] = np.stack([0.06 * np.cos(ts), 0.06 * np.sin(ts), np.full_like(ts, 0.35)], -1)
-    v[second] = np.stack([-0.06 * np.sin(ts), 0.06 * np.cos(ts), 0 * ts], -1)
-    a[second] = np.stack([-0.06 * np.cos(ts), -0.06 * np.sin(ts), 0 * ts], -1)
-    p[third, 2], v[third, 2], a[third, 2] = 0.35 - t[third] ** 2 / 1000, -t[third] / 500, -1 / 500
+    p, v, a = PaperTrajectory()(np.linspace(0.0, 15.0, 61))
     oracle = inverse_dynamics(p, v, a, prm)
     mj = mujoco_inverse_dynamics(model, p, v, a)
     rel = np.abs(mj - oracle).max() / np.abs(oracle).max()
@@ -55,26 +197,83 @@ def _cmd_model(args: argparse.Namespace) -> int:
     print(
         f"held at home for 2 s: closure violation {closure:.2e} m; {steps / elapsed:,.0f} steps/s"
     )
-    ok = rel < 1e-5 if args.variant == "lumped" else True
-    return 0 if ok else 1
+    return 0 if (rel < 1e-5 or args.variant != "lumped") else 1
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    """Open a saved Rerun recording in the viewer."""
+    from .recording import view
+
+    view(args.file)
+    return 0
+
+
+def _output_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default="results", help="output folder")
+    p.add_argument("--rerun", metavar="FILE.rrd", default=None, help="also write a Rerun recording")
+    p.add_argument("--spawn", action="store_true", help="open the Rerun viewer (with --rerun)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--jobs", type=int, default=None, help="parallel processes (default: all cores)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    fmt = argparse.ArgumentDefaultsHelpFormatter
     parser = argparse.ArgumentParser(
         prog="maryland-bench",
         description="Trajectory-tracking benchmark of the Maryland parallel manipulator on MuJoCo.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=fmt,
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
     p = sub.add_parser(
-        "model",
-        help="check the MuJoCo model against the Lagrangian oracle",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        "paper", help="the paper's PID vs PI^λD^μ study (Table II, figures)", formatter_class=fmt
+    )
+    _output_options(p)
+    p.set_defaults(func=_cmd_paper)
+
+    p = sub.add_parser(
+        "compare",
+        help="any controllers on any trajectory",
+        formatter_class=fmt,
+        description="Controllers: built-in names (pid, fopid, stiff_pid, PID, FOPID) "
+        "or module:Class / file.py:Class, each optionally NAME(key=value, ...); "
+        "comma-separated.",
+    )
+    p.add_argument(
+        "--controllers", required=True, help="e.g. 'pid,fopid,PID(kp=300,error=position)'"
+    )
+    p.add_argument("--trajectory", default="paper", help="paper, circle, helix, minjerk, hold")
+    p.add_argument("--plant", default="mujoco", help="mujoco, decoupled, or both comma-separated")
+    p.add_argument("--motor", default="python", choices=["python", "native"])
+    p.add_argument("--variant", default="lumped", choices=["lumped", "uniform", "massive_bars"])
+    p.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
+    p.add_argument("--dt", type=float, default=0.0005, help="physics step (s)")
+    p.add_argument("--control-period", type=float, default=0.001, help="controller period (s)")
+    p.add_argument("--params", default=None, help="TOML/JSON parameter file")
+    _output_options(p)
+    p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser(
+        "check", help="regression check of the metrics against the baseline", formatter_class=fmt
+    )
+    p.add_argument("--baseline", default=str(DEFAULT_BASELINE), help="baseline file")
+    p.add_argument("--update-baseline", action="store_true", help="rerun and rewrite the baseline")
+    p.add_argument("--jobs", type=int, default=None, help="parallel processes")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_check)
+
+    p = sub.add_parser(
+        "model", help="check the MuJoCo model against the Lagrangian oracle", formatter_class=fmt
     )
     p.add_argument("--variant", default="lumped", choices=["lumped", "uniform", "massive_bars"])
     p.add_argument("--params", default=None, help="TOML/JSON parameter file (default: SPEC values)")
     p.set_defaults(func=_cmd_model)
+
+    p = sub.add_parser("view", help="open a saved Rerun recording", formatter_class=fmt)
+    p.add_argument("file", help="recording (.rrd)")
+    p.set_defaults(func=_cmd_view)
     return parser
 
 
@@ -86,6 +285,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:
         print(f"maryland-bench: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("maryland-bench: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -1,0 +1,66 @@
+"""Wall time of `maryland-bench paper` against raw mj_step of the same runs.
+
+Runs the command in-process (its own timing split is printed), then replays each
+MuJoCo run's recorded voltages through bare `mj_step` — the same model, the same
+states, the Python motor callback installed (it is the plant), no controller, no
+recording — and reports the command's total against that raw stepping time.
+Goal: the whole command (figures included) under 3x the raw stepping time.
+Usage: python benchmarks/paper_timing.py
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+
+import mujoco
+import numpy as np
+
+from maryland_mj import cli, load_model
+from maryland_mj.actuator import python_motor_callbacks
+from maryland_mj.kinematics import state_from_platform
+from maryland_mj.study import paper_runs, run_all
+
+
+def replay(result) -> float:
+    """Seconds of bare mj_step to replay a run's voltages (best of 3)."""
+    model = load_model(result.params, motor="python", timestep=result.dt)
+    data = mujoco.MjData(model)
+    n_sub = round(result.control_period / result.dt)
+    qpos, _, _ = state_from_platform(model, result.platform_des[0])
+    best = np.inf
+    volts = list(result.voltage[:-1])
+    with python_motor_callbacks(model, data, result.params.motor):
+        for _ in range(3):
+            mujoco.mj_resetData(model, data)
+            data.qpos[:] = qpos
+            mujoco.mj_forward(model, data)
+            start = time.perf_counter()
+            for v in volts:
+                data.ctrl[:] = v
+                mujoco.mj_step(model, data, n_sub)
+            best = min(best, time.perf_counter() - start)
+    return best
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        cli.main(["paper", "--out", out, "--quiet"])
+        total = time.perf_counter() - start
+    records = run_all([s for s in paper_runs() if s.plant == "mujoco"], jobs=1, progress=False)
+    raw = sum(replay(r.result) for r in records)
+    steps = sum(r.result.physics_steps for r in records)
+    sim = sum(r.wall_time_s for r in records)
+    print(f"raw mj_step replay of the {len(records)} MuJoCo runs: {raw:.2f} s ({steps:,} steps)")
+    print(
+        f"the same runs in the closed-loop runner, one process: {sim:.2f} s ({sim / raw:.2f} x raw)"
+    )
+    print(
+        f"maryland-bench paper, whole command in-process: {total:.2f} s = {total / raw:.2f} x raw "
+        "(goal < 3)"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,112 @@
+"""The committed metric baseline and the regression check against it.
+
+`benchmarks/baseline.json` holds runs (their full configuration) and the metrics they
+gave. `check` reruns exactly those runs and reports every metric that moved beyond its
+tolerance: |new − old| > atol + rtol·|old|, elementwise. The tolerances live in the
+file: rtol 1e-3 on the SSE/MSE and peak errors (a change of the physics, the motor or
+a controller moves them by far more; floating-point differences between machines stay
+below 1e-9 relative), an absolute 1e-7 m on the loop-closure violation.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from .study import RunRecord, RunSpec, _atomic_write, versions
+
+__all__ = ["DEFAULT_TOLERANCES", "baseline_runs", "compare", "load", "make_baseline"]
+
+DEFAULT_TOLERANCES: dict[str, dict[str, float]] = {
+    "sse_torque": {"rtol": 1e-3, "atol": 1e-12},
+    "mse_torque": {"rtol": 1e-3, "atol": 1e-15},
+    "sse_angle": {"rtol": 1e-3, "atol": 1e-12},
+    "mse_angle": {"rtol": 1e-3, "atol": 1e-15},
+    "max_abs_torque_error": {"rtol": 1e-3, "atol": 1e-9},
+    "max_abs_angle_error": {"rtol": 1e-3, "atol": 1e-9},
+    "max_closure_violation_m": {"rtol": 0.0, "atol": 1e-7},
+}
+"""Checked metrics and their tolerances (written into the baseline file)."""
+
+
+def baseline_runs() -> list[RunSpec]:
+    """What the committed baseline covers: the paper study and a stiff reference PID."""
+    from .study import paper_runs
+
+    return [
+        *paper_runs(),
+        RunSpec(controller="stiff_pid", trajectory="paper", plant="mujoco"),
+        RunSpec(controller="stiff_pid", trajectory="helix", plant="mujoco"),
+    ]
+
+
+def make_baseline(records: list[RunRecord], tolerances=None) -> dict[str, Any]:
+    tol = DEFAULT_TOLERANCES if tolerances is None else tolerances
+    return {
+        "description": "Regression baseline of maryland-bench; rewrite with "
+        "`maryland-bench check --update-baseline`.",
+        "versions": versions(),
+        "tolerances": tol,
+        "runs": [
+            {
+                "name": r.spec.name,
+                "status": r.status,
+                "reason": r.reason,
+                "config": r.spec.config(),
+                "metrics": {k: r.metrics[k] for k in tol} if r.status == "ok" else {},
+            }
+            for r in records
+        ],
+    }
+
+
+def load(path: Path) -> tuple[list[RunSpec], dict[str, Any]]:
+    """The run specs and the document of a baseline file."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"baseline file {path} not found") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"baseline file {path} is not valid JSON: {exc}") from None
+    try:
+        specs = [RunSpec(**run["config"]) for run in doc["runs"]]
+        doc["tolerances"]
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"baseline file {path} is malformed: missing {exc}") from None
+    return specs, doc
+
+
+def compare(doc: dict[str, Any], records: list[RunRecord]) -> list[str]:
+    """One message per drifted metric (or changed status); empty when all agree."""
+    problems = []
+    tol = doc["tolerances"]
+    for old, new in zip(doc["runs"], records, strict=True):
+        name = old["name"]
+        if new.status != old["status"]:
+            why = f": {new.reason}" if new.reason else ""
+            problems.append(f"{name}: status {old['status']!r} became {new.status!r}{why}")
+            continue
+        if new.status != "ok":
+            continue
+        for metric, bounds in tol.items():
+            before, after = old["metrics"][metric], new.metrics[metric]
+            before = before if isinstance(before, list) else [before]
+            after = after if isinstance(after, list) else [after]
+            for j, (b, a) in enumerate(zip(before, after, strict=True)):
+                limit = bounds["atol"] + bounds["rtol"] * abs(b)
+                if not abs(a - b) <= limit:
+                    where = f"[motor {j + 1}]" if len(before) > 1 else ""
+                    rel = abs(a - b) / abs(b) if b else float("inf")
+                    problems.append(
+                        f"{name}: {metric}{where} drifted from {b:.6g} to {a:.6g} "
+                        f"(|Δ| = {abs(a - b):.3g}, {rel:.2%}; allowed {limit:.3g})"
+                    )
+    return problems
+
+
+def write(path: Path, doc: dict[str, Any]) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _atomic_write(path, (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode())

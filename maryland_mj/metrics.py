@@ -1,0 +1,113 @@
+"""Tracking metrics of a run (paper Table II and SPEC §6). Pure functions of a result.
+
+Definitions (see docs/metrics.md). Every series is sampled at the control period
+Tc, over the whole run t = 0…T including both end points; per-joint metrics are
+lists of three numbers in limb order.
+
+- Torque error e_τ = Tm_des − Tm (N·m), Tm = Kt·i, Tm_des = τ_oracle + Jm θ̈_d + Bm θ̇_d;
+  angle error e_θ = θ_d − θ (rad).
+- sse_* = Σ_k e_k² and mse_* = sse_*/N (N samples): Table II's SSE and MSE.
+- max_abs_*: the largest |e_k|.
+- overshoot after each trajectory switch s (the desired pose jumps): with the step
+  Δ = θ_d(s⁺) − θ(s) per joint, the overshoot is the largest excursion of θ beyond θ_d
+  in the direction of Δ, max(0, max_t sign(Δ)(θ − θ_d)), over the window from s to
+  the next switch (or the end); also as a percentage of |Δ|.
+- platform error |p − p_d| (m): RMS and peak, over the samples where the platform
+  position exists (in the decoupled plant, FK(θ) has no solution once the links wander
+  off; `platform_error_coverage` gives the share of samples used).
+- saturation fraction: the share of samples with |V| ≥ V_max (1e-9 relative margin).
+- electrical energy: Σ_k V_k i_k Tc (J), the energy drawn from the supply (regenerated
+  energy counts negative); also Σ |V_k i_k| Tc.
+- max loop-closure violation (m) and max platform tilt (rad) over the run.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .simulation import SimulationResult
+
+__all__ = ["METRIC_UNITS", "compute_metrics", "overshoot"]
+
+METRIC_UNITS = {
+    "sse_torque": "N²·m²",
+    "mse_torque": "N²·m²",
+    "sse_angle": "rad²",
+    "mse_angle": "rad²",
+    "max_abs_torque_error": "N·m",
+    "max_abs_angle_error": "rad",
+    "overshoot_rad": "rad",
+    "overshoot_pct": "%",
+    "platform_rms_error_m": "m",
+    "platform_peak_error_m": "m",
+    "platform_error_coverage": "1",
+    "saturation_fraction": "1",
+    "electrical_energy_j": "J",
+    "electrical_energy_abs_j": "J",
+    "max_closure_violation_m": "m",
+    "max_tilt_rad": "rad",
+}
+"""Units of every metric `compute_metrics` returns."""
+
+
+def _per_joint(x: NDArray) -> list[float]:
+    return [float(v) for v in x]
+
+
+def overshoot(
+    t: NDArray, theta: NDArray, theta_des: NDArray, switch_times: tuple[float, ...]
+) -> tuple[list[list[float]], list[list[float]]]:
+    """Overshoot (rad, and % of the step) per switch and joint; see the module docstring."""
+    rad, pct = [], []
+    bounds = [*switch_times, np.inf]
+    for s, end in zip(switch_times, bounds[1:], strict=True):
+        after = np.flatnonzero(t > s)
+        if after.size == 0:
+            continue
+        before = max(int(after[0]) - 1, 0)
+        window = (t > s) & (t < end)
+        step = theta_des[after[0]] - theta[before]
+        excursion = np.sign(step) * (theta[window] - theta_des[window])
+        over = np.maximum(0.0, excursion.max(axis=0)) if window.any() else np.zeros(3)
+        rad.append(_per_joint(over))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pct.append(_per_joint(np.where(np.abs(step) > 0, 100.0 * over / np.abs(step), 0.0)))
+    return rad, pct
+
+
+def compute_metrics(result: SimulationResult) -> dict[str, Any]:
+    """All metrics of SPEC §6 for one run, as JSON-ready numbers (see module docstring)."""
+    r = result
+    e_tau = r.torque_des - r.torque
+    e_theta = r.theta_des - r.theta
+    n = r.t.size
+    sse_tau = np.sum(e_tau**2, axis=0)
+    sse_theta = np.sum(e_theta**2, axis=0)
+    cart = np.linalg.norm(r.platform - r.platform_des, axis=1)
+    cart = cart[np.isfinite(cart)]  # FK has no solution where decoupled links wander off
+    v_max = r.params.motor.v_max
+    saturated = np.abs(r.voltage) >= v_max * (1 - 1e-9)
+    power = r.voltage * r.current
+    over_rad, over_pct = overshoot(r.t, r.theta, r.theta_des, r.switch_times)
+    return {
+        "sse_torque": _per_joint(sse_tau),
+        "mse_torque": _per_joint(sse_tau / n),
+        "sse_angle": _per_joint(sse_theta),
+        "mse_angle": _per_joint(sse_theta / n),
+        "max_abs_torque_error": _per_joint(np.abs(e_tau).max(axis=0)),
+        "max_abs_angle_error": _per_joint(np.abs(e_theta).max(axis=0)),
+        "overshoot_rad": over_rad,
+        "overshoot_pct": over_pct,
+        "platform_rms_error_m": float(np.sqrt(np.mean(cart**2))) if cart.size else None,
+        "platform_peak_error_m": float(cart.max()) if cart.size else None,
+        "platform_error_coverage": float(cart.size / n),
+        "saturation_fraction": _per_joint(saturated.mean(axis=0)),
+        "electrical_energy_j": _per_joint(power.sum(axis=0) * r.control_period),
+        "electrical_energy_abs_j": _per_joint(np.abs(power).sum(axis=0) * r.control_period),
+        "max_closure_violation_m": float(r.closure_violation.max()),
+        "max_tilt_rad": float(r.tilt.max()),
+        "samples": int(n),
+    }

@@ -1,0 +1,166 @@
+"""Figures like the paper's (Figs. 6–12) and a platform-path plot, with matplotlib (Agg).
+
+Each function takes finished runs and a target path and writes one PNG. Long series
+are thinned to at most `MAX_POINTS` points per line (a plot cannot show more).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from .simulation import SimulationResult
+from .trajectories import Trajectory
+
+__all__ = [
+    "plot_angle_error",
+    "plot_platform_path",
+    "plot_torque",
+    "plot_trajectory",
+    "render_study_figures",
+]
+
+MAX_POINTS = 1500
+DPI = 110
+MOTOR_COLOURS = ("tab:blue", "tab:orange", "tab:green")
+
+
+def _thin(n: int) -> slice:
+    return slice(None, None, max(1, int(np.ceil(n / MAX_POINTS))))
+
+
+def _save(fig, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def _label(name: str, r: SimulationResult) -> str:
+    return f"{name} ({r.plant})"
+
+
+def plot_trajectory(trajectory: Trajectory, path: Path, samples: int = 3001) -> Path:
+    """Fig. 6: the desired platform position per axis (m) against time (s)."""
+    t = np.linspace(0.0, trajectory.duration, samples)
+    p, _, _ = trajectory(t)
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True, layout="constrained")
+    for k, (ax, axis) in enumerate(zip(axes, "xyz", strict=True)):
+        ax.plot(t, p[:, k], color="k", lw=1.2)
+        ax.set_ylabel(f"p_{axis} (m)")
+        ax.grid(alpha=0.3)
+        for s in trajectory.switch_times:
+            ax.axvline(s, color="grey", lw=0.6, ls=":")
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(f"Desired platform trajectory '{trajectory.name}' (paper Fig. 6)")
+    return _save(fig, path)
+
+
+def plot_torque(runs: Sequence[tuple[str, SimulationResult]], path: Path) -> Path:
+    """Figs. 7–10: desired vs obtained motor torque (motor 1) and the torque error (all motors)."""
+    fig, axes = plt.subplots(
+        len(runs), 2, figsize=(12, 2.8 * len(runs)), squeeze=False, layout="constrained"
+    )
+    for row, (name, r) in zip(axes, runs, strict=True):
+        s = _thin(r.t.size)
+        row[0].plot(r.t[s], r.torque_des[s, 0], "k-", lw=1.2, label="desired Tm_des")
+        row[0].plot(r.t[s], r.torque[s, 0], ".", ms=1.5, color="tab:red", label="obtained Kt·i")
+        row[0].set_ylabel("motor 1 torque (N·m)")
+        row[0].set_title(f"{_label(name, r)}: desired vs obtained")
+        row[0].legend(loc="upper right", fontsize=8)
+        for j in range(3):
+            err = r.torque_des[s, j] - r.torque[s, j]
+            row[1].plot(r.t[s], err, lw=0.8, color=MOTOR_COLOURS[j], label=f"motor {j + 1}")
+        row[1].set_ylabel("Tm_des − Tm (N·m)")
+        row[1].set_title(f"{_label(name, r)}: torque error")
+        row[1].legend(loc="upper right", fontsize=8)
+        for ax in row:
+            ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
+    return _save(fig, path)
+
+
+def plot_angle_error(runs: Sequence[tuple[str, SimulationResult]], path: Path) -> Path:
+    """Figs. 11–12: input-link angle error θ_d − θ per motor (degrees)."""
+    fig, axes = plt.subplots(
+        len(runs), 1, figsize=(9, 2.6 * len(runs)), squeeze=False, layout="constrained"
+    )
+    for ax, (name, r) in zip(axes[:, 0], runs, strict=True):
+        s = _thin(r.t.size)
+        for j in range(3):
+            err = np.rad2deg(r.theta_des[s, j] - r.theta[s, j])
+            ax.plot(r.t[s], err, lw=0.8, color=MOTOR_COLOURS[j], label=f"motor {j + 1}")
+        ax.set_ylabel("θ_d − θ (deg)")
+        ax.set_title(f"{_label(name, r)}: input-link angle error")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1, 0].set_xlabel("time (s)")
+    return _save(fig, path)
+
+
+def plot_platform_path(runs: Sequence[tuple[str, SimulationResult]], path: Path) -> Path:
+    """The platform's path: desired and obtained, top view (x–y) and height against time."""
+    fig, (top, side) = plt.subplots(1, 2, figsize=(12, 4.8), layout="constrained")
+    first = runs[0][1]
+    s = _thin(first.t.size)
+    top.plot(first.platform_des[s, 0], first.platform_des[s, 1], "k-", lw=1.5, label="desired")
+    side.plot(first.t[s], first.platform_des[s, 2], "k-", lw=1.5, label="desired")
+    for name, r in runs:
+        s = _thin(r.t.size)
+        top.plot(r.platform[s, 0], r.platform[s, 1], lw=0.8, label=_label(name, r))
+        side.plot(r.t[s], r.platform[s, 2], lw=0.8, label=_label(name, r))
+    top.set_xlabel("x (m)")
+    top.set_ylabel("y (m)")
+    top.set_aspect("equal", adjustable="datalim")
+    top.set_title("platform path, top view")
+    side.set_xlabel("time (s)")
+    side.set_ylabel("z (m)")
+    side.set_title("platform height")
+    for ax in (top, side):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    return _save(fig, path)
+
+
+_TASKS: list[Callable[[], Path]] = []
+
+
+def _run_task(i: int) -> str:
+    return str(_TASKS[i]())
+
+
+def render_study_figures(records, trajectory_name: str, folder: Path, jobs: int | None = None):
+    """All figures of a study into `folder`: trajectory, torque and angle error per plant,
+    platform path. Rendered in forked processes (the runs are shared, not copied)."""
+    from .trajectories import get_trajectory
+
+    ok = [(r.spec.name, r.result) for r in records if r.status == "ok"]
+    folder = Path(folder)
+    tasks: list[Callable[[], Path]] = [
+        lambda: plot_trajectory(get_trajectory(trajectory_name), folder / "trajectory.png")
+    ]
+    for plant in sorted({r.plant for _, r in ok}):
+        group = [(n, r) for n, r in ok if r.plant == plant]
+        tasks.append(lambda g=group, p=plant: plot_torque(g, folder / f"torque_{p}.png"))
+        tasks.append(lambda g=group, p=plant: plot_angle_error(g, folder / f"angle_error_{p}.png"))
+    if ok:
+        tasks.append(lambda: plot_platform_path(ok, folder / "platform_path.png"))
+    jobs = min(len(tasks), os.cpu_count() or 1) if jobs is None else max(1, jobs)
+    if jobs == 1 or sys.platform != "linux":
+        return [task() for task in tasks]
+    _TASKS[:] = tasks
+    try:
+        with multiprocessing.get_context("fork").Pool(jobs) as pool:
+            return [Path(p) for p in pool.map(_run_task, range(len(tasks)), chunksize=1)]
+    finally:
+        _TASKS.clear()

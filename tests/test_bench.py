@@ -1,0 +1,166 @@
+"""The maryland-bench command: paper study, compare, outputs, failures, regression check."""
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from maryland_mj import cli
+from maryland_mj.registry import build_controller, parse_spec, split_specs
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def paper_out(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    assert cli.main(["paper", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_paper_outputs(paper_out):
+    doc = json.loads((paper_out / "metrics.json").read_text())
+    runs = {r["name"]: r for r in doc["runs"]}
+    assert set(runs) == {
+        "paper_pid_mujoco",
+        "paper_fopid_mujoco",
+        "paper_pid_decoupled",
+        "paper_fopid_decoupled",
+    }
+    assert {r["controller"] for r in doc["runs"]} == {"pid", "fopid"}
+    assert {r["plant"] for r in doc["runs"]} == {"mujoco", "decoupled"}
+    for r in doc["runs"]:
+        assert r["status"] == "ok" and r["trajectory"] == "paper"
+        m = r["metrics"]
+        for key in ("sse_torque", "mse_torque", "sse_angle", "mse_angle"):
+            assert len(m[key]) == 3
+        assert "max_closure_violation_m" in m and "max_tilt_rad" in m
+        assert r["config"]["dt"] == 0.0005
+    assert {"maryland_mj", "mujoco", "python"} <= set(doc["versions"])
+    rows = list(csv.DictReader((paper_out / "metrics.csv").open()))
+    assert len(rows) == 12 and rows[0]["motor"] == "1"
+    for name in (
+        "trajectory.png",
+        "torque_mujoco.png",
+        "torque_decoupled.png",
+        "angle_error_mujoco.png",
+        "angle_error_decoupled.png",
+        "platform_path.png",
+    ):
+        assert (paper_out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(paper_out.glob(".*"))  # no scratch files left behind
+
+
+def test_paper_reproduces_exactly(paper_out, tmp_path):
+    assert (
+        cli.main(["paper", "--out", str(tmp_path), "--quiet", "--no-figures", "--jobs", "1"]) == 0
+    )
+    a = json.loads((paper_out / "metrics.json").read_text())["runs"]
+    b = json.loads((tmp_path / "metrics.json").read_text())["runs"]
+    assert [r["metrics"] for r in a] == [r["metrics"] for r in b]
+
+
+USER_CONTROLLER = """
+import numpy as np
+from controllers import JointController
+
+class MyPD(JointController):
+    def __init__(self, kp=50.0, kd=1.0):
+        super().__init__(error="position")
+        self.kp, self.kd = kp, kd
+
+    def update(self, obs):
+        return self.kp * (obs.theta_des - obs.theta) + self.kd * (obs.omega_des - obs.omega)
+
+class Explodes(JointController):
+    def update(self, obs):
+        if obs.t > 0.1:
+            raise RuntimeError("my controller broke")
+        return np.zeros(3)
+"""
+
+
+def test_compare_with_user_controller_and_failure(tmp_path, capsys):
+    path = tmp_path / "mine.py"
+    path.write_text(USER_CONTROLLER)
+    out = tmp_path / "out"
+    rc = cli.main(
+        [
+            "compare",
+            "--controllers",
+            f"pid,{path}:MyPD(kp=200,kd=2),{path}:Explodes",
+            "--trajectory",
+            "helix",
+            "--duration",
+            "1",
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-figures",
+        ]
+    )
+    assert rc == 1  # one run failed
+    doc = json.loads((out / "metrics.json").read_text())
+    status = {r["name"]: (r["status"], r["reason"]) for r in doc["runs"]}
+    assert status["helix_pid_mujoco"][0] == "ok"
+    assert status["helix_MyPD_kp200_kd2_mujoco"][0] == "ok"
+    assert status["helix_Explodes_mujoco"] == ("failed", "RuntimeError: my controller broke")
+    assert "FAILED helix_Explodes_mujoco" in capsys.readouterr().err
+
+
+def test_bad_input_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert cli.main(["compare", "--controllers", "pid,nonsense", "--out", str(out)]) == 2
+    assert "unknown controller 'nonsense'" in capsys.readouterr().err
+    assert (
+        cli.main(["compare", "--controllers", "pid", "--trajectory", "loop", "--out", str(out)])
+        == 2
+    )
+    assert cli.main(["compare", "--controllers", "PID(kq=1)", "--out", str(out)]) == 2
+    assert not out.exists()
+
+
+def test_controller_specs():
+    assert split_specs("pid, fopid(method=gl, n=5),a:B") == ["pid", "fopid(method=gl, n=5)", "a:B"]
+    assert parse_spec("PID(kp=3, error=position, anti_windup=False)") == (
+        "PID",
+        {"kp": 3, "error": "position", "anti_windup": False},
+    )
+    c = build_controller("FOPID(kp=1, lam=0.7, method=refined)")
+    assert (c.kp, c.lam, c.method) == (1.0, 0.7, "refined")
+    with pytest.raises(ValueError, match="unbalanced"):
+        split_specs("pid(kp=1")
+    with pytest.raises(ValueError, match="cannot import controller module"):
+        build_controller("no_such_module_xyz:Thing")
+    with pytest.raises(ValueError, match=r"not a subclass of controllers\.Controller"):
+        build_controller("pathlib:Path")
+
+
+def test_regression_check_passes_on_committed_baseline(capsys):
+    rc = cli.main(["check", "--baseline", str(REPO / "benchmarks" / "baseline.json"), "--quiet"])
+    assert rc == 0, capsys.readouterr().out
+
+
+def test_regression_check_catches_a_torque_drift(tmp_path, capsys):
+    doc = json.loads((REPO / "benchmarks" / "baseline.json").read_text())
+    doc["runs"] = [r for r in doc["runs"] if r["name"] == "helix_stiff_pid_mujoco"]
+    doc["runs"][0]["metrics"]["sse_torque"][1] *= 1.01
+    path = tmp_path / "baseline.json"
+    path.write_text(json.dumps(doc))
+    assert cli.main(["check", "--baseline", str(path), "--quiet"]) == 1
+    text = capsys.readouterr().out
+    assert "helix_stiff_pid_mujoco: sse_torque[motor 2] drifted" in text
+
+
+def test_update_baseline_rewrites(tmp_path):
+    doc = json.loads((REPO / "benchmarks" / "baseline.json").read_text())
+    doc["runs"] = doc["runs"][-1:]
+    path = tmp_path / "b.json"
+    path.write_text(json.dumps(doc))
+    shutil.copy(path, tmp_path / "orig.json")
+    assert cli.main(["check", "--baseline", str(path), "--update-baseline", "--quiet"]) == 0
+    new = json.loads(path.read_text())
+    assert len(new["runs"]) == 1 and new["runs"][0]["status"] == "ok"
+    assert cli.main(["check", "--baseline", str(path), "--quiet"]) == 0
