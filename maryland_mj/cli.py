@@ -53,12 +53,17 @@ def _finish(args, records, command: str, timer: Timer, trajectory_name: str, ext
     from .study import write_outputs
 
     if args.rerun:
-        from .recording import record_runs
+        from .recording import record_runs, view
 
         t0 = time.perf_counter()
-        record_runs(records, args.rerun, spawn=args.spawn)
+        record_runs(records, args.rerun)
         timer.add("recording", time.perf_counter() - t0)
-        print(f"Rerun recording: {args.rerun}")
+        print(f"Rerun recording: {args.rerun} (open it with: maryland-bench view {args.rerun})")
+        if args.spawn:
+            try:
+                view(args.rerun, wait=False)
+            except ValueError as exc:  # no viewer here: the recording is still there
+                print(f"maryland-bench: warning: {exc}", file=sys.stderr)
     t0 = time.perf_counter()
     figures = None if args.no_figures else _figures_for(records, trajectory_name, args.jobs)
     written = write_outputs(Path(args.out), records, command, figures=figures, extra=extra)

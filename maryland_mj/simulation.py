@@ -97,6 +97,8 @@ class SimulationResult:
     controller_config: dict[str, Any] = field(default_factory=dict)
     wall_time_s: float = 0.0
     physics_steps: int = 0
+    qpos: NDArray[np.float64] | None = None
+    """(N, nq) MuJoCo generalised positions at each sample (None for the decoupled plant)."""
 
     def config(self) -> dict[str, Any]:
         """Everything needed to reproduce the run (JSON-serialisable)."""
@@ -304,6 +306,7 @@ def _run_mujoco(controller, ref, prm, n_sub, dt, motor, variant) -> dict[str, ND
     pose = qpos_log[:, layout.platform_qpos : layout.platform_qpos + 7]
     tilt = 2.0 * np.arcsin(np.clip(np.linalg.norm(pose[:, 4:7], axis=1), 0.0, 1.0))
     return {
+        "qpos": qpos_log,
         "theta": qpos_log[:, iq],
         "omega": qvel_log[:, iv],
         "voltage": voltage,

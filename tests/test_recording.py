@@ -1,0 +1,151 @@
+"""Rerun recordings, read back with rerun.chunk.RrdReader (rerun-sdk 0.41)."""
+
+import math
+from collections import defaultdict
+
+import mujoco
+import numpy as np
+import pytest
+
+from maryland_mj import cli, load_model
+from maryland_mj.recording import POSE_STRIDE, SERIES, check_target, record_runs, view
+from maryland_mj.study import RunSpec, run_all
+
+rerun_chunk = pytest.importorskip("rerun.chunk")
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    specs = [
+        RunSpec(controller="stiff_pid", trajectory="helix", plant="mujoco", duration=0.6),
+        RunSpec(controller="pid", trajectory="helix", plant="decoupled", duration=0.6),
+    ]
+    records = run_all(specs, jobs=1, progress=False)
+    path = tmp_path_factory.mktemp("rrd") / "runs.rrd"
+    record_runs(records, path)
+    return records, path
+
+
+def read(path):
+    """entity → (static row count, temporal row count) and the temporal chunks."""
+    rows = defaultdict(lambda: [0, 0])
+    chunks = defaultdict(list)
+    for chunk in rerun_chunk.RrdReader(str(path)).store().stream():
+        rows[chunk.entity_path][0 if chunk.is_static else 1] += chunk.num_rows
+        if not chunk.is_static:
+            chunks[chunk.entity_path].append(chunk.to_record_batch())
+    return rows, chunks
+
+
+def test_entities_and_row_counts(recorded):
+    records, path = recorded
+    rows, _ = read(path)
+    n = records[0].result.t.size
+    mj, dec = records[0].spec.name, records[1].spec.name
+    assert (mj, dec) == ("helix_stiff_pid_mujoco", "helix_pid_decoupled")
+    for run in (mj, dec):
+        for quantity in SERIES:
+            for j in (1, 2, 3):
+                assert rows[f"/{run}/series/{quantity}/motor{j}"][1] == n
+        assert rows[f"/{run}/series/closure_violation"][1] == n
+    poses = math.ceil(n / POSE_STRIDE)
+    for i in range(3):
+        for part in ("input", "bar", "rod_a", "rod_b"):
+            assert rows[f"/{mj}/world/limb{i}_{part}"][1] == poses
+            assert rows[f"/{mj}/world/limb{i}_{part}/limb{i}_{part}"][0] == 2  # pose + shape
+    assert rows[f"/{mj}/world/platform"][1] == poses
+    assert rows[f"/{mj}/world/desired_path"][0] == 1
+    assert not any(k.startswith(f"/{dec}/world") for k in rows)  # no mechanism to draw
+
+
+def test_blueprint_and_footer(recorded):
+    _, path = recorded
+    reader = rerun_chunk.RrdReader(str(path))
+    assert len(reader.blueprints()) == 1
+    assert len(reader.recordings()) == 1
+    assert b"RRF2FOOT" in path.read_bytes()[-32:]  # finalised
+    assert not list(path.parent.glob(".*tmp"))
+
+
+def _quat_rotate(q_xyzw, v):
+    x, y, z, w = q_xyzw
+    u, v = np.array([x, y, z]), np.asarray(v, dtype=float)
+    return v + 2 * np.cross(u, np.cross(u, v) + w * v)
+
+
+def test_body_poses_place_the_rods_where_mujoco_has_them(recorded):
+    """Capsule ends of rod_a from the logged poses (x-y-z-w) are MuJoCo's rod hinge and tip."""
+    records, path = recorded
+    result = records[0].result
+    _, chunks = read(path)
+    batch = chunks[f"/{records[0].spec.name}/world/limb1_rod_a"][0]
+    trans = np.array(batch.column(batch.schema.names.index("Transform3D:translation")).to_pylist())
+    quat = np.array(batch.column(batch.schema.names.index("Transform3D:quaternion")).to_pylist())
+    model = load_model(result.params, motor="python")
+    data = mujoco.MjData(model)
+    g = model.geom("limb1_rod_a").id
+    half = model.geom_size[g, 1]
+    for row in (0, len(trans) // 2, len(trans) - 1):
+        data.qpos[:] = result.qpos[row * POSE_STRIDE]
+        mujoco.mj_kinematics(model, data)
+        geom_q = np.concatenate([model.geom_quat[g, 1:], model.geom_quat[g, :1]])
+        ends = [
+            trans[row][0]
+            + _quat_rotate(quat[row][0], model.geom_pos[g] + _quat_rotate(geom_q, [0, 0, s * half]))
+            for s in (-1.0, 1.0)
+        ]
+        tip, hinge = data.site("limb1_rod_a_tip").xpos, data.body("limb1_rod_a").xpos
+        # Float32 storage in the recording: agreement to ~1e-7 m.
+        assert min(np.linalg.norm(e - tip) for e in ends) < 1e-6
+        assert min(np.linalg.norm(e - hinge) for e in ends) < 1e-6
+
+
+def test_cli_writes_one_recording_and_bad_targets_fail_early(tmp_path, capsys):
+    rrd = tmp_path / "cmp.rrd"
+    rc = cli.main(
+        [
+            "compare",
+            "--controllers",
+            "stiff_pid,pid",
+            "--trajectory",
+            "hold",
+            "--duration",
+            "0.2",
+            "--out",
+            str(tmp_path / "o"),
+            "--rerun",
+            str(rrd),
+            "--no-figures",
+            "--quiet",
+        ]
+    )
+    assert rc == 0 and rrd.is_file()
+    rows, _ = read(rrd)
+    assert any(k.startswith("/hold_stiff_pid_mujoco/") for k in rows)
+    assert any(k.startswith("/hold_pid_mujoco/") for k in rows)
+    with pytest.raises(ValueError, match="does not exist"):
+        check_target(tmp_path / "missing" / "x.rrd")
+    with pytest.raises(ValueError, match=r"must end in \.rrd"):
+        check_target(tmp_path / "x.txt")
+    bad = [
+        "compare",
+        "--controllers",
+        "pid",
+        "--rerun",
+        str(tmp_path / "nope" / "x.rrd"),
+        "--out",
+        str(tmp_path / "never"),
+    ]
+    assert cli.main(bad) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
+
+
+def test_view_without_display_is_a_clear_error(recorded, monkeypatch):
+    _, path = recorded
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(ValueError, match="cannot start the Rerun viewer: no display"):
+        view(path)
+    with pytest.raises(ValueError, match="not found"):
+        view(path.parent / "none.rrd")
