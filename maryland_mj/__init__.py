@@ -2,24 +2,39 @@
 
 Rebuilds Dumlu & Erenturk, IEEE Trans. Ind. Electron. 61(7), 2014: the 3-DOF
 Tsai–Stamper manipulator driven by three PMDC motors under PID and PI^λD^μ control.
+
+Names are loaded on first use, so `maryland_mj.params` (plain constants, used by
+`controllers.design`) can be imported without MuJoCo.
 """
 
-from . import dynamics, kinematics
-from .model import load_model, model_params
-from .params import MotorParams, Params
-from .simulation import SimulationDiverged, SimulationResult, simulate
+from __future__ import annotations
+
+import importlib
+from typing import Any
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "MotorParams",
-    "Params",
-    "SimulationDiverged",
-    "SimulationResult",
-    "__version__",
-    "dynamics",
-    "kinematics",
-    "load_model",
-    "model_params",
-    "simulate",
-]
+_EXPORTS = {
+    "MotorParams": "params",
+    "Params": "params",
+    "load_model": "model",
+    "model_params": "model",
+    "simulate": "simulation",
+    "SimulationDiverged": "simulation",
+    "SimulationResult": "simulation",
+}
+_SUBMODULES = {"dynamics", "kinematics"}
+
+__all__ = sorted([*_EXPORTS, *_SUBMODULES, "__version__"])
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    if name in _SUBMODULES:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return __all__

@@ -168,6 +168,82 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_tune(args: argparse.Namespace) -> int:
+    """Tune PID and FOPID with the same cost, budget and training trajectory."""
+    from . import tuning
+
+    out = Path(args.gains)
+    if out.exists() and out.is_dir():
+        raise ValueError(f"--gains {out} is a folder; give a file name")
+
+    def progress(kind: str, iteration: int, cost: float) -> None:
+        if not args.quiet:
+            print(f"  {kind}: iteration {iteration}, best cost {cost:.6g}", file=sys.stderr)
+
+    timer = Timer()
+    doc = tuning.tune(
+        error=args.error,
+        budget=args.budget,
+        trajectory=args.trajectory,
+        cost=args.cost,
+        jobs=args.jobs,
+        progress=progress,
+    )
+    tuning.save(doc, out)
+    for kind in ("pid", "fopid"):
+        entry = doc[kind]
+        gains = ", ".join(f"{k}={v:.4g}" for k, v in entry["gains"].items())
+        print(
+            f"{kind.upper():>5}: {gains}  cost {entry['start_cost']:.4g} -> {entry['cost']:.4g}"
+            f" in {entry['evaluations']} evaluations ({entry['stopped']})"
+        )
+    print(f"tuned gains saved to {out}")
+    print(timer.summary())
+    return 0
+
+
+def _cmd_tuned(args: argparse.Namespace) -> int:
+    """Evaluate tuned gains on the paper trajectory next to the references."""
+    from . import tuning
+    from .report import runs_table
+    from .study import RunSpec
+
+    doc = tuning.load(Path(args.gains))
+    err = doc["error"]
+    tuned = {
+        kind: tuning.controller_spec(kind, doc[kind]["gains"], err) for kind in ("pid", "fopid")
+    }
+    names = {"pid": f"tuned_pid_{err}", "fopid": f"tuned_fopid_{err}"}
+    specs = [
+        RunSpec(
+            controller=tuned[k], trajectory=args.trajectory, name=f"{args.trajectory}_{names[k]}"
+        )
+        for k in ("pid", "fopid")
+    ]
+    specs += [
+        RunSpec(controller=c, trajectory=args.trajectory)
+        for c in ("model_based", "pid", "fopid", "pid_ff", "fopid_ff")
+    ]
+    timer = Timer()
+    if args.rerun:
+        _check_rerun_target(args.rerun)
+    records = _simulate(specs, args, timer)
+    print(runs_table(records))
+    print()
+    by_name = {r.spec.name: r for r in records}
+    a, b = by_name[specs[0].name], by_name[specs[1].name]
+    if a.status == b.status == "ok":
+        ratio = sum(a.metrics["sse_torque"]) / sum(b.metrics["sse_torque"])
+        angle = sum(a.metrics["sse_angle"]) / sum(b.metrics["sse_angle"])
+        print(
+            f"fair tuning ({err} error, trained on {doc['trajectory']}, {doc['budget']} evaluations"
+            f" each): torque SSE PID/FOPID = {ratio:.3f}, angle SSE PID/FOPID = {angle:.3f}"
+            " (the paper claims > 2 for torque)"
+        )
+    extra = {"tuned_gains": doc}
+    return _finish(args, records, "maryland-bench tuned", timer, args.trajectory, extra=extra)
+
+
 def _cmd_model(args: argparse.Namespace) -> int:
     """Check the MuJoCo model against the Lagrangian oracle and time raw stepping."""
     import mujoco
@@ -268,6 +344,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=None, help="parallel processes")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_check)
+
+    p = sub.add_parser(
+        "tune", help="tune PID and PI^λD^μ fairly by pattern search", formatter_class=fmt
+    )
+    p.add_argument("--error", default="speed", choices=["speed", "position"])
+    p.add_argument("--budget", type=int, default=60, help="cost evaluations per controller")
+    p.add_argument("--trajectory", default="minjerk", help="training trajectory (not the paper's)")
+    p.add_argument(
+        "--cost",
+        default="torque",
+        choices=["torque", "angle"],
+        help="sum over motors of the MSE of this error",
+    )
+    p.add_argument("--gains", default="results/tuned.json", help="where to save the gains")
+    p.add_argument("--jobs", type=int, default=None, help="parallel processes per poll")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=_cmd_tune)
+
+    p = sub.add_parser(
+        "tuned", help="evaluate tuned gains on the paper trajectory", formatter_class=fmt
+    )
+    p.add_argument("--gains", default="results/tuned.json", help="file written by `tune`")
+    p.add_argument("--trajectory", default="paper")
+    p.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
+    _output_options(p)
+    p.set_defaults(func=_cmd_tuned)
 
     p = sub.add_parser(
         "model", help="check the MuJoCo model against the Lagrangian oracle", formatter_class=fmt

@@ -2,8 +2,10 @@
 
 A controller spec is `NAME` or `NAME(key=value, ...)`:
 
-- presets: `pid` and `fopid` (the paper's gains and loops), `stiff_pid` (a position PID
-  that tracks the paper trajectory: KP = 300, KI = 3000, KD = 10);
+- presets: `pid` and `fopid` (the paper's gains and loops), `pid_ff` and `fopid_ff` (the
+  same plus the oracle's feed-forward voltage), `stiff_pid` (a position PID that tracks
+  the paper trajectory: KP = 300, KI = 3000, KD = 10) and `model_based` (it plus the
+  feed-forward);
 - classes: `PID`, `FOPID` (keywords are their constructor arguments);
 - a user's class: `package.module:Class` or `path/to/file.py:Class`, a subclass of
   `controllers.Controller`, with its constructor's keywords.
@@ -37,10 +39,26 @@ def stiff_pid(**overrides: Any) -> PID:
     return pid
 
 
+def _named(factory: Callable[..., Controller], name: str, **preset: Any):
+    def build(**overrides: Any) -> Controller:
+        controller = factory(**{**preset, **overrides})
+        controller.name = name
+        return controller
+
+    build.__doc__ = f"{name}: {factory.__name__} with {preset}"
+    return build
+
+
 BUILTIN: dict[str, Callable[..., Controller]] = {
     "pid": paper_pid,
     "fopid": paper_fopid,
+    # The paper's gains with the oracle's feed-forward voltage added: the likely reading
+    # of how its figures were obtained (its printed loop cannot hold the platform up).
+    "pid_ff": _named(paper_pid, "pid_ff", feedforward=True),
+    "fopid_ff": _named(paper_fopid, "fopid_ff", feedforward=True),
     "stiff_pid": stiff_pid,
+    # Model-based reference: the stiff position PID plus the oracle's feed-forward voltage.
+    "model_based": _named(stiff_pid, "model_based", feedforward=True),
     "PID": PID,
     "FOPID": FOPID,
 }

@@ -1,0 +1,168 @@
+"""Fair tuning of PID and PI^λD^μ by pattern search (paper Section IV; issue: fairness).
+
+Both controllers get the same cost, the same evaluation budget, the same training
+trajectory (not the paper's: `minjerk`, point-to-point moves over the workspace) and the
+same error signal. Gains are searched in log10 (KP, KI, KD in [1e-3, upper]) and the
+orders λ, μ linearly in [0.05, 1]. The cost of a gain set is the sum over the motors of
+the torque-error MSE (Table II's criterion) on the coupled MuJoCo plant; a run that
+diverges costs +inf.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers import FOPID, PID
+from controllers.pattern_search import pattern_search
+
+from .metrics import compute_metrics
+from .simulation import SimulationDiverged, simulate
+from .study import _atomic_write, versions
+
+__all__ = ["COSTS", "SEARCH_SPACE", "TuningCost", "tune"]
+
+COSTS = ("torque", "angle")
+
+SEARCH_SPACE: dict[str, dict[str, tuple[str, float, float]]] = {
+    # name: (scale, lower, upper); gains in V per unit error (rad/s for speed, rad for position)
+    "speed": {"kp": ("log", 1e-3, 50.0), "ki": ("log", 1e-3, 3000.0), "kd": ("log", 1e-3, 2.0)},
+    "position": {"kp": ("log", 1e-3, 1000.0), "ki": ("log", 1e-3, 1e4), "kd": ("log", 1e-3, 30.0)},
+}
+ORDERS = {"lam": ("lin", 0.05, 1.0), "mu": ("lin", 0.05, 1.0)}
+
+START = {
+    "pid": {"kp": 0.15, "ki": 0.05, "kd": 0.04},
+    "fopid": {"kp": 0.125, "ki": 0.8114, "kd": 0.0502, "lam": 0.5, "mu": 0.5},
+}
+"""Both searches start from the paper's own gains."""
+
+
+def _space(kind: str, error: str) -> dict[str, tuple[str, float, float]]:
+    space = dict(SEARCH_SPACE[error])
+    if kind == "fopid":
+        space.update(ORDERS)
+    return space
+
+
+def encode(gains: dict[str, float], space) -> np.ndarray:
+    out = []
+    for name, (scale, lo, hi) in space.items():
+        v = min(max(gains[name], lo), hi)
+        out.append(math.log10(v) if scale == "log" else v)
+    return np.array(out)
+
+
+def decode(x: np.ndarray, space) -> dict[str, float]:
+    return {
+        name: float(10.0**v if scale == "log" else v)
+        for v, (name, (scale, _, _)) in zip(x, space.items(), strict=True)
+    }
+
+
+def bounds(space) -> list[tuple[float, float]]:
+    return [
+        (math.log10(lo), math.log10(hi)) if scale == "log" else (lo, hi)
+        for scale, lo, hi in space.values()
+    ]
+
+
+def make_controller(kind: str, gains: dict[str, float], error: str):
+    cls = PID if kind == "pid" else FOPID
+    return cls(**gains, error=error)
+
+
+@dataclass(frozen=True)
+class TuningCost:
+    """Picklable cost of one encoded gain vector (for parallel polls)."""
+
+    kind: str
+    error: str
+    trajectory: str = "minjerk"
+    cost: str = "torque"
+
+    def __call__(self, x: np.ndarray) -> float:
+        gains = decode(np.asarray(x), _space(self.kind, self.error))
+        try:
+            result = simulate(make_controller(self.kind, gains, self.error), self.trajectory)
+        except SimulationDiverged:
+            return math.inf
+        m = compute_metrics(result)
+        return float(sum(m["mse_torque"] if self.cost == "torque" else m["mse_angle"]))
+
+
+def tune(
+    *,
+    error: str = "speed",
+    budget: int = 60,
+    trajectory: str = "minjerk",
+    cost: str = "torque",
+    jobs: int | None = None,
+    progress=None,
+) -> dict[str, Any]:
+    """Tune PID and FOPID identically; returns the tuned gains document (JSON-ready)."""
+    if error not in SEARCH_SPACE:
+        raise ValueError(f"error must be one of {sorted(SEARCH_SPACE)}, got {error!r}")
+    if cost not in COSTS:
+        raise ValueError(f"cost must be one of {COSTS}, got {cost!r}")
+    if budget < 2:
+        raise ValueError(f"budget must be at least 2 evaluations, got {budget!r}")
+    from .trajectories import get_trajectory
+
+    get_trajectory(trajectory)
+    jobs = os.cpu_count() or 1 if jobs is None else jobs
+    doc: dict[str, Any] = {
+        "error": error,
+        "trajectory": trajectory,
+        "cost": f"sum over motors of mse_{cost} on the MuJoCo plant",
+        "budget": budget,
+        "versions": versions(),
+    }
+    for kind in ("pid", "fopid"):
+        space = _space(kind, error)
+        fun = TuningCost(kind, error, trajectory, cost)
+        x0 = encode(START[kind], space)
+        cb = None if progress is None else (lambda it, x, f, k=kind: progress(k, it, f))
+        res = pattern_search(fun, x0, bounds(space), max_evaluations=budget, jobs=jobs, callback=cb)
+        doc[kind] = {
+            "gains": decode(res.x, space),
+            "cost": res.fun,
+            "start_cost": res.history[0][1],
+            "evaluations": res.evaluations,
+            "iterations": res.iterations,
+            "stopped": res.reason,
+        }
+    return doc
+
+
+def save(doc: dict[str, Any], path: Path) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _atomic_write(path, (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode())
+
+
+def load(path: Path) -> dict[str, Any]:
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+        for kind in ("pid", "fopid"):
+            doc[kind]["gains"]
+        doc["error"]
+    except FileNotFoundError:
+        raise ValueError(f"tuned gains file {path} not found (run `maryland-bench tune`)") from None
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"tuned gains file {path} is malformed: {exc}") from None
+    return doc
+
+
+def controller_spec(kind: str, gains: dict[str, float], error: str) -> str:
+    """A registry spec string for tuned gains, e.g. PID(kp=1.2, ki=3.4, kd=0.5, error=speed)."""
+    cls = "PID" if kind == "pid" else "FOPID"
+    args = ", ".join(f"{k}={v!r}" for k, v in gains.items())
+    return f"{cls}({args}, error={error})"
