@@ -244,6 +244,100 @@ def _cmd_tuned(args: argparse.Namespace) -> int:
     return _finish(args, records, "maryland-bench tuned", timer, args.trajectory, extra=extra)
 
 
+def _run_study(study, args: argparse.Namespace) -> int:
+    import csv
+    import io
+    import json
+
+    from .studies import plot_study, summary_rows, summary_table
+    from .study import _atomic_write, versions
+    from .sweep import run_sweep
+
+    timer = Timer()
+    folder = Path(args.out) / study.name
+    store = folder / "cases.jsonl"
+    if args.fresh and store.exists():
+        store.unlink()
+    folder.mkdir(parents=True, exist_ok=True)
+    tty = sys.stderr.isatty()
+
+    def progress(done: int, total: int, entry: dict) -> None:
+        if args.quiet:
+            return
+        line = f"[{done}/{total}] {entry.get('name', '')}: {entry.get('status', '')}"
+        sys.stderr.write(
+            ("\r\033[K" + line + ("\n" if done == total else "")) if tty else line + "\n"
+        )
+        sys.stderr.flush()
+
+    t0 = time.perf_counter()
+    entries = run_sweep(
+        study.cases,
+        store,
+        executor=args.executor,
+        jobs=args.jobs,
+        address=args.scheduler,
+        progress=progress,
+    )
+    timer.add("cases", time.perf_counter() - t0)
+    rows = summary_rows(entries)
+    labels = [k for k in study.cases[0].labels]
+    print(f"study '{study.name}': {study.description}")
+    print(summary_table(rows, labels))
+    doc = {
+        "study": study.name,
+        "description": study.description,
+        "versions": versions(),
+        "cases": entries,
+        "summary": rows,
+    }
+    _atomic_write(folder / "summary.json", (json.dumps(doc, indent=1) + "\n").encode())
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    _atomic_write(folder / "summary.csv", buf.getvalue().encode())
+    if not args.no_figures:
+        t0 = time.perf_counter()
+        plot_study(
+            rows, study.factor, f"{study.name}: {study.description}", folder / f"{study.name}.png"
+        )
+        timer.add("figure", time.perf_counter() - t0)
+    print(
+        f"wrote {folder}/ (cases.jsonl, summary.json, summary.csv"
+        f"{'' if args.no_figures else f', {study.name}.png'})"
+    )
+    print(timer.summary())
+    failed = [r for r in rows if r["status"] != "ok"]
+    for r in failed:
+        print(f"FAILED {r['name']}: {r['reason']}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    """A built-in robustness study."""
+    from .studies import STUDIES
+
+    return _run_study(STUDIES[args.name](duration=args.duration), args)
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    """A user's sweep described in a TOML file."""
+    from .studies import load_sweep_file
+
+    return _run_study(load_sweep_file(args.file), args)
+
+
+def _sweep_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default="results", help="output folder (a subfolder per study)")
+    p.add_argument("--executor", default="process", choices=["sequential", "process", "dask"])
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:port)")
+    p.add_argument("--jobs", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--fresh", action="store_true", help="discard stored cases, run all again")
+    p.add_argument("--no-figures", action="store_true", help="skip the plot")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def _cmd_model(args: argparse.Namespace) -> int:
     """Check the MuJoCo model against the Lagrangian oracle and time raw stepping."""
     import mujoco
@@ -370,6 +464,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
     _output_options(p)
     p.set_defaults(func=_cmd_tuned)
+
+    p = sub.add_parser(
+        "study", help="robustness study: payload, noise, mismatch, sampling", formatter_class=fmt
+    )
+    p.add_argument("name", choices=["payload", "noise", "mismatch", "sampling"])
+    p.add_argument("--duration", type=float, default=None, help="s (default: 15, the paper's)")
+    _sweep_options(p)
+    p.set_defaults(func=_cmd_study)
+
+    p = sub.add_parser("sweep", help="a grid of runs described in a TOML file", formatter_class=fmt)
+    p.add_argument("file", help="sweep description (.toml), see maryland_mj.studies")
+    _sweep_options(p)
+    p.set_defaults(func=_cmd_sweep)
 
     p = sub.add_parser(
         "model", help="check the MuJoCo model against the Lagrangian oracle", formatter_class=fmt

@@ -5,7 +5,7 @@ A controller spec is `NAME` or `NAME(key=value, ...)`:
 - presets: `pid` and `fopid` (the paper's gains and loops), `pid_ff` and `fopid_ff` (the
   same plus the oracle's feed-forward voltage), `stiff_pid` (a position PID that tracks
   the paper trajectory: KP = 300, KI = 3000, KD = 10) and `model_based` (it plus the
-  feed-forward);
+  feed-forward), `tuned_{pid,fopid}_{speed,position}` (the committed fair tuning);
 - classes: `PID`, `FOPID` (keywords are their constructor arguments);
 - a user's class: `package.module:Class` or `path/to/file.py:Class`, a subclass of
   `controllers.Controller`, with its constructor's keywords.
@@ -62,6 +62,42 @@ BUILTIN: dict[str, Callable[..., Controller]] = {
     "PID": PID,
     "FOPID": FOPID,
 }
+
+TUNED_GAINS: dict[str, dict[str, Any]] = {
+    # From `maryland-bench tune` (60 evaluations each, training trajectory `minjerk`), as
+    # committed in benchmarks/tuned_speed.json and benchmarks/tuned_position.json (a test
+    # checks they agree). See docs/paper-reproduction.md.
+    "tuned_pid_speed": {
+        "kp": 47.034775327660356,
+        "ki": 2012.7896768132532,
+        "kd": 1.7888543819998324,
+        "error": "speed",
+    },
+    "tuned_fopid_speed": {
+        "kp": 27.950849718747357,
+        "ki": 1405.3860252613838,
+        "kd": 0.33570763309816376,
+        "lam": 0.7375,
+        "mu": 0.975,
+        "error": "speed",
+    },
+    "tuned_pid_position": {
+        "kp": 230.98897890892385,
+        "ki": 57.7390992344729,
+        "kd": 25.133951663381488,
+        "error": "position",
+    },
+    "tuned_fopid_position": {
+        "kp": 124.99999999999994,
+        "ki": 45.628375125944906,
+        "kd": 8.694895053995772,
+        "lam": 0.975,
+        "mu": 0.975,
+        "error": "position",
+    },
+}
+for _name, _gains in TUNED_GAINS.items():
+    BUILTIN[_name] = _named(PID if "_pid_" in _name else FOPID, _name, **_gains)
 """Built-in controller names (presets and classes)."""
 
 _SPEC = re.compile(r"^\s*(?P<name>[^()\s]+)\s*(?:\((?P<args>.*)\))?\s*$", re.S)

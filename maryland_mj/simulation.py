@@ -162,12 +162,18 @@ def simulate(
     dt: float = 0.0005,
     control_period: float = 0.001,
     variant: str = "lumped",
+    model_params: Params | None = None,
+    noise: dict[str, float] | None = None,
 ) -> SimulationResult:
     """Run `controller` on `trajectory` in `plant`; see the module docstring.
 
     duration defaults to the trajectory's (s). dt is the physics step (s) and
-    control_period the controller's (s), a whole multiple of dt. Raises ValueError for
-    bad input (before simulating) and SimulationDiverged when the run goes unstable.
+    control_period the controller's (s), a whole multiple of dt. `params` is the plant;
+    `model_params` what the controller believes (its feed-forward obs.torque_des and
+    obs.voltage_ff; default: the plant's), for plant-mismatch studies. `noise` adds
+    seeded Gaussian measurement noise to what the controller sees:
+    {"theta": σ (rad), "omega": σ (rad/s), "seed": int}. Raises ValueError for bad input
+    (before simulating) and SimulationDiverged when the run goes unstable.
     """
     if not isinstance(controller, Controller):
         raise TypeError(
@@ -188,13 +194,16 @@ def simulate(
     fine = np.arange((n - 1) * n_sub + 1) * dt
     check_reachable(traj, fine, prm)
     ref = _reference(traj, t, prm)
+    believed = ref if model_params is None else _reference(traj, t, model_params)
+    measurement_noise = _noise(noise, n)
     controller.reset(control_period, prm.motor.v_max)
 
     start = time.perf_counter()
+    feed = _Feed(ref, believed, measurement_noise)
     if plant == "mujoco":
-        rec = _run_mujoco(controller, ref, prm, n_sub, dt, motor, variant)
+        rec = _run_mujoco(controller, ref, feed, prm, n_sub, dt, motor, variant)
     else:
-        rec = _run_decoupled(controller, ref, traj, prm, n_sub, dt)
+        rec = _run_decoupled(controller, ref, feed, traj, prm, n_sub, dt)
     wall = time.perf_counter() - start
     return SimulationResult(
         t=t,
@@ -218,13 +227,33 @@ def simulate(
     )
 
 
-class _Feed:
-    """Per-sample references as lists of rows, so the loop indexes lists, not arrays."""
+def _noise(noise: dict[str, float] | None, n: int):
+    """Seeded measurement noise (θ, θ̇) per sample, or None."""
+    if not noise:
+        return None
+    unknown = set(noise) - {"theta", "omega", "seed"}
+    if unknown:
+        raise ValueError(f"unknown noise setting(s) {sorted(unknown)}; use theta, omega, seed")
+    sd_theta, sd_omega = float(noise.get("theta", 0.0)), float(noise.get("omega", 0.0))
+    if not (sd_theta >= 0 and sd_omega >= 0):
+        raise ValueError(f"noise standard deviations must be >= 0, got {noise}")
+    rng = np.random.default_rng(int(noise.get("seed", 0)))
+    return sd_theta * rng.standard_normal((n, 3)), sd_omega * rng.standard_normal((n, 3))
 
-    def __init__(self, ref: _Reference) -> None:
+
+class _Feed:
+    """Per-sample references as lists of rows, so the loop indexes lists, not arrays.
+
+    The controller's view: desired motion (from the true trajectory), its model's torque
+    and feed-forward voltage, and the measurement noise to add to θ and θ̇.
+    """
+
+    def __init__(self, ref: _Reference, believed: _Reference, noise=None) -> None:
         self.t = ref.t.tolist()
         self.theta, self.omega, self.alpha = list(ref.theta), list(ref.omega), list(ref.alpha)
-        self.torque, self.voltage = list(ref.torque_des), list(ref.voltage_ff)
+        self.torque, self.voltage = list(believed.torque_des), list(believed.voltage_ff)
+        self.noise_theta = None if noise is None else list(noise[0])
+        self.noise_omega = None if noise is None else list(noise[1])
 
 
 def _apply(controller: Controller, feed: _Feed, k: int, obs: Observation, v_max: float):
@@ -252,7 +281,7 @@ def _apply(controller: Controller, feed: _Feed, k: int, obs: Observation, v_max:
     return volt
 
 
-def _run_mujoco(controller, ref, prm, n_sub, dt, motor, variant) -> dict[str, NDArray]:
+def _run_mujoco(controller, ref, feed, prm, n_sub, dt, motor, variant) -> dict[str, NDArray]:
     model = load_model(prm, variant=variant, motor=motor, timestep=dt)
     # A diverging run must be reported, not silently reset to qpos0 by MuJoCo.
     model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
@@ -272,9 +301,9 @@ def _run_mujoco(controller, ref, prm, n_sub, dt, motor, variant) -> dict[str, ND
     qpos, qvel, act, ctrl = data.qpos, data.qvel, data.act, data.ctrl
     iq, iv = layout.input_qpos, layout.input_dof
     obs = Observation()
-    feed = _Feed(ref)
     v_max = prm.motor.v_max
     check_every, checked = 100, 0
+    noisy = feed.noise_theta is not None
     step = mujoco.mj_step
     callbacks = (
         python_motor_callbacks(model, data, prm.motor)
@@ -289,6 +318,9 @@ def _run_mujoco(controller, ref, prm, n_sub, dt, motor, variant) -> dict[str, ND
             residual[k] = data.efc_pos[:nres]
             obs.theta = qpos[iq]
             obs.omega = qvel[iv]
+            if noisy:
+                obs.theta = obs.theta + feed.noise_theta[k]
+                obs.omega = obs.omega + feed.noise_omega[k]
             try:
                 volt = _apply(controller, feed, k, obs, v_max)
             except SimulationDiverged:
@@ -357,7 +389,7 @@ def _motor_discretisation(prm: Params, dt: float) -> tuple[NDArray, NDArray]:
     return phi[:3, :3], phi[:3, 3:]
 
 
-def _run_decoupled(controller, ref, traj, prm, n_sub, dt) -> dict[str, NDArray]:
+def _run_decoupled(controller, ref, feed, traj, prm, n_sub, dt) -> dict[str, NDArray]:
     ad, bd = _motor_discretisation(prm, dt)
     n = ref.t.size
     # One control period at once: x_{k+1} = Φ x_k + Γ V_k + w_k, with Φ = Ad^n, Γ the
@@ -380,11 +412,14 @@ def _run_decoupled(controller, ref, traj, prm, n_sub, dt) -> dict[str, NDArray]:
     voltage = np.empty((n, 3))
     current = np.empty((n, 3))
     obs = Observation()
-    feed = _Feed(ref)
     v_max = prm.motor.v_max
+    noisy = feed.noise_theta is not None
     for k in range(n):
         current[k], omega[k], theta[k] = x[:, 0], x[:, 1], x[:, 2]
         obs.theta, obs.omega = theta[k], omega[k]
+        if noisy:
+            obs.theta = obs.theta + feed.noise_theta[k]
+            obs.omega = obs.omega + feed.noise_omega[k]
         volt = _apply(controller, feed, k, obs, v_max)
         voltage[k] = volt
         if k == n - 1:

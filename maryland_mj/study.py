@@ -58,6 +58,10 @@ class RunSpec:
     control_period: float = 0.001
     params: dict[str, Any] | None = None
     name: str = ""
+    model_params: dict[str, Any] | None = None
+    """What the controller's feed-forward believes (None: the plant's `params`)."""
+    noise: dict[str, float] | None = None
+    """Measurement noise: {"theta": rad, "omega": rad/s, "seed": int} (None: none)."""
 
     def __post_init__(self) -> None:
         if not self.name:
@@ -70,6 +74,8 @@ class RunSpec:
         if self.plant not in PLANTS:
             raise ValueError(f"unknown plant {self.plant!r}; choose one of {sorted(PLANTS)}")
         self.make_params()
+        if self.model_params is not None:
+            Params.from_dict(self.model_params, source="model_params")
 
     def make_params(self) -> Params:
         return Params() if self.params is None else Params.from_dict(self.params)
@@ -127,6 +133,10 @@ def execute(spec: RunSpec) -> RunRecord:
             dt=spec.dt,
             control_period=spec.control_period,
             variant=spec.variant,
+            model_params=None
+            if spec.model_params is None
+            else Params.from_dict(spec.model_params, source="model_params"),
+            noise=spec.noise,
         )
     except SimulationDiverged as exc:
         return RunRecord(spec, "failed", str(exc), wall_time_s=time.perf_counter() - start)

@@ -1,0 +1,353 @@
+"""Robustness studies and user sweeps: case lists, a summary table and a plot each.
+
+Built-in studies (`maryland-bench study NAME`), all on the paper trajectory and the
+coupled MuJoCo plant:
+
+- payload: platform mass 0.5×…3× nominal; the paper's and the tuned PID/FOPID. The
+  paper's design promises iso-damping: overshoot after the switches insensitive to the
+  payload.
+- noise: seeded Gaussian noise on the measured angle (σ_θ) and speed (σ_ω = 10 σ_θ/s).
+- mismatch: ±20 % on Ra, Kt, Bm and on all masses in the plant; the controllers (and
+  the feed-forward of the model-based reference) keep the nominal design.
+- sampling: controller period 0.5…5 ms, and the fractional approximation (Oustaloup order
+  and band, refined Oustaloup, Grünwald–Letnikov memory) — effect on metrics and run time.
+
+A TOML file describes a user's own grid (`maryland-bench sweep FILE`):
+
+    name = "mass_and_period"
+    trajectory = "paper"            # optional, default "paper"
+    plant = "mujoco"                # optional
+    duration = 15.0                 # optional
+    controllers = ["pid", "fopid", "PID(kp=300, ki=3000, kd=10, error=position)"]
+    [grid]                          # Cartesian product of these axes
+    "params.m_p" = [0.2, 0.4]       # any Params field; "params.motor.ra" for the motor
+    control_period = [0.001, 0.002] # any RunSpec field
+    "noise.theta" = [0.0, 1e-3]     # measurement noise: theta, omega, seed
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .params import Params
+from .study import RunSpec
+from .sweep import Case, grid
+
+__all__ = ["STUDIES", "Study", "load_sweep_file", "summary_rows", "summary_table"]
+
+
+@dataclass(frozen=True)
+class Study:
+    """A named set of cases, the label that varies along the plot's x axis, and a text."""
+
+    name: str
+    description: str
+    cases: list[Case]
+    factor: str
+
+
+def _spec(controller: str, **kw: Any) -> RunSpec:
+    name = kw.pop("name", None)
+    spec = RunSpec(controller=controller, **kw)
+    return spec if name is None else RunSpec(controller=controller, name=name, **kw)
+
+
+def payload_study(duration: float | None = None) -> Study:
+    nominal = Params()
+    cases = []
+    for factor in (0.5, 1.0, 1.5, 2.0, 3.0):
+        params = nominal.replace(m_p=nominal.m_p * factor).to_dict()
+        for ctrl in (
+            "pid",
+            "fopid",
+            "tuned_pid_speed",
+            "tuned_fopid_speed",
+            "tuned_pid_position",
+            "tuned_fopid_position",
+        ):
+            spec = _spec(ctrl, params=params, duration=duration, name=f"payload{factor:g}x_{ctrl}")
+            cases.append(Case(spec, {"payload": f"{factor:g}x", "controller": ctrl}))
+    return Study(
+        "payload", "platform mass 0.5x to 3x nominal (iso-damping claim)", cases, "payload"
+    )
+
+
+def noise_study(duration: float | None = None) -> Study:
+    cases = []
+    for sigma in (0.0, 1e-4, 5e-4, 2e-3):
+        noise = {"theta": sigma, "omega": 10.0 * sigma, "seed": 0} if sigma else None
+        for ctrl in (
+            "tuned_pid_position",
+            "tuned_fopid_position",
+            "tuned_pid_speed",
+            "tuned_fopid_speed",
+        ):
+            spec = _spec(ctrl, noise=noise, duration=duration, name=f"noise{sigma:g}_{ctrl}")
+            cases.append(Case(spec, {"noise_theta_rad": sigma, "controller": ctrl}))
+    return Study(
+        "noise",
+        "seeded measurement noise, sigma_theta (rad), sigma_omega = 10 x",
+        cases,
+        "noise_theta_rad",
+    )
+
+
+def mismatch_study(duration: float | None = None) -> Study:
+    nominal = Params()
+    variants: list[tuple[str, Params]] = [("nominal", nominal)]
+    for sign, label in ((-1, "-20%"), (1, "+20%")):
+        f = 1.0 + 0.2 * sign
+        m = nominal.motor
+        variants += [
+            (f"Ra {label}", nominal.replace(motor={"ra": m.ra * f})),
+            (f"Kt {label}", nominal.replace(motor={"kt": m.kt * f})),
+            (f"Bm {label}", nominal.replace(motor={"bm": m.bm * f})),
+            (
+                f"masses {label}",
+                nominal.replace(m_a=nominal.m_a * f, m_b=nominal.m_b * f, m_p=nominal.m_p * f),
+            ),
+        ]
+    cases = []
+    for label, plant in variants:
+        for ctrl in ("tuned_pid_position", "tuned_fopid_position", "model_based"):
+            spec = _spec(
+                ctrl,
+                params=plant.to_dict(),
+                model_params=nominal.to_dict(),
+                duration=duration,
+                name=f"mismatch_{label.replace(' ', '').replace('%', 'pc')}_{ctrl}",
+            )
+            cases.append(Case(spec, {"plant": label, "controller": ctrl}))
+    return Study(
+        "mismatch", "plant +-20% on Ra, Kt, Bm, masses; controllers as designed", cases, "plant"
+    )
+
+
+def sampling_study(duration: float | None = None) -> Study:
+    cases = []
+    for period in (0.0005, 0.001, 0.002, 0.005):
+        for ctrl in ("tuned_pid_position", "tuned_fopid_position"):
+            spec = _spec(
+                ctrl,
+                control_period=period,
+                duration=duration,
+                name=f"period{period * 1000:g}ms_{ctrl}",
+            )
+            cases.append(Case(spec, {"variant": f"Tc {period * 1000:g} ms", "controller": ctrl}))
+    gains = (
+        "kp=124.99999999999994, ki=45.628375125944906, kd=8.694895053995772, lam=0.975, "
+        "mu=0.975, error=position"
+    )
+    approximations = [
+        ("Oustaloup n=3", "method=oustaloup, n=3"),
+        ("Oustaloup n=5", "method=oustaloup, n=5"),
+        ("Oustaloup n=11", "method=oustaloup, n=11"),
+        ("Oustaloup n=21", "method=oustaloup, n=21"),
+        ("band 1e-3..1e2", "method=oustaloup, wb=0.001, wh=100.0"),
+        ("band 1e-1..1e3", "method=oustaloup, wb=0.1, wh=1000.0"),
+        ("refined n=11", "method=refined, n=11"),
+        ("GL L=100", "method=gl, memory=100"),
+        ("GL L=1000", "method=gl, memory=1000"),
+        ("GL L=5000", "method=gl, memory=5000"),
+    ]
+    for label, extra in approximations:
+        slug = label.replace(" ", "").replace("=", "").replace(".", "")
+        spec = _spec(f"FOPID({gains}, {extra})", duration=duration, name=f"approx_{slug}")
+        cases.append(Case(spec, {"variant": label, "controller": "tuned_fopid_position"}))
+    return Study("sampling", "controller period and fractional approximation", cases, "variant")
+
+
+STUDIES: dict[str, Callable[..., Study]] = {
+    "payload": payload_study,
+    "noise": noise_study,
+    "mismatch": mismatch_study,
+    "sampling": sampling_study,
+}
+
+_SWEEP_KEYS = {
+    "name",
+    "trajectory",
+    "plant",
+    "duration",
+    "controllers",
+    "grid",
+    "motor",
+    "variant",
+    "dt",
+    "control_period",
+}
+
+
+def load_sweep_file(path: str | Path) -> Study:
+    """A user's sweep from a TOML file (format in the module docstring)."""
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"sweep file {path} not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    unknown = sorted(set(doc) - _SWEEP_KEYS)
+    if unknown:
+        raise ValueError(f"{path}: unknown key(s) {unknown}; known: {sorted(_SWEEP_KEYS)}")
+    if not doc.get("controllers"):
+        raise ValueError(f"{path}: 'controllers' must list at least one controller")
+    name = str(doc.get("name", path.stem))
+    base = {
+        k: doc[k]
+        for k in ("trajectory", "plant", "duration", "motor", "variant", "dt", "control_period")
+        if k in doc
+    }
+    axes = doc.get("grid", {})
+    if not isinstance(axes, dict) or any(not isinstance(v, list) or not v for v in axes.values()):
+        raise ValueError(f"{path}: every [grid] entry must be a non-empty list of values")
+    allowed = {
+        "trajectory",
+        "plant",
+        "duration",
+        "motor",
+        "variant",
+        "dt",
+        "control_period",
+        "params",
+        "noise",
+    }
+    for key in axes:
+        if key.split(".")[0] not in allowed:
+            raise ValueError(f"{path}: cannot sweep {key!r}; sweepable: {sorted(allowed)}")
+    cases = []
+    for i, combo in enumerate(grid(base, axes)):
+        params = combo.pop("params", None)
+        if params is not None:
+            try:
+                params = Params().replace(**params).to_dict()
+            except TypeError as exc:
+                raise ValueError(f"{path}: bad params entry in [grid]: {exc}") from None
+        for ctrl in doc["controllers"]:
+            labels = {key: _lookup(combo, params, key) for key in axes}
+            spec = RunSpec(
+                controller=ctrl, params=params, name=f"{name}_{i}_{_slug(ctrl)}", **combo
+            )
+            cases.append(Case(spec, {**labels, "controller": ctrl}))
+    factor = next(iter(axes), "controller")
+    return Study(name, f"sweep from {path}", cases, factor)
+
+
+def _lookup(combo: dict, params: dict | None, key: str) -> Any:
+    parts = key.split(".")
+    source: Any = {"params": params or {}, **combo}
+    for part in parts:
+        source = source[part]
+    return source
+
+
+def _slug(text: str) -> str:
+    from .registry import spec_label
+
+    return spec_label(text)
+
+
+# ------------------------------------------------------------------------------ reports
+
+
+def summary_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per case: its labels, status, Σ torque SSE, Σ angle SSE, max overshoot (deg), platform
+    RMS error (mm), saturation (max over motors), wall time (s)."""
+    rows = []
+    for e in entries:
+        m = e.get("metrics") or {}
+        ok = e["status"] == "ok"
+        over = [v for switch in m.get("overshoot_rad", []) for v in switch] if ok else []
+        rms = m.get("platform_rms_error_m") if ok else None
+        rows.append(
+            {
+                **e["labels"],
+                "name": e["name"],
+                "status": e["status"],
+                "reason": e.get("reason", ""),
+                "sse_torque": sum(m["sse_torque"]) if ok else None,
+                "sse_angle": sum(m["sse_angle"]) if ok else None,
+                "max_overshoot_deg": math.degrees(max(over)) if over else (0.0 if ok else None),
+                "platform_rms_mm": None if rms is None else rms * 1e3,
+                "saturation": max(m["saturation_fraction"]) if ok else None,
+                "wall_time_s": e.get("wall_time_s", 0.0),
+            }
+        )
+    return rows
+
+
+def summary_table(rows: list[dict[str, Any]], label_keys: list[str]) -> str:
+    def fmt(v: Any) -> str:
+        if v is None:
+            return "—"
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        return str(v)
+
+    cols = [
+        *label_keys,
+        "sse_torque",
+        "sse_angle",
+        "max_overshoot_deg",
+        "platform_rms_mm",
+        "saturation",
+        "wall_time_s",
+        "status",
+    ]
+    table = [[fmt(r.get(c)) for c in cols] for r in rows]
+    widths = [max(len(c), *(len(row[i]) for row in table)) for i, c in enumerate(cols)]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(cols, widths, strict=True))]
+    lines.append("  ".join("-" * w for w in widths))
+    for row, r in zip(table, rows, strict=True):
+        line = "  ".join(v.rjust(w) for v, w in zip(row, widths, strict=True))
+        if r["status"] != "ok":
+            line += f"  ({r['reason']})"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def plot_study(rows: list[dict[str, Any]], factor: str, title: str, path: Path) -> Path:
+    """Torque SSE, angle SSE and overshoot against the study's factor, one line per controller."""
+    from .plots import plt
+
+    levels = list(dict.fromkeys(str(r[factor]) for r in rows))
+    controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    metrics = [
+        ("sse_torque", "Σ torque SSE (N²·m²)"),
+        ("sse_angle", "Σ angle SSE (rad²)"),
+        ("max_overshoot_deg", "max overshoot (deg)"),
+    ]
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), layout="constrained")
+    x = np.arange(len(levels))
+    for ax, (key, label) in zip(axes, metrics, strict=True):
+        for ctrl in controllers:
+            y = [
+                next(
+                    (
+                        r[key]
+                        for r in rows
+                        if r["controller"] == ctrl and str(r[factor]) == lv and r[key] is not None
+                    ),
+                    np.nan,
+                )
+                for lv in levels
+            ]
+            ax.plot(x, y, "o-", label=ctrl)
+        ax.set_xticks(x, levels, rotation=30, ha="right", fontsize=8)
+        ax.set_xlabel(factor)
+        ax.set_ylabel(label)
+        if key != "max_overshoot_deg" and np.nanmin([r[key] or np.nan for r in rows]) > 0:
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

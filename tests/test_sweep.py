@@ -1,0 +1,186 @@
+"""The sweep engine: executors agree bit for bit, failures are reported, sweeps resume."""
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from maryland_mj import cli, sweep
+from maryland_mj.studies import STUDIES, load_sweep_file, summary_rows
+from maryland_mj.study import RunSpec
+from maryland_mj.sweep import Case, CaseStore, run_sweep
+
+KILLER = '''
+import os
+from pathlib import Path
+import numpy as np
+from controllers import Controller
+
+class KillOnce(Controller):
+    """Kills its worker process the first time it runs (a lost worker), then works."""
+    def __init__(self, marker=""):
+        self.marker = Path(marker)
+    def update(self, obs):
+        if not self.marker.exists():
+            self.marker.write_text("x")
+            os._exit(3)
+        return np.zeros(3)
+
+class KillAlways(Controller):
+    def update(self, obs):
+        os._exit(3)
+'''
+
+
+def small_cases(extra=()):
+    specs = [
+        RunSpec(controller="stiff_pid", trajectory="helix", duration=0.3),
+        RunSpec(controller="PID(kp=100, kd=2, error=position)", trajectory="helix", duration=0.3),
+        RunSpec(controller="stiff_pid", trajectory="helix", duration=0.3, control_period=0.002),
+        RunSpec(
+            controller="pid",
+            trajectory="helix",
+            duration=0.3,
+            noise={"theta": 1e-3, "omega": 1e-2, "seed": 4},
+        ),
+        *extra,
+    ]
+    return [Case(s, {"i": i}) for i, s in enumerate(specs)]
+
+
+def metrics_of(entries):
+    return [(e["name"], e["status"], json.dumps(e["metrics"], sort_keys=True)) for e in entries]
+
+
+@pytest.fixture(scope="module")
+def sequential(tmp_path_factory):
+    store = tmp_path_factory.mktemp("seq") / "cases.jsonl"
+    return run_sweep(small_cases(), store, executor="sequential")
+
+
+def test_process_pool_is_bit_identical(sequential, tmp_path):
+    pool = run_sweep(small_cases(), tmp_path / "c.jsonl", executor="process", jobs=2)
+    assert metrics_of(pool) == metrics_of(sequential)
+    assert all(e["status"] == "ok" for e in pool)
+
+
+def test_dask_local_cluster_is_bit_identical(sequential, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=50,
+    ) as cluster:
+        out = run_sweep(
+            small_cases(), tmp_path / "c.jsonl", executor="dask", address=cluster.scheduler_address
+        )
+    assert metrics_of(out) == metrics_of(sequential)
+
+
+def test_failing_case_is_reported_not_dropped(tmp_path):
+    bad = RunSpec(
+        controller="PID(kp=1e4, error=speed)",
+        trajectory="hold",
+        duration=0.5,
+        params={"motor": {"v_max": 1e7}, "m_p": 0.2},
+    )
+    cases = [*small_cases()[:1], Case(bad, {"i": "bad"})]
+    out = run_sweep(cases, tmp_path / "c.jsonl", executor="sequential")
+    assert [e["status"] for e in out] == ["ok", "failed"]
+    assert "diverged" in out[1]["reason"] and out[1]["metrics"] == {}
+
+
+def test_interrupted_sweep_resumes_without_recomputing(tmp_path, monkeypatch):
+    store = tmp_path / "c.jsonl"
+    cases = small_cases()
+
+    def stop_after_two(done, total, entry):
+        if done == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(cases, store, executor="sequential", progress=stop_after_two)
+    assert len(CaseStore(store).load()) == 2  # kept what finished
+    calls = []
+    real = sweep.run_case
+    monkeypatch.setattr(sweep, "run_case", lambda cfg: calls.append(cfg["name"]) or real(cfg))
+    out = run_sweep(cases, store, executor="sequential")
+    assert calls == [cases[2].spec.name, cases[3].spec.name]
+    assert [e["index"] for e in out] == [0, 1, 2, 3]
+    with store.open("a") as fh:  # a torn last line (crash mid-write) is ignored
+        fh.write('{"key": "abc", "ind')
+    assert len(CaseStore(store).load()) == 4
+
+
+def test_lost_worker_is_retried_once(tmp_path):
+    module = tmp_path / "killers.py"
+    module.write_text(KILLER)
+    marker = tmp_path / "marker"
+    once = RunSpec(
+        controller=f"{module}:KillOnce(marker='{marker}')", trajectory="hold", duration=0.05
+    )
+    always = RunSpec(controller=f"{module}:KillAlways", trajectory="hold", duration=0.05)
+    out = run_sweep(
+        [Case(once, {}), Case(always, {})], tmp_path / "c.jsonl", executor="process", jobs=1
+    )
+    assert out[0]["status"] == "ok"
+    assert out[1] == {**out[1], "status": "failed", "reason": "worker process lost twice"}
+
+
+def test_sweep_file_and_cli(tmp_path):
+    path = tmp_path / "grid.toml"
+    path.write_text(
+        'name = "tiny"\ntrajectory = "helix"\nduration = 0.2\n'
+        'controllers = ["stiff_pid", "pid"]\n'
+        '[grid]\n"params.m_p" = [0.2, 0.4]\n"noise.theta" = [0.0, 0.001]\n'
+    )
+    study = load_sweep_file(path)
+    assert len(study.cases) == 8
+    assert study.cases[-1].labels == {"params.m_p": 0.4, "noise.theta": 0.001, "controller": "pid"}
+    assert study.cases[-1].spec.params["m_p"] == 0.4
+    rc = cli.main(
+        ["sweep", str(path), "--out", str(tmp_path / "out"), "--executor", "sequential", "--quiet"]
+    )
+    assert rc == 0
+    folder = tmp_path / "out" / "tiny"
+    summary = json.loads((folder / "summary.json").read_text())
+    assert len(summary["summary"]) == 8 and (folder / "tiny.png").is_file()
+    assert len((folder / "cases.jsonl").read_text().splitlines()) == 8
+    path.write_text('controllers = ["pid"]\n[grid]\n"gains" = [1]\n')
+    with pytest.raises(ValueError, match="cannot sweep 'gains'"):
+        load_sweep_file(path)
+    path.write_text("controllers = []\n")
+    with pytest.raises(ValueError, match="at least one controller"):
+        load_sweep_file(path)
+
+
+def test_builtin_studies_are_well_formed():
+    sizes = {name: len(build().cases) for name, build in STUDIES.items()}
+    assert sizes == {"payload": 30, "noise": 16, "mismatch": 27, "sampling": 18}
+    mismatch = STUDIES["mismatch"]()
+    case = next(c for c in mismatch.cases if c.labels["plant"] == "Kt +20%")
+    assert case.spec.params["motor"]["kt"] == pytest.approx(0.114)
+    assert case.spec.model_params["motor"]["kt"] == pytest.approx(0.095)
+
+
+def test_summary_rows_handle_failures():
+    rows = summary_rows(
+        [{"name": "x", "status": "failed", "reason": "r", "labels": {"a": 1}, "metrics": {}}]
+    )
+    assert rows[0]["sse_torque"] is None and rows[0]["a"] == 1
+
+
+def test_tuned_presets_match_committed_tuning():
+    from maryland_mj.registry import TUNED_GAINS
+
+    root = Path(__file__).resolve().parents[1] / "benchmarks"
+    for error in ("speed", "position"):
+        doc = json.loads((root / f"tuned_{error}.json").read_text())
+        for kind in ("pid", "fopid"):
+            preset = {k: v for k, v in TUNED_GAINS[f"tuned_{kind}_{error}"].items() if k != "error"}
+            assert preset == doc[kind]["gains"]
+    assert os.path.exists(root / "baseline.json")
