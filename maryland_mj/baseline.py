@@ -14,7 +14,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from .study import RunRecord, RunSpec, _atomic_write, versions
+from .files import write_json
+from .study import RunRecord, RunSpec, versions
 
 __all__ = ["DEFAULT_TOLERANCES", "baseline_runs", "compare", "load", "make_baseline"]
 
@@ -107,6 +108,4 @@ def compare(doc: dict[str, Any], records: list[RunRecord]) -> list[str]:
 
 
 def write(path: Path, doc: dict[str, Any]) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    _atomic_write(path, (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode())
+    write_json(path, doc)

@@ -247,10 +247,10 @@ def _cmd_tuned(args: argparse.Namespace) -> int:
 def _run_study(study, args: argparse.Namespace) -> int:
     import csv
     import io
-    import json
 
+    from .files import atomic_write, write_json
     from .studies import plot_study, summary_rows, summary_table
-    from .study import _atomic_write, versions
+    from .study import versions
     from .sweep import run_sweep
 
     timer = Timer()
@@ -291,12 +291,12 @@ def _run_study(study, args: argparse.Namespace) -> int:
         "cases": entries,
         "summary": rows,
     }
-    _atomic_write(folder / "summary.json", (json.dumps(doc, indent=1) + "\n").encode())
+    write_json(folder / "summary.json", doc)
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
-    _atomic_write(folder / "summary.csv", buf.getvalue().encode())
+    atomic_write(folder / "summary.csv", buf.getvalue().encode())
     if not args.no_figures:
         t0 = time.perf_counter()
         plot_study(

@@ -30,7 +30,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from .study import _umask_mode
+from .files import umask_mode
 
 __all__ = ["SERIES", "check_target", "record_runs", "view"]
 
@@ -228,7 +228,7 @@ def record_runs(records, path: str | Path, *, spawn: bool = False) -> Path:
             _log_run(rr, rec, record, models)
         rec.flush()
         rec.disconnect()
-        os.chmod(tmp, _umask_mode())
+        os.chmod(tmp, umask_mode())
         os.replace(tmp, path)
     except Exception as exc:
         with contextlib.suppress(OSError):

@@ -8,10 +8,8 @@ boundary and be written to JSON); `execute` turns it into a `RunRecord` with sta
 from __future__ import annotations
 
 import concurrent.futures as cf
-import contextlib
 import csv
 import io
-import json
 import multiprocessing
 import os
 import platform
@@ -27,6 +25,7 @@ import mujoco
 import numpy as np
 
 from . import __version__
+from .files import atomic_write, write_json
 from .metrics import METRIC_UNITS, compute_metrics
 from .params import Params
 from .registry import build_controller, spec_label
@@ -284,26 +283,6 @@ def metrics_csv(records: Iterable[RunRecord]) -> str:
     return buf.getvalue()
 
 
-def _umask_mode() -> int:
-    """0o666 less the process umask: the mode a plain open() would give a new file."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, _umask_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
 def write_outputs(
     out_dir: Path,
     records: Sequence[RunRecord],
@@ -330,8 +309,7 @@ def write_outputs(
                 os.replace(path, target)
                 written.append(target)
     csv_path = out_dir / "metrics.csv"
-    _atomic_write(csv_path, metrics_csv(records).encode())
+    atomic_write(csv_path, metrics_csv(records).encode())
     json_path = out_dir / "metrics.json"
-    doc = metrics_document(records, command, extra)
-    _atomic_write(json_path, (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode())
+    write_json(json_path, metrics_document(records, command, extra))
     return [*written, csv_path, json_path]

@@ -22,9 +22,10 @@ import numpy as np
 from controllers import FOPID, PID
 from controllers.pattern_search import pattern_search
 
+from .files import write_json
 from .metrics import compute_metrics
 from .simulation import SimulationDiverged, simulate
-from .study import _atomic_write, versions
+from .study import versions
 
 __all__ = ["COSTS", "SEARCH_SPACE", "TuningCost", "tune"]
 
@@ -142,9 +143,7 @@ def tune(
 
 
 def save(doc: dict[str, Any], path: Path) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    _atomic_write(path, (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode())
+    write_json(path, doc)
 
 
 def load(path: Path) -> dict[str, Any]:
