@@ -258,8 +258,11 @@ def _slug(text: str) -> str:
 
 
 def summary_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per case: its labels, status, Σ torque SSE, Σ angle SSE, max overshoot (deg), platform
-    RMS error (mm), saturation (max over motors), wall time (s)."""
+    """Per case: its labels, status, Σ over motors of the torque and angle SSE and MSE, max
+    overshoot (deg), platform RMS error (mm), saturation (max over motors), wall time (s).
+
+    SSE sums samples taken at the control period, so it scales with the number of samples:
+    compare runs with different control periods by MSE."""
     rows = []
     for e in entries:
         m = e.get("metrics") or {}
@@ -274,6 +277,8 @@ def summary_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "reason": e.get("reason", ""),
                 "sse_torque": sum(m["sse_torque"]) if ok else None,
                 "sse_angle": sum(m["sse_angle"]) if ok else None,
+                "mse_torque": sum(m["mse_torque"]) if ok else None,
+                "mse_angle": sum(m["mse_angle"]) if ok else None,
                 "max_overshoot_deg": math.degrees(max(over)) if over else (0.0 if ok else None),
                 "platform_rms_mm": None if rms is None else rms * 1e3,
                 "saturation": max(m["saturation_fraction"]) if ok else None,
@@ -294,7 +299,9 @@ def summary_table(rows: list[dict[str, Any]], label_keys: list[str]) -> str:
     cols = [
         *label_keys,
         "sse_torque",
+        "mse_torque",
         "sse_angle",
+        "mse_angle",
         "max_overshoot_deg",
         "platform_rms_mm",
         "saturation",
@@ -314,14 +321,15 @@ def summary_table(rows: list[dict[str, Any]], label_keys: list[str]) -> str:
 
 
 def plot_study(rows: list[dict[str, Any]], factor: str, title: str, path: Path) -> Path:
-    """Torque SSE, angle SSE and overshoot against the study's factor, one line per controller."""
+    """Torque MSE, angle MSE and overshoot against the study's factor, one line per controller
+    (MSE, not SSE, so that different control periods compare)."""
     from .plots import plt
 
     levels = list(dict.fromkeys(str(r[factor]) for r in rows))
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
     metrics = [
-        ("sse_torque", "Σ torque SSE (N²·m²)"),
-        ("sse_angle", "Σ angle SSE (rad²)"),
+        ("mse_torque", "Σ torque MSE (N²·m²)"),
+        ("mse_angle", "Σ angle MSE (rad²)"),
         ("max_overshoot_deg", "max overshoot (deg)"),
     ]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), layout="constrained")
