@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .kinematics import _ROT, limb_state, limb_vectors, state_from_platform
+from .kinematics import limb_state, limb_vectors, state_from_platform, to_world
 from .params import Params
 
 __all__ = [
@@ -62,7 +62,7 @@ def lagrangian(
     u = c.copy()
     u[..., 0] -= prm.a * np.cos(theta)
     u[..., 2] -= prm.a * np.sin(theta)
-    dgamma_dp = 2.0 * np.einsum("lij,...lj->...li", _ROT, u)  # (..., limb, xyz)
+    dgamma_dp = 2.0 * to_world(u)  # (..., limb, xyz)
     dgamma_dtheta = 2.0 * prm.a * (c[..., 0] * np.sin(theta) - c[..., 2] * np.cos(theta))
     gravity = np.array([0.0, 0.0, prm.g])
     rhs = force - prm.moving_mass * (a + gravity)

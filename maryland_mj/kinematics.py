@@ -46,6 +46,21 @@ def limb_rotations() -> NDArray[np.float64]:
 
 
 _ROT = limb_rotations()
+# (3 limbs · 3, 3): stacked so that one matrix product maps world vectors to all limb frames.
+_TO_LIMBS = np.ascontiguousarray(_ROT.transpose(1, 0, 2).reshape(3, 9))
+
+
+def to_limb_frames(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """World vectors (..., 3) expressed in each limb frame: (..., 3 limbs, 3) = R_iᵀ v."""
+    return (v @ _TO_LIMBS).reshape(*v.shape[:-1], 3, 3)
+
+
+def to_world(u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per-limb vectors (..., 3 limbs, 3) in limb frames back to world coordinates: R_i u_i."""
+    out = np.empty_like(u)
+    for i in range(3):
+        out[..., i, :] = u[..., i, :] @ _ROT[i].T
+    return out
 
 
 def _params(params: Params | None) -> Params:
@@ -56,7 +71,7 @@ def limb_vectors(p: ArrayLike, params: Params | None = None) -> NDArray[np.float
     """c_i = C_i − A_i in limb frame i (eq. 3 with the sign fixed), shape (..., 3 limbs, 3)."""
     prm = _params(params)
     p = np.asarray(p, dtype=float)
-    c = np.einsum("lji,...j->...li", _ROT, p)
+    c = to_limb_frames(p)
     c[..., 0] += prm.r - prm.h
     return c
 
@@ -106,7 +121,7 @@ def knee_positions(theta: ArrayLike, params: Params | None = None) -> NDArray[np
     local = np.stack(
         [prm.h + prm.a * np.cos(theta), np.zeros_like(theta), prm.a * np.sin(theta)], axis=-1
     )
-    return np.einsum("lij,...lj->...li", _ROT, local)
+    return to_world(local)
 
 
 def forward(
@@ -172,7 +187,7 @@ def jacobian(p: ArrayLike, params: Params | None = None) -> NDArray[np.float64]:
     de = np.stack([-np.sin(theta), np.zeros_like(theta), np.cos(theta)], axis=-1)
     u = c - prm.a * e
     # u·ċ = a θ̇ (u·e'), ċ = R_iᵀ ṗ  =>  row i of J is R_i u_i / (a u_i·e'_i).
-    u_world = np.einsum("lij,...lj->...li", _ROT, u)
+    u_world = to_world(u)
     return u_world / (prm.a * np.sum(u * de, axis=-1))[..., None]
 
 
@@ -213,8 +228,8 @@ def limb_state(
     acc = np.zeros_like(p) if a is None else np.broadcast_to(np.asarray(a, dtype=float), p.shape)
     theta = inverse(p, prm)
     c = limb_vectors(p, prm)
-    cd = np.einsum("lji,...j->...li", _ROT, v)
-    cdd = np.einsum("lji,...j->...li", _ROT, acc)
+    cd = to_limb_frames(v)
+    cdd = to_limb_frames(acc)
     zero = np.zeros_like(theta)
     e = np.stack([np.cos(theta), zero, np.sin(theta)], axis=-1)
     de = np.stack([-np.sin(theta), zero, np.cos(theta)], axis=-1)

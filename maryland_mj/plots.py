@@ -35,6 +35,17 @@ DPI = 110
 MOTOR_COLOURS = ("tab:blue", "tab:orange", "tab:green")
 
 
+def _figure(rows: int, cols: int, size: tuple[float, float], **kw):
+    """Subplots with fixed margins: a layout engine would cost ~40 % of the render time."""
+    fig, axes = plt.subplots(rows, cols, figsize=size, squeeze=False, **kw)
+    top = 1.0 - 0.45 / size[1]
+    bottom = 0.5 / size[1]
+    fig.subplots_adjust(
+        left=0.07, right=0.985, top=top, bottom=bottom, hspace=0.5 if rows > 1 else 0.2, wspace=0.2
+    )
+    return fig, axes
+
+
 def _thin(n: int) -> slice:
     return slice(None, None, max(1, int(np.ceil(n / MAX_POINTS))))
 
@@ -53,7 +64,9 @@ def plot_trajectory(trajectory: Trajectory, path: Path, samples: int = 3001) -> 
     """Fig. 6: the desired platform position per axis (m) against time (s)."""
     t = np.linspace(0.0, trajectory.duration, samples)
     p, _, _ = trajectory(t)
-    fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True, layout="constrained")
+    fig, axes = _figure(3, 1, (7, 6), sharex=True)
+    axes = axes[:, 0]
+    fig.subplots_adjust(left=0.12, hspace=0.15)
     for k, (ax, axis) in enumerate(zip(axes, "xyz", strict=True)):
         ax.plot(t, p[:, k], color="k", lw=1.2)
         ax.set_ylabel(f"p_{axis} (m)")
@@ -67,9 +80,7 @@ def plot_trajectory(trajectory: Trajectory, path: Path, samples: int = 3001) -> 
 
 def plot_torque(runs: Sequence[tuple[str, SimulationResult]], path: Path) -> Path:
     """Figs. 7–10: desired vs obtained motor torque (motor 1) and the torque error (all motors)."""
-    fig, axes = plt.subplots(
-        len(runs), 2, figsize=(12, 2.8 * len(runs)), squeeze=False, layout="constrained"
-    )
+    fig, axes = _figure(len(runs), 2, (12, 2.8 * len(runs)))
     for row, (name, r) in zip(axes, runs, strict=True):
         s = _thin(r.t.size)
         row[0].plot(r.t[s], r.torque_des[s, 0], "k-", lw=1.2, label="desired Tm_des")
@@ -92,9 +103,8 @@ def plot_torque(runs: Sequence[tuple[str, SimulationResult]], path: Path) -> Pat
 
 def plot_angle_error(runs: Sequence[tuple[str, SimulationResult]], path: Path) -> Path:
     """Figs. 11–12: input-link angle error θ_d − θ per motor (degrees)."""
-    fig, axes = plt.subplots(
-        len(runs), 1, figsize=(9, 2.6 * len(runs)), squeeze=False, layout="constrained"
-    )
+    fig, axes = _figure(len(runs), 1, (9, 2.6 * len(runs)))
+    fig.subplots_adjust(left=0.09)
     for ax, (name, r) in zip(axes[:, 0], runs, strict=True):
         s = _thin(r.t.size)
         for j in range(3):
@@ -110,7 +120,8 @@ def plot_angle_error(runs: Sequence[tuple[str, SimulationResult]], path: Path) -
 
 def plot_platform_path(runs: Sequence[tuple[str, SimulationResult]], path: Path) -> Path:
     """The platform's path: desired and obtained, top view (x–y) and height against time."""
-    fig, (top, side) = plt.subplots(1, 2, figsize=(12, 4.8), layout="constrained")
+    fig, axes = _figure(1, 2, (12, 4.8))
+    top, side = axes[0]
     first = runs[0][1]
     s = _thin(first.t.size)
     top.plot(first.platform_des[s, 0], first.platform_des[s, 1], "k-", lw=1.5, label="desired")

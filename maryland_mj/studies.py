@@ -332,7 +332,8 @@ def plot_study(rows: list[dict[str, Any]], factor: str, title: str, path: Path) 
         ("mse_angle", "Σ angle MSE (rad²)"),
         ("max_overshoot_deg", "max overshoot (deg)"),
     ]
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), layout="constrained")
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
+    fig.subplots_adjust(left=0.06, right=0.99, top=0.9, bottom=0.25, wspace=0.25)
     x = np.arange(len(levels))
     for ax, (key, label) in zip(axes, metrics, strict=True):
         for ctrl in controllers:
