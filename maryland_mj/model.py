@@ -9,9 +9,9 @@ gives back exactly the numbers it was built from.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
 import mujoco
@@ -51,15 +51,21 @@ _GHOST_INERTIA = 1e-12
 
 
 def model_file(name: str = "maryland.xml") -> Path:
-    """Path of an MJCF file shipped in `models/` (works from a wheel or a checkout)."""
+    """Path of an MJCF file shipped in `models/` (works from a wheel or a checkout).
+
+    `models/` is installed as the data-only package `maryland_mj.models` (a namespace
+    package: its search locations are real folders, in a wheel and in an editable install).
+    """
     try:
-        folder = Path(str(resources.files("maryland_mj.models")))
-    except ModuleNotFoundError:  # a source checkout that is not installed
-        folder = Path(__file__).resolve().parents[1] / "models"
-    path = folder / name
-    if not path.is_file():
-        raise FileNotFoundError(f"model file {name!r} not found in {path.parent}")
-    return path
+        spec = importlib.util.find_spec("maryland_mj.models")
+    except ModuleNotFoundError:
+        spec = None
+    folders = [Path(p) for p in (spec.submodule_search_locations or [])] if spec else []
+    folders.append(Path(__file__).resolve().parents[1] / "models")  # an uninstalled checkout
+    for folder in folders:
+        if (folder / name).is_file():
+            return folder / name
+    raise FileNotFoundError(f"model file {name!r} not found in {[str(f) for f in folders]}")
 
 
 def _axisangle(axis: tuple[float, float, float], angle: float) -> list[float]:

@@ -1,3 +1,4 @@
+import os
 import subprocess
 import sys
 import zipfile
@@ -144,27 +145,31 @@ def test_held_at_home_by_oracle_torques(model):
     assert np.abs(p - [0, 0, 0.35]).max() < 1e-6
 
 
-def test_wheel_ships_the_models(tmp_path):
+def test_wheel_installs_and_finds_the_models(tmp_path):
     root = model_file().parents[1]
     if not (root / "pyproject.toml").is_file():
         pytest.skip("not a source checkout")
+    wheels, target = tmp_path / "wheels", tmp_path / "site"
+    pip = [sys.executable, "-m", "pip", "-q", "--disable-pip-version-check"]
     subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "wheel",
-            "--no-deps",
-            "--no-build-isolation",
-            "-q",
-            "-w",
-            str(tmp_path),
-            str(root),
-        ],
+        [*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", str(wheels), str(root)],
         check=True,
         capture_output=True,
     )
-    (wheel,) = tmp_path.glob("*.whl")
+    (wheel,) = wheels.glob("*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     assert "maryland_mj/models/maryland.xml" in names
     assert "maryland_mj/models/scene.xml" in names
+    subprocess.run(
+        [*pip, "install", "--no-deps", "--target", str(target), str(wheel)],
+        check=True,
+        capture_output=True,
+    )
+    code = (
+        "import maryland_mj, maryland_mj.model as m; "
+        f"assert maryland_mj.__file__.startswith({str(target)!r}), maryland_mj.__file__; "
+        f"assert str(m.model_file()).startswith({str(target)!r}); "
+        "assert m.load_model(scene=True).nv == 18"
+    )
+    env = {**os.environ, "PYTHONPATH": str(target)}
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=tmp_path)
