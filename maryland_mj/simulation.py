@@ -137,7 +137,8 @@ def _reference(traj: Trajectory, t: NDArray, prm: Params) -> _Reference:
     return _Reference(t, p, ls.theta, ls.theta_dot, ls.theta_ddot, torque_des, voltage_ff)
 
 
-def _steps_per_period(dt: float, control_period: float) -> int:
+def steps_per_period(dt: float, control_period: float) -> int:
+    """Physics steps per control period; ValueError unless a whole number >= 1."""
     if not dt > 0:
         raise ValueError(f"dt must be > 0 s, got {dt!r}")
     if not control_period > 0:
@@ -188,7 +189,7 @@ def simulate(
     duration = traj.duration if duration is None else float(duration)
     if not duration > 0 or not math.isfinite(duration):
         raise ValueError(f"duration must be > 0 s, got {duration!r}")
-    n_sub = _steps_per_period(dt, control_period)
+    n_sub = steps_per_period(dt, control_period)
     n = math.floor(duration / control_period + 1e-9) + 1
     t = np.arange(n) * control_period
     fine = np.arange((n - 1) * n_sub + 1) * dt

@@ -10,6 +10,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import csv
 import io
+import math
 import multiprocessing
 import os
 import platform
@@ -29,7 +30,7 @@ from .files import atomic_write, write_json
 from .metrics import METRIC_UNITS, compute_metrics
 from .params import Params
 from .registry import build_controller, spec_label
-from .simulation import PLANTS, SimulationDiverged, SimulationResult, simulate
+from .simulation import PLANTS, SimulationDiverged, SimulationResult, simulate, steps_per_period
 from .trajectories import get_trajectory
 
 __all__ = [
@@ -72,6 +73,11 @@ class RunSpec:
         get_trajectory(self.trajectory)
         if self.plant not in PLANTS:
             raise ValueError(f"unknown plant {self.plant!r}; choose one of {sorted(PLANTS)}")
+        if self.motor not in ("python", "native"):
+            raise ValueError(f"unknown motor {self.motor!r}; choose 'python' or 'native'")
+        steps_per_period(self.dt, self.control_period)
+        if self.duration is not None and not (self.duration > 0 and math.isfinite(self.duration)):
+            raise ValueError(f"duration must be > 0 s, got {self.duration!r}")
         self.make_params()
         if self.model_params is not None:
             Params.from_dict(self.model_params, source="model_params")

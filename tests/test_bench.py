@@ -119,6 +119,9 @@ def test_bad_input_writes_nothing(tmp_path, capsys):
         == 2
     )
     assert cli.main(["compare", "--controllers", "PID(kq=1)", "--out", str(out)]) == 2
+    assert cli.main(["compare", "--controllers", "pid", "--dt", "-1", "--out", str(out)]) == 2
+    assert "dt must be > 0" in capsys.readouterr().err
+    assert cli.main(["compare", "--controllers", "pid", "--duration", "0", "--out", str(out)]) == 2
     assert not out.exists()
 
 
