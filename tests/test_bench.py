@@ -167,3 +167,16 @@ def test_update_baseline_rewrites(tmp_path):
     new = json.loads(path.read_text())
     assert len(new["runs"]) == 1 and new["runs"][0]["status"] == "ok"
     assert cli.main(["check", "--baseline", str(path), "--quiet"]) == 0
+
+
+def test_example_controller_runs(tmp_path):
+    example = REPO / "examples" / "my_controller.py"
+    rc = cli.main(["compare", "--controllers", f"{example}:GravityPD(kp=250),{example}:Silent",
+                   "--trajectory", "circle", "--duration", "2", "--out", str(tmp_path),
+                   "--quiet", "--no-figures"])
+    assert rc == 0
+    runs = {r["name"]: r for r in json.loads((tmp_path / "metrics.json").read_text())["runs"]}
+    tracked = runs["circle_GravityPD_kp250_mujoco"]["metrics"]
+    fallen = runs["circle_Silent_mujoco"]["metrics"]
+    assert max(tracked["max_abs_angle_error"]) < 0.05  # rad
+    assert max(fallen["max_abs_angle_error"]) > 1.0
