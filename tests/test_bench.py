@@ -171,9 +171,21 @@ def test_update_baseline_rewrites(tmp_path):
 
 def test_example_controller_runs(tmp_path):
     example = REPO / "examples" / "my_controller.py"
-    rc = cli.main(["compare", "--controllers", f"{example}:GravityPD(kp=250),{example}:Silent",
-                   "--trajectory", "circle", "--duration", "2", "--out", str(tmp_path),
-                   "--quiet", "--no-figures"])
+    rc = cli.main(
+        [
+            "compare",
+            "--controllers",
+            f"{example}:GravityPD(kp=250),{example}:Silent",
+            "--trajectory",
+            "circle",
+            "--duration",
+            "2",
+            "--out",
+            str(tmp_path),
+            "--quiet",
+            "--no-figures",
+        ]
+    )
     assert rc == 0
     runs = {r["name"]: r for r in json.loads((tmp_path / "metrics.json").read_text())["runs"]}
     tracked = runs["circle_GravityPD_kp250_mujoco"]["metrics"]
