@@ -89,13 +89,15 @@ def _simulate(specs, args, timer: Timer):
 
 def _cmd_paper(args: argparse.Namespace) -> int:
     """The paper's study (Section V): PID and PI^λD^μ, coupled and decoupled plant."""
+    from .params import Params
     from .report import paper_table
     from .study import paper_runs
 
     timer = Timer()
+    params = Params.from_file(args.params).to_dict() if args.params else None
     if args.rerun:
         _check_rerun_target(args.rerun)
-    records = _simulate(paper_runs(), args, timer)
+    records = _simulate(paper_runs(params), args, timer)
     for plant in ("mujoco", "decoupled"):
         print(paper_table(records, plant))
         print()
@@ -405,6 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "paper", help="the paper's PID vs PI^λD^μ study (Table II, figures)", formatter_class=fmt
     )
+    p.add_argument("--params", default=None, help="TOML/JSON parameter file (e.g. Table I)")
     _output_options(p)
     p.set_defaults(func=_cmd_paper)
 

@@ -232,10 +232,13 @@ def run_all(
     return [r for r in records if r is not None]
 
 
-def paper_runs() -> list[RunSpec]:
-    """The paper's study: its PID and PI^λD^μ on its trajectory, coupled and decoupled plant."""
+def paper_runs(params: dict[str, Any] | None = None) -> list[RunSpec]:
+    """The paper's study: its PID and PI^λD^μ on its trajectory, coupled and decoupled plant.
+
+    `params` (a `Params.to_dict()`) replaces the SPEC defaults, e.g. with the real Table I.
+    """
     return [
-        RunSpec(controller=c, trajectory="paper", plant=p)
+        RunSpec(controller=c, trajectory="paper", plant=p, params=params)
         for p in ("mujoco", "decoupled")
         for c in ("pid", "fopid")
     ]
