@@ -192,3 +192,18 @@ def test_example_controller_runs(tmp_path):
     fallen = runs["circle_Silent_mujoco"]["metrics"]
     assert max(tracked["max_abs_angle_error"]) < 0.05  # rad
     assert max(fallen["max_abs_angle_error"]) > 1.0
+
+
+def test_paper_with_user_parameter_file(tmp_path):
+    params = tmp_path / "table1.toml"
+    params.write_text("m_p = 0.3\n[motor]\nkt = 0.1\n")
+    rc = cli.main(
+        ["paper", "--params", str(params), "--out", str(tmp_path / "o"), "--quiet", "--no-figures"]
+    )
+    assert rc == 0
+    runs = json.loads((tmp_path / "o" / "metrics.json").read_text())["runs"]
+    assert {r["config"]["params"]["m_p"] for r in runs} == {0.3}
+    assert {r["config"]["params"]["motor"]["kt"] for r in runs} == {0.1}
+    params.write_text("m_p = -1\n")
+    assert cli.main(["paper", "--params", str(params), "--out", str(tmp_path / "bad")]) == 2
+    assert not (tmp_path / "bad").exists()
