@@ -252,7 +252,7 @@ def _run_study(study, args: argparse.Namespace) -> int:
 
     from .files import atomic_write, write_json
     from .studies import plot_study, summary_rows, summary_table
-    from .study import versions
+    from .study import Progress, versions
     from .sweep import run_sweep
 
     timer = Timer()
@@ -261,16 +261,10 @@ def _run_study(study, args: argparse.Namespace) -> int:
     if args.fresh and store.exists():
         store.unlink()
     folder.mkdir(parents=True, exist_ok=True)
-    tty = sys.stderr.isatty()
+    bar = Progress(len(study.cases), enabled=not args.quiet)
 
     def progress(done: int, total: int, entry: dict) -> None:
-        if args.quiet:
-            return
-        line = f"[{done}/{total}] {entry.get('name', '')}: {entry.get('status', '')}"
-        sys.stderr.write(
-            ("\r\033[K" + line + ("\n" if done == total else "")) if tty else line + "\n"
-        )
-        sys.stderr.flush()
+        bar.step(entry.get("name", ""), entry.get("status", ""), entry.get("wall_time_s"), done)
 
     t0 = time.perf_counter()
     entries = run_sweep(

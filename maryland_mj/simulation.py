@@ -28,8 +28,8 @@ from scipy.linalg import expm
 from controllers.base import Controller, Observation
 
 from .actuator import python_motor_callbacks
-from .dynamics import inverse_dynamics
-from .kinematics import forward, limb_state, state_from_platform
+from .dynamics import inverse_dynamics, lagrangian
+from .kinematics import forward, state_from_platform
 from .model import joint_layout, load_model
 from .params import Params
 from .trajectories import Trajectory, check_reachable, get_trajectory
@@ -129,12 +129,13 @@ class _Reference:
 
 def _reference(traj: Trajectory, t: NDArray, prm: Params) -> _Reference:
     p, v, a = traj(t)
-    ls = limb_state(p, v, a, prm)
+    oracle = lagrangian(p, v, a, prm)  # the joint motion comes with it
     motor = prm.motor
-    tau = inverse_dynamics(p, v, a, prm)
-    torque_des = tau + motor.jm * ls.theta_ddot + motor.bm * ls.theta_dot
-    voltage_ff = motor.ra * torque_des / motor.kt + motor.kv * ls.theta_dot
-    return _Reference(t, p, ls.theta, ls.theta_dot, ls.theta_ddot, torque_des, voltage_ff)
+    torque_des = oracle.torque + motor.jm * oracle.theta_ddot + motor.bm * oracle.theta_dot
+    voltage_ff = motor.ra * torque_des / motor.kt + motor.kv * oracle.theta_dot
+    return _Reference(
+        t, p, oracle.theta, oracle.theta_dot, oracle.theta_ddot, torque_des, voltage_ff
+    )
 
 
 def steps_per_period(dt: float, control_period: float) -> int:

@@ -79,11 +79,16 @@ class RunSpec:
         if self.duration is not None and not (self.duration > 0 and math.isfinite(self.duration)):
             raise ValueError(f"duration must be > 0 s, got {self.duration!r}")
         self.make_params()
-        if self.model_params is not None:
-            Params.from_dict(self.model_params, source="model_params")
+        self.make_model_params()
 
     def make_params(self) -> Params:
         return Params() if self.params is None else Params.from_dict(self.params)
+
+    def make_model_params(self) -> Params | None:
+        """The controller's model (None: the plant's own parameters)."""
+        if self.model_params is None:
+            return None
+        return Params.from_dict(self.model_params, source="model_params")
 
     def config(self) -> dict[str, Any]:
         return asdict(self)
@@ -138,9 +143,7 @@ def execute(spec: RunSpec) -> RunRecord:
             dt=spec.dt,
             control_period=spec.control_period,
             variant=spec.variant,
-            model_params=None
-            if spec.model_params is None
-            else Params.from_dict(spec.model_params, source="model_params"),
+            model_params=spec.make_model_params(),
             noise=spec.noise,
         )
     except SimulationDiverged as exc:
@@ -171,16 +174,18 @@ class Progress:
         self.tty = self.enabled and hasattr(self.stream, "isatty") and self.stream.isatty()
 
     def update(self, record: RunRecord) -> None:
-        self.done += 1
+        self.step(record.spec.name, record.status, record.wall_time_s)
+
+    def step(self, name: str, status: str, seconds: float | None = None, done: int | None = None):
+        """One more item finished (or `done` items in all)."""
+        self.done = self.done + 1 if done is None else done
         if not self.enabled:
             return
         width = 24
         filled = round(width * self.done / self.total)
         bar = "#" * filled + "-" * (width - filled)
-        line = (
-            f"[{bar}] {self.done}/{self.total} {record.spec.name}: {record.status}"
-            f" ({record.wall_time_s:.1f} s)"
-        )
+        took = "" if seconds is None else f" ({seconds:.1f} s)"
+        line = f"[{bar}] {self.done}/{self.total} {name}: {status}{took}"
         if self.tty:
             end = "\n" if self.done == self.total else ""
             self.stream.write("\r\033[K" + line + end)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .kinematics import limb_state
+from .kinematics import inverse, limb_state
 from .params import Params
 
 __all__ = [
@@ -235,11 +235,11 @@ def check_reachable(trajectory: Trajectory, t: ArrayLike, params: Params | None 
     t = np.atleast_1d(np.asarray(t, dtype=float))
     p, _, _ = trajectory(t)
     try:
-        limb_state(p, params=params)
+        inverse(p, params)  # reachability is inverse kinematics; rates are not needed
     except ValueError:
         for k in range(t.size):  # find the first offending sample
             try:
-                limb_state(p[k], params=params)
+                inverse(p[k], params)
             except ValueError as exc:
                 raise ValueError(
                     f"trajectory {trajectory.name!r} leaves the workspace at t={t[k]:.4f} s: {exc}"
