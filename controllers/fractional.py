@@ -136,11 +136,6 @@ class DiscreteStateSpace:
         eye = np.eye(self.order)
         return np.array([self.c @ np.linalg.solve(zz * eye - self.a, self.b) + self.d for zz in z])
 
-    def to_zpk(self) -> signal.ZerosPolesGain:
-        """The realisation as discrete zeros/poles/gain (for inspection)."""
-        z, p, k = signal.ss2zpk(self.a, self.b[:, None], self.c[None, :], [[self.d]])
-        return signal.ZerosPolesGain(z, p, k, dt=self.dt)
-
 
 def _sections(zpk: signal.ZerosPolesGain, dt: float) -> NDArray[np.float64]:
     z, p, k = signal.bilinear_zpk(zpk.zeros, zpk.poles, zpk.gain, fs=1.0 / dt)

@@ -130,8 +130,3 @@ def rotor_model(motor: MotorParams | None = None, kind: str = "python", timestep
     act = spec.add_actuator(name="motor", target="rotor", trntype=mujoco.mjtTrn.mjTRN_JOINT)
     _configure(act, motor, kind)
     return spec.compile()
-
-
-def holding_current(torque: np.ndarray, motor: MotorParams) -> np.ndarray:
-    """Steady current (A) that holds a load torque at rest: i = τ / Kt (eq. 19)."""
-    return np.asarray(torque) / motor.kt
