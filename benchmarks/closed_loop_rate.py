@@ -1,72 +1,272 @@
 """Closed-loop runner speed against raw mj_step of the same model, in one process.
 
-Prints steps/s of `simulate` with PID and FOPID (Python DC motor) and of bare
-`mj_step` on the same compiled model, their ratios (goals: >= 0.5 with PID, >= 0.4
-with FOPID), and the cost of a 60 s run against a 15 s one (goal: <= 4.4x).
-Usage: python benchmarks/closed_loop_rate.py [--repeats N]
+Prints, in one run: bare mj_step of the DC-motor model from rest with no callback (the
+raw reference: the mechanism falls freely), bare stepping with each motor callback, and
+`simulate` on the paper trajectory with PID, FOPID (Oustaloup n = 11) and FOPID
+(Grünwald–Letnikov, L = 1000) for the native <dcmotor>, the compiled Python motor and
+the interpreted one, each as steps/s, as a ratio to raw (goals, compiled motor: >= 0.80
+PID, >= 0.75 FOPID Oustaloup, >= 0.65 FOPID GL) and as a ratio to bare stepping that
+replays the same run (same states, same motor: what the runner itself costs). Then
+where a control period's time goes inside `simulate`, the share of each run's time
+spent inside mj_step (the runner's efficiency measured within the run, the figure least
+disturbed by other work), the cost of a 60 s run against a 15 s one (goal: <= 4.2x)
+and what the compiled motor costs a new process (numba import, first compile, load
+from numba's cache).
+Rates are the best of --repeats, ratios the median of --repeats paired measurements, the
+cases interleaved (the machine may be shared with other work);
+--clock cpu reads this process's CPU time instead of the wall clock everywhere (the time
+it waits while other programs run then drops out; sharing a core still slows it).
+Usage: python benchmarks/closed_loop_rate.py [--repeats N] [--clock wall|cpu]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from collections import defaultdict
+from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from controllers import FOPID, PID, paper_fopid
 from maryland_mj import load_model, simulate
+from maryland_mj import simulation as sim
+from maryland_mj.physics.actuator import CALLBACK_MOTORS, python_motor_callbacks
 from maryland_mj.physics.layout import state_from_platform
+from maryland_mj.physics.params import MotorParams
 from maryland_mj.physics.trajectories import Helix
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from paper_timing import replay  # the same replay for both scripts
 
-def raw_rate(steps: int, n_sub: int = 2, repeats: int = 3) -> float:
-    """Bare mj_step(model, data, n_sub) on the Python-motor model (no callback set)."""
-    model = load_model(motor="python")
+PERIODS = 15000  # the paper trajectory: 15 s at Tc = 1 ms, 2 physics steps per period
+CONTROLLERS = {
+    "PID": lambda: PID(kp=0.15, ki=0.05, kd=0.04),
+    "FOPID (Oustaloup n=11)": paper_fopid,
+    "FOPID (GL L=1000)": lambda: FOPID(0.125, 0.8114, 0.0502, 0.5, 0.5, method="gl"),
+}
+LOOP_MOTORS = ("native", "python", "python_interpreted")
+
+
+def bare_stepping(motor: str | None, periods: int = PERIODS, n_sub: int = 2) -> float:
+    """Seconds of bare mj_step(model, data, n_sub) from rest, with `motor`'s callback."""
+    model = load_model(motor="native" if motor == "native" else "python")
     data = mujoco.MjData(model)
     qpos, _, _ = state_from_platform(model, np.array([0.0, 0.0, 0.35]))
-    best = np.inf
-    for _ in range(repeats):
-        data.qpos[:], data.qvel[:], data.act[:] = qpos, 0.0, 0.0
-        mujoco.mj_forward(model, data)
+    data.qpos[:] = qpos
+    mujoco.mj_forward(model, data)
+    hook = contextlib.nullcontext()
+    if motor in CALLBACK_MOTORS:
+        hook = python_motor_callbacks(model, data, MotorParams(), compiled=CALLBACK_MOTORS[motor])
+    with hook:
         start = time.perf_counter()
-        for _ in range(steps // n_sub):
+        for _ in range(periods):
             mujoco.mj_step(model, data, n_sub)
-        best = min(best, time.perf_counter() - start)
-    return steps / best
+        return time.perf_counter() - start
 
 
-def closed_rate(controller, trajectory="paper", duration=None, repeats: int = 3) -> float:
-    best = np.inf
-    steps = 0
+def closed_loop(controller: str, motor: str, trajectory="paper", duration=None):
+    """One `simulate` run: (its closed-loop seconds, wall_time_s; the result)."""
+    run = simulate(CONTROLLERS[controller](), trajectory, motor=motor, duration=duration)
+    return run.wall_time_s, run
+
+
+def measure(repeats: int) -> dict[str, dict[str, float]]:
+    """Per case: best seconds, and the median over repeats of each ratio.
+
+    Each ratio is taken within one pair of back-to-back measurements (the case, then raw
+    stepping or the run's replay), so that load from other programs, which changes over
+    seconds, mostly cancels; the cases are interleaved within each repeat.
+    """
+    samples: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for _ in range(repeats):
-        res = simulate(controller, trajectory, duration=duration)
-        best, steps = min(best, res.wall_time_s), res.physics_steps
-    return steps / best
+        for motor in (None, "native", "python", "python_interpreted"):
+            seconds = bare_stepping(motor)
+            case = samples[f"bare mj_step from rest, {motor or 'no'} callback"]
+            case["seconds"].append(seconds)
+            case["÷ raw"].append(bare_stepping(None) / seconds)
+        for motor in LOOP_MOTORS:
+            for ctrl in CONTROLLERS:
+                seconds, run = closed_loop(ctrl, motor)
+                case = samples[f"closed loop, {motor} motor, {ctrl}"]
+                case["seconds"].append(seconds)
+                case["÷ raw"].append(bare_stepping(None) / seconds)
+                case["÷ replay of the run"].append(replay(run, 1) / seconds)
+    return {
+        label: {
+            what: min(values) if what == "seconds" else float(np.median(values))
+            for what, values in case.items()
+        }
+        for label, case in samples.items()
+    }
+
+
+class PhaseTimer:
+    """Wraps the runner's per-period calls to add up their time (ns), restoring them after."""
+
+    def __init__(self) -> None:
+        self.ns: dict[str, int] = defaultdict(int)
+        self._undo: list[tuple[object, str, object]] = []
+
+    def wrap(self, owner, name: str, phase: str) -> None:
+        original = getattr(owner, name)
+        clock, totals = time.perf_counter_ns, self.ns
+
+        def timed(*args, **kwargs):
+            start = clock()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                totals[phase] += clock() - start
+
+        self._undo.append((owner, name, original))
+        setattr(owner, name, timed)
+
+    def restore(self) -> None:
+        for owner, name, original in reversed(self._undo):
+            setattr(owner, name, original)
+
+
+def breakdown(controller: str) -> dict[str, float]:
+    """µs per control period of each part of one `simulate` run (compiled motor, paper)."""
+    ctrl = CONTROLLERS[controller]()
+    timer = PhaseTimer()
+    timer.wrap(mujoco, "mj_step", PHYSICS)
+    timer.wrap(sim._MujocoPlant, "record", "logging: state, current, residual")
+    timer.wrap(sim._MujocoPlant, "advance", ADVANCE)
+    timer.wrap(sim._MujocoPlant, "check", CHECKS)
+    timer.wrap(sim._ControllerView, "observe", "observation: references, noise")
+    timer.wrap(sim, "_clipped_voltage", CLIP)
+    timer.wrap(ctrl, "update", UPDATE)
+    try:
+        run = simulate(ctrl, "paper")
+    finally:
+        timer.restore()
+    us = {phase: ns / 1e3 / PERIODS for phase, ns in timer.ns.items()}
+    # Nested calls: report each part once, exclusive of what it calls.
+    us[ADVANCE] -= us[PHYSICS] + us[CHECKS]
+    us[CLIP] -= us[UPDATE]
+    total = run.wall_time_s * 1e6 / PERIODS
+    us["rest: loop, voltage log, set-up, results, timers"] = total - sum(us.values())
+    us["total"] = total
+    return us
+
+
+PHYSICS = "physics: mj_step, motor callback included"
+ADVANCE = "advance: ctrl write, call"
+CHECKS = "divergence checks"
+CLIP = "voltage check and clip"
+UPDATE = "controller update"
+
+
+def compile_costs() -> dict[str, float]:
+    """Seconds a fresh process spends on the compiled motor: numba import, compile, load."""
+    code = (
+        "import time, maryland_mj.simulation; from maryland_mj.physics import actuator\n"
+        "t0 = time.perf_counter(); import numba; t1 = time.perf_counter()\n"
+        "actuator._compiled_callback(); t2 = time.perf_counter()\n"
+        "print(t1 - t0, t2 - t1)"
+    )
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        runs = [
+            subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+            for _ in range(2)
+        ]
+    (imp, first), (_, cached) = (map(float, r.stdout.split()) for r in runs)
+    return {"import numba": imp, "first compile": first, "load from numba's cache": cached}
+
+
+def print_rates(cases: dict[str, dict[str, float]]) -> None:
+    steps = 2 * PERIODS
+    print("steps/s: the best run; ratios: the median of the paired ratios")
+    print(f"{'case':64s} {'steps/s':>9s} {'÷ raw':>7s} {'÷ replay of the run':>20s}")
+    for label, case in cases.items():
+        versus = f"{case['÷ replay of the run']:20.2f}" if "÷ replay of the run" in case else ""
+        print(f"{label:64s} {steps / case['seconds']:9,.0f} {case['÷ raw']:7.2f} {versus}")
+
+
+def print_breakdown(repeats: int) -> None:
+    tables = {}
+    for ctrl in CONTROLLERS:  # each part: its best over the repeats
+        runs = [breakdown(ctrl) for _ in range(repeats)]
+        tables[ctrl] = {part: min(r[part] for r in runs) for part in runs[0]}
+    print("\nper control period inside simulate (compiled motor, paper trajectory), µs:")
+    print(f"{'part':52s}" + "".join(f"{c:>24s}" for c in tables))
+    for part in next(iter(tables.values())):
+        print(f"{part:52s}" + "".join(f"{t[part]:24.2f}" for t in tables.values()))
+    print("(each part timed by a wrapper around its call; the wrappers' cost is in 'rest')")
+    run = closed_loop("PID", "python")[1]  # its voltages, replayed with each motor
+    for motor in CALLBACK_MOTORS:
+        extra = [replay(run, 1, motor) - replay(run, 1, "native") for _ in range(repeats)]
+        print(
+            f"of the physics, the {motor} motor's callback (replaying the PID run with it "
+            f"against the native <dcmotor>, median of pairs): "
+            f"{np.median(extra) * 1e6 / PERIODS:.2f} µs per period"
+        )
+
+
+def physics_share(controller: str, motor: str) -> float:
+    """Time inside mj_step ÷ simulate's closed-loop time, within one run.
+
+    The same run's physics against everything else, measured at the same moments: the
+    figure least disturbed by other programs (one wrapper call per period biases it low).
+    """
+    timer = PhaseTimer()
+    timer.wrap(mujoco, "mj_step", PHYSICS)
+    try:
+        run = simulate(CONTROLLERS[controller](), "paper", motor=motor)
+    finally:
+        timer.restore()
+    return timer.ns[PHYSICS] / 1e9 / run.wall_time_s
+
+
+def print_physics_share(repeats: int) -> None:
+    print("\ntime inside mj_step ÷ closed-loop time, within each run (median of the repeats):")
+    print(f"{'motor':20s}" + "".join(f"{c:>24s}" for c in CONTROLLERS))
+    for motor in LOOP_MOTORS:
+        shares = [np.median([physics_share(c, motor) for _ in range(repeats)]) for c in CONTROLLERS]
+        print(f"{motor:20s}" + "".join(f"{x:24.2f}" for x in shares))
+
+
+def print_length_scaling(repeats: int) -> None:
+    helix = Helix(duration=60.0)
+    for ctrl in ("PID", "FOPID (GL L=1000)"):
+        ratios = [  # back-to-back pairs, as for the rates
+            closed_loop(ctrl, "python", helix, 60.0)[0]
+            / closed_loop(ctrl, "python", helix, 15.0)[0]
+            for _ in range(repeats)
+        ]
+        print(
+            f"{ctrl}: a 60 s run costs {np.median(ratios):.2f} x a 15 s run (median; goal <= 4.2)"
+        )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall")
     args = parser.parse_args()
-    raw = raw_rate(30000, repeats=args.repeats)
-    print(f"raw mj_step (same model, 2 steps per call): {raw:,.0f} steps/s")
-    cases = {
-        "PID (paper gains)": PID(kp=0.15, ki=0.05, kd=0.04),
-        "FOPID (paper, Oustaloup n=11)": paper_fopid(),
-        "FOPID (Grünwald–Letnikov, L=1000)": FOPID(0.125, 0.8114, 0.0502, 0.5, 0.5, method="gl"),
-    }
-    for label, ctrl in cases.items():
-        rate = closed_rate(ctrl, repeats=args.repeats)
-        print(f"closed loop, {label}: {rate:,.0f} steps/s = {rate / raw:.2f} x raw")
-    helix = Helix(duration=60.0)
-    for label, ctrl in {
-        "PID": PID(kp=0.15, ki=0.05, kd=0.04),
-        "FOPID (GL)": cases["FOPID (Grünwald–Letnikov, L=1000)"],
-    }.items():
-        short = min(simulate(ctrl, helix, duration=15.0).wall_time_s for _ in range(args.repeats))
-        long = min(simulate(ctrl, helix, duration=60.0).wall_time_s for _ in range(args.repeats))
-        print(f"{label}: 60 s run costs {long / short:.2f} x a 15 s run (goal <= 4.4)")
+    if args.clock == "cpu":  # simulate's own wall_time_s included
+        time.perf_counter, time.perf_counter_ns = time.process_time, time.process_time_ns
+    print(f"clock: {args.clock}")
+    costs = compile_costs()
+    simulate(PID(), "hold", duration=0.01)  # this process compiles (or loads) the motor now
+    print_rates(measure(args.repeats))
+    print_breakdown(args.repeats)
+    print_physics_share(args.repeats)
+    print()
+    print_length_scaling(args.repeats)
+    print(
+        "compiled motor in a new process: "
+        + ", ".join(f"{what} {seconds:.2f} s" for what, seconds in costs.items())
+    )
 
 
 if __name__ == "__main__":

@@ -2,14 +2,15 @@
 
 Runs the command in-process (its own timing split is printed), then replays each
 MuJoCo run's recorded voltages through bare `mj_step` — the same model, the same
-states, the Python motor callback installed (it is the plant), no controller, no
-recording — and reports the command's total against that raw stepping time.
-Goal: the whole command (figures included) under 3x the raw stepping time.
+states, the run's (compiled) Python motor callback installed (it is the plant), no
+controller, no recording — and reports the command's total against that raw stepping
+time. Goal: the whole command (figures included) at most 2x the raw stepping time.
 Usage: python benchmarks/paper_timing.py
 """
 
 from __future__ import annotations
 
+import contextlib
 import tempfile
 import time
 
@@ -18,20 +19,30 @@ import numpy as np
 
 from maryland_mj import cli, load_model
 from maryland_mj.bench.runs import paper_runs, run_all
-from maryland_mj.physics.actuator import python_motor_callbacks
+from maryland_mj.physics.actuator import CALLBACK_MOTORS, python_motor_callbacks
 from maryland_mj.physics.layout import state_from_platform
 
 
-def replay(result) -> float:
-    """Seconds of bare mj_step to replay a run's voltages (best of 3)."""
-    model = load_model(result.params, motor="python", timestep=result.dt)
+def replay(result, repeats: int = 3, motor: str | None = None) -> float:
+    """Seconds of bare mj_step replaying a MuJoCo run's voltages (best of `repeats`).
+
+    The same model, initial state and controls as the run: the same states, step by step,
+    with the run's motor (or `motor`, one of `simulation.MOTORS`).
+    """
+    motor = result.motor if motor is None else motor
+    model = load_model(result.params, motor=motor, timestep=result.dt)
+    model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET  # as the runner
     data = mujoco.MjData(model)
     n_sub = round(result.control_period / result.dt)
     qpos, _, _ = state_from_platform(model, result.platform_des[0])
     best = np.inf
     volts = list(result.voltage[:-1])
-    with python_motor_callbacks(model, data, result.params.motor):
-        for _ in range(3):
+    hook = contextlib.nullcontext()
+    if motor in CALLBACK_MOTORS:
+        compiled = CALLBACK_MOTORS[motor]
+        hook = python_motor_callbacks(model, data, result.params.motor, compiled=compiled)
+    with hook:
+        for _ in range(repeats):
             mujoco.mj_resetData(model, data)
             data.qpos[:] = qpos
             mujoco.mj_forward(model, data)
@@ -58,7 +69,7 @@ def main() -> None:
     )
     print(
         f"maryland-bench paper, whole command in-process: {total:.2f} s = {total / raw:.2f} x raw "
-        "(goal < 3)"
+        "(goal <= 2)"
     )
 
 

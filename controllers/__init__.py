@@ -9,6 +9,7 @@ from . import fractional
 from .base import ERROR_SIGNALS, Controller, JointController, Observation
 from .fopid import FOPID
 from .pid import PID
+from .policy import PolicyController
 from .presets import paper_fopid, paper_pid
 
 __all__ = [
@@ -18,6 +19,7 @@ __all__ = [
     "Controller",
     "JointController",
     "Observation",
+    "PolicyController",
     "fractional",
     "paper_fopid",
     "paper_pid",

@@ -29,17 +29,36 @@ from __future__ import annotations
 import inspect
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ERROR_SIGNALS", "Controller", "JointController", "Observation"]
+__all__ = ["ERROR_SIGNALS", "Controller", "JointController", "Observation", "SearchSpace"]
 
 ERROR_SIGNALS = ("speed", "position")
 """`"speed"`: e = θ̇_d − θ̇ (rad/s), the paper's; `"position"`: e = θ_d − θ (rad)."""
 
 
 _MISSING = object()
+
+
+def check_number(owner: str, name: str, value, *, low: float = -np.inf) -> float:
+    """`value` as a finite float >= low; ValueError naming `owner.name` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+        raise ValueError(f"{owner} {name} must be a number, got {value!r}")
+    value = float(value)
+    if not np.isfinite(value) or value < low:
+        bound = "" if low == -np.inf else f" >= {low:g}"
+        raise ValueError(f"{owner} {name} must be a finite number{bound}, got {value!r}")
+    return value
+
+
+def check_integer(owner: str, name: str, value, *, low: int) -> int:
+    """`value` as an int >= low (an integral float is no integer); ValueError otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+        raise ValueError(f"{owner} {name} must be an integer >= {low}, got {value!r}")
+    return int(value)
 
 
 def _zeros() -> NDArray[np.float64]:
@@ -72,10 +91,26 @@ class Observation:
     """Voltage that produces Tm_des in steady electrics: Ra Tm_des/Kt + Kv θ̇_d (V)."""
 
 
+SearchSpace = dict[str, tuple[str, float, float]]
+"""Tunable parameters: constructor argument → (scale, lower, upper), scale "log" or "lin"."""
+
+
 class Controller(ABC):
-    """Base class of all controllers. Subclasses implement `update` (and `reset` if stateful)."""
+    """Base class of all controllers. Subclasses implement `update` (and `reset` if stateful).
+
+    To be tunable (``maryland-bench tune``) a class declares `search_space`: the
+    constructor arguments the tuning may vary, each with a scale ("log" for gains,
+    "lin" otherwise) and bounds in the argument's own units. A `JointController` may key
+    it by error signal (``{"speed": {...}, "position": {...}}``) when the units of its
+    gains depend on it. `special_case` declares a nested family: (the simpler class,
+    the fixed values of this class's extra arguments that make it that class exactly);
+    the tuning then starts one search of this class from the simpler class's optimum.
+    """
 
     name: str = "controller"
+
+    search_space: ClassVar[SearchSpace | dict[str, SearchSpace]] = {}
+    special_case: ClassVar[tuple[type, dict[str, float]] | None] = None
 
     control_period: float = 0.0
     v_max: float = np.inf

@@ -2,23 +2,34 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 from numpy.typing import NDArray
 
-from .base import JointController, Observation
+from .base import JointController, Observation, SearchSpace, check_integer, check_number
 from .fractional import (
     DiscreteStateSpace,
     GrunwaldLetnikov,
     cap_band,
+    cascade,
     discretize,
     oustaloup,
     refined_oustaloup,
 )
 from .linear import LinearController
+from .pid import PID
 
-__all__ = ["FOPID", "METHODS"]
+__all__ = ["FOPID", "MAX_GL_MEMORY", "METHODS", "ORDER_RANGE"]
 
 METHODS = ("oustaloup", "refined", "gl")
+
+MAX_GL_MEMORY = 1_000_000
+"""Largest Grünwald–Letnikov memory (samples, 1000 s at 1 ms): 48 MB and 3e6 multiply-adds per
+control period; raise it here for longer memories."""
+
+ORDER_RANGE = (0.0, 2.0)
+"""λ and μ lie in [0, 2) (PI^λD^μ is defined for 0 < λ, μ < 2; 0 and 1 are exact)."""
 
 # FOPID(method="refined") divides out the published refined filter's in-band gain (d/b)^α.
 _REFINED_B, _REFINED_D = 10.0, 9.0
@@ -31,6 +42,10 @@ def _exact_operator(alpha: float, dt: float) -> DiscreteStateSpace | None:
     if alpha == 1.0:
         return DiscreteStateSpace([[0.0]], [1.0], [-1.0 / dt], 1.0 / dt, dt)
     return None
+
+
+def _order_ok(value: float) -> bool:
+    return ORDER_RANGE[0] <= value < ORDER_RANGE[1]
 
 
 class FOPID(LinearController):
@@ -47,7 +62,8 @@ class FOPID(LinearController):
     kp, ki, kd : float
         Gains (V per unit error, per unit error·s^λ, per unit error/s^μ).
     lam, mu : float
-        Integral and derivative orders λ, μ in [0, 1].
+        Integral and derivative orders λ, μ in [0, 2) (`ORDER_RANGE`). Orders above 1
+        are s^(λ−1) integrals or s·s^(μ−1) derivatives of the same realisation.
     error : {"speed", "position"}
         e = θ̇_d − θ̇ (the paper's) or e = θ_d − θ.
     method : {"oustaloup", "refined", "gl"}
@@ -69,10 +85,18 @@ class FOPID(LinearController):
     Raises
     ------
     ValueError
-        An unknown method or error signal, an order outside [0, 1], a non-finite gain.
+        An unknown method or error signal, an order outside [0, 2), a non-finite gain.
     """
 
     name = "fopid"
+
+    # The PID's gain bounds, and orders over (nearly) all of (0, 2).
+    search_space: ClassVar[dict[str, SearchSpace]] = {
+        error: {**space, "lam": ("lin", 0.02, 1.98), "mu": ("lin", 0.02, 1.98)}
+        for error, space in PID.search_space.items()
+    }
+    # λ = μ = 1 is the PID exactly (tested): the tuning starts one search from its optimum.
+    special_case: ClassVar[tuple[type, dict[str, float]]] = (PID, {"lam": 1.0, "mu": 1.0})
 
     def __init__(
         self,
@@ -94,24 +118,59 @@ class FOPID(LinearController):
         super().__init__(error=error)
         if method not in METHODS:
             raise ValueError(f"FOPID method must be one of {METHODS}, got {method!r}")
-        for label, value in (("lam", lam), ("mu", mu)):
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"FOPID {label} must lie in [0, 1], got {value!r}")
-        for label, value in (("kp", kp), ("ki", ki), ("kd", kd)):
-            if not np.isfinite(value):
-                raise ValueError(f"FOPID {label} must be finite, got {value!r}")
-        self.kp, self.ki, self.kd = float(kp), float(ki), float(kd)
-        self.lam, self.mu = float(lam), float(mu)
-        self.method, self.wb, self.wh, self.n, self.memory = method, wb, wh, int(n), int(memory)
+        self.kp, self.ki, self.kd = (
+            check_number("FOPID", k, v)
+            for k, v in zip("kp ki kd".split(), (kp, ki, kd), strict=True)
+        )
+        self.lam, self.mu = (check_number("FOPID", k, v) for k, v in (("lam", lam), ("mu", mu)))
+        for label, value in (("lam", self.lam), ("mu", self.mu)):
+            if not _order_ok(value):
+                raise ValueError(f"FOPID {label} must lie in [0, 2), got {value!r}")
+        self.wb = check_number("FOPID", "wb", wb, low=0.0)
+        self.wh = check_number("FOPID", "wh", wh, low=0.0)
+        if not 0 < self.wb < self.wh:
+            raise ValueError(
+                f"FOPID band must satisfy 0 < wb < wh (rad/s), got wb={wb!r}, wh={wh!r}"
+            )
+        self.n = check_integer("FOPID", "n", n, low=1)
+        self.memory = check_integer("FOPID", "memory", memory, low=2)
+        if self.memory > MAX_GL_MEMORY:
+            raise ValueError(
+                f"FOPID memory={self.memory} samples exceeds the limit of {MAX_GL_MEMORY} "
+                "(controllers.fopid.MAX_GL_MEMORY; each sample costs 3 x 16 bytes and "
+                "3 multiply-adds per control period)"
+            )
+        self.method = method
         self.anti_windup, self.feedforward = bool(anti_windup), bool(feedforward)
 
     def operator(self, alpha: float, dt: float, *, refined: bool = False):
-        """The discrete realisation of s^α used by this controller at sample period dt."""
+        """The discrete realisation of s^α, −1 < α < 2, used by this controller.
+
+        Orders 0 and 1 are exact; Grünwald–Letnikov takes any order directly; for the
+        filters, 1 < α < 2 is s · s^(α−1), a backward difference in series with the
+        fractional part.
+
+        Parameters
+        ----------
+        alpha : float
+            The order (negative: a fractional integral).
+        dt : float
+            Sample period (s).
+        refined : bool
+            Use the refined Oustaloup filter (0 < α < 1 part only).
+
+        Returns
+        -------
+        DiscreteStateSpace or GrunwaldLetnikov
+        """
         exact = _exact_operator(alpha, dt)
         if exact is not None:
             return exact
         if self.method == "gl":
             return GrunwaldLetnikov(alpha, dt, self.memory)
+        if alpha > 1.0:
+            fraction = self.operator(alpha - 1.0, dt, refined=refined)
+            return cascade(_exact_operator(1.0, dt), fraction)
         wh = cap_band(self.wh, dt)
         if not refined:
             return discretize(oustaloup(alpha, self.wb, wh, self.n), dt)
@@ -145,26 +204,35 @@ class FOPID(LinearController):
         self._iop = self.operator(1.0 - self.lam, control_period)
         self._dop.reset()
         self._iop.reset()
-        self._integral = np.zeros(3)
+        self._integral = [0.0, 0.0, 0.0]
+        self._ki_ts = self.ki * self.control_period
 
     def update(self, obs: Observation) -> NDArray[np.float64]:
         if self.method != "gl":
             return super().update(obs)
         e = self.error(obs)
-        integral = self._integral + (self.ki * self.control_period) * self._iop.step(e)
-        u = self.kp * e + integral + self.kd * self._dop.step(e)
+        previous, ki_ts, kp, kd = self._integral, self._ki_ts, self.kp, self.kd
+        # Three joints as plain floats: the same IEEE operations in the same order as
+        # I + KI·Ts·y_I and KP·e + I + KD·y_D on arrays, without their call overhead.
+        y_i = self._iop.step(e).tolist()
+        integral = [i + ki_ts * y for i, y in zip(previous, y_i, strict=True)]
+        terms = zip(e.tolist(), integral, self._dop.step(e).tolist(), strict=True)
+        u = np.array([kp * a + i + kd * y for a, i, y in terms])
         if self.feedforward:
             u = u + obs.voltage_ff
         if self.anti_windup:
-            held = (np.abs(u) > self.v_max) & (u * e > 0)
-            if held.any():
-                u = u - np.where(held, integral - self._integral, 0.0)
-                integral = np.where(held, self._integral, integral)
+            vmax = self.v_max
+            values = u.tolist()
+            if max(values) > vmax or min(values) < -vmax:
+                held = (np.abs(u) > vmax) & (u * e > 0)
+                new, old = np.array(integral), np.array(previous)
+                u = u - np.where(held, new - old, 0.0)
+                integral = np.where(held, old, new).tolist()
         self._integral = integral
         return u
 
     @property
     def integral(self) -> NDArray[np.float64]:
         if self.method == "gl":
-            return self._integral.copy()
+            return np.array(self._integral)
         return super().integral

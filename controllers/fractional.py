@@ -26,6 +26,7 @@ from scipy import signal, special
 __all__ = [
     "DiscreteStateSpace",
     "GrunwaldLetnikov",
+    "cascade",
     "discretize",
     "grunwald_letnikov_weights",
     "oustaloup",
@@ -178,6 +179,18 @@ class DiscreteStateSpace:
         """H(e^{jωTs}) at angular frequencies w (rad/s), evaluated by python-control."""
         w = np.atleast_1d(np.asarray(w, dtype=float))
         return control.frequency_response(self.to_control(), w).complex.reshape(-1)
+
+
+def cascade(first: DiscreteStateSpace, second: DiscreteStateSpace) -> DiscreteStateSpace:
+    """`first` followed by `second` (same sample period), as one state space.
+
+    The series interconnection is python-control's (`control.series`), built on the
+    state-space matrices: no polynomial is ever formed.
+    """
+    if first.dt != second.dt:
+        raise ValueError(f"cannot cascade filters sampled at {first.dt} s and {second.dt} s")
+    sys = control.series(first.to_control(), second.to_control())
+    return DiscreteStateSpace(sys.A, sys.B, sys.C, float(sys.D[0, 0]), first.dt)
 
 
 def _sections(zpk: signal.ZerosPolesGain, dt: float) -> NDArray[np.float64]:

@@ -43,13 +43,16 @@ class LinearController(JointController):
         self._out = np.append(np.asarray(c, dtype=float).reshape(-1), float(d))
         self._integ = int(integ)
         self._z_and_e = np.zeros((3, n + 1))
+        self._z_spare = np.zeros((3, n + 1))  # receives z⁺; the two swap every update
 
     def update(self, obs: Observation) -> NDArray[np.float64]:
         e = self.error(obs)
         z_and_e = self._z_and_e
         z_and_e[:, -1] = e
-        u = z_and_e @ self._out
-        z_next = z_and_e @ self._next
+        # np.dot is the same BLAS product as `@` (bit for bit) with less call overhead,
+        # and writes z⁺ into the spare buffer instead of a new array.
+        u = np.dot(z_and_e, self._out)
+        z_next = np.dot(z_and_e, self._next, self._z_spare)
         if self.feedforward:
             u = u + obs.voltage_ff
         if self.anti_windup:
@@ -60,7 +63,7 @@ class LinearController(JointController):
                 i = self._integ
                 u = u - np.where(held, z_next[:, i] - z_and_e[:, i], 0.0)
                 z_next[:, i] = np.where(held, z_and_e[:, i], z_next[:, i])
-        self._z_and_e = z_next
+        self._z_and_e, self._z_spare = z_next, z_and_e
         return u
 
     @property

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 from numpy.typing import NDArray
 
+from .base import SearchSpace, check_number
 from .linear import LinearController
 
 __all__ = ["PID"]
@@ -44,6 +47,12 @@ class PID(LinearController):
 
     name = "pid"
 
+    # Wide enough not to bind for this plant: gains per unit error (rad/s or rad).
+    search_space: ClassVar[dict[str, SearchSpace]] = {
+        "speed": {"kp": ("log", 1e-3, 1e3), "ki": ("log", 1e-3, 1e5), "kd": ("log", 1e-4, 1e2)},
+        "position": {"kp": ("log", 1e-2, 1e5), "ki": ("log", 1e-2, 1e5), "kd": ("log", 1e-3, 1e3)},
+    }
+
     def __init__(
         self,
         kp: float = 0.0,
@@ -56,13 +65,12 @@ class PID(LinearController):
         feedforward: bool = False,
     ) -> None:
         super().__init__(error=error)
-        for label, value in (("kp", kp), ("ki", ki), ("kd", kd)):
-            if not np.isfinite(value):
-                raise ValueError(f"PID {label} must be finite, got {value!r}")
-        if not derivative_filter >= 0:
-            raise ValueError(f"PID derivative_filter must be >= 0 s, got {derivative_filter!r}")
-        self.kp, self.ki, self.kd = float(kp), float(ki), float(kd)
-        self.derivative_filter = float(derivative_filter)
+        self.kp, self.ki, self.kd = (
+            check_number("PID", k, v) for k, v in zip("kp ki kd".split(), (kp, ki, kd), strict=True)
+        )
+        self.derivative_filter = check_number(
+            "PID", "derivative_filter", derivative_filter, low=0.0
+        )
         self.anti_windup = bool(anti_windup)
         self.feedforward = bool(feedforward)
 

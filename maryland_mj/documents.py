@@ -7,13 +7,39 @@ valid JSON/TOML is a `ValueError` whose one-line message names the file and the 
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["read_document"]
+__all__ = ["read_document", "shipped_file"]
+
+
+def shipped_file(package: str, checkout_folder: str, name: str) -> Path:
+    """A data file shipped in a data-only package, from a wheel or from a checkout.
+
+    Data folders of the repository are installed as namespace packages (``models/`` as
+    ``maryland_mj.models``, ``benchmarks/tuned/`` as ``maryland_mj.tuned``): their search
+    locations are real folders, in a wheel and in an editable install. An uninstalled
+    checkout is found relative to this file.
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file in any of the places searched.
+    """
+    try:
+        spec = importlib.util.find_spec(package)
+    except ModuleNotFoundError:
+        spec = None
+    folders = [Path(p) for p in (spec.submodule_search_locations or [])] if spec else []
+    folders.append(Path(__file__).resolve().parents[1] / checkout_folder)
+    for folder in folders:
+        if (folder / name).is_file():
+            return folder / name
+    raise FileNotFoundError(f"data file {name!r} not found in {[str(f) for f in folders]}")
 
 
 def read_document(path: str | Path, what: str, *, fmt: str | None = None) -> dict[str, Any]:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -33,7 +34,7 @@ from scipy import signal
 from controllers.base import Controller, Observation
 
 from .physics import actuator
-from .physics.actuator import python_motor_callbacks
+from .physics.actuator import CALLBACK_MOTORS, python_motor_callbacks
 from .physics.dynamics import inverse_dynamics, lagrangian
 from .physics.kinematics import forward
 from .physics.layout import joint_layout, state_from_platform
@@ -59,7 +60,7 @@ PLANTS = {
 }
 """Plants `simulate` can run."""
 
-MOTORS = {name: actuator.MOTORS[name] for name in ("python", "native")}
+MOTORS = {name: actuator.MOTORS[name] for name in ("python", "python_interpreted", "native")}
 """Motor realisations of the MuJoCo plant (the decoupled plant has its own exact motor)."""
 
 NOISE_KEYS = {
@@ -84,12 +85,33 @@ _BAD_WARNINGS = {
 
 
 class SimulationDiverged(RuntimeError):
-    """A run that went unstable; carries the time (s) and the reason. No numbers come with it."""
+    """A run that went unstable; carries the time (s) and the reason. No numbers come with it.
 
-    def __init__(self, time: float, reason: str) -> None:
-        super().__init__(f"simulation diverged at t={time:.4f} s: {reason}")
+    `messages` are MuJoCo's own warnings of the run (they go here, not to MUJOCO_LOG.TXT).
+    """
+
+    def __init__(self, time: float, reason: str, messages: tuple[str, ...] = ()) -> None:
+        detail = f" ({messages[0]})" if messages else ""
+        super().__init__(f"simulation diverged at t={time:.4f} s: {reason}{detail}")
         self.time = time
         self.reason = reason
+        self.messages = messages
+
+
+@contextlib.contextmanager
+def mujoco_messages(messages: list[str] | None = None) -> Iterator[list[str]]:
+    """Collect MuJoCo's warnings in a list (a new one, or `messages`), not on stdout and
+    in MUJOCO_LOG.TXT.
+
+    MuJoCo's warning hook is process-global: the previous one is restored on exit.
+    """
+    messages = [] if messages is None else messages
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(messages.append)
+    try:
+        yield messages
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
 @dataclass(frozen=True)
@@ -151,6 +173,8 @@ class SimulationResult:
     """Physics steps taken."""
     qpos: NDArray[np.float64] | None = None
     """MuJoCo generalised positions at each sample, (N, nq); None for the decoupled plant."""
+    messages: tuple[str, ...] = ()
+    """MuJoCo's warnings during the run (none in a healthy run)."""
 
     def config(self) -> dict[str, Any]:
         """Everything needed to reproduce the run (JSON-serialisable)."""
@@ -179,10 +203,8 @@ def steps_per_period(dt: float, control_period: float) -> int:
     ValueError
         dt or the period is not positive, or the period is not a whole multiple of dt.
     """
-    if not dt > 0:
-        raise ValueError(f"dt must be > 0 s, got {dt!r}")
-    if not control_period > 0:
-        raise ValueError(f"control_period must be > 0 s, got {control_period!r}")
+    dt = _positive_seconds("dt", dt)
+    control_period = _positive_seconds("control_period", control_period)
     ratio = control_period / dt
     n_sub = round(ratio)
     if n_sub < 1 or abs(ratio - n_sub) > 1e-9 * ratio:
@@ -192,15 +214,43 @@ def steps_per_period(dt: float, control_period: float) -> int:
     return n_sub
 
 
+def _positive_seconds(name: str, value) -> float:
+    """A finite duration > 0 s; ValueError naming it otherwise (strings and bools too)."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+        raise ValueError(f"{name} must be a number of seconds, got {value!r}")
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be > 0 s and finite, got {value!r}")
+    return float(value)
+
+
+def sample_times(duration: float, control_period: float) -> NDArray[np.float64]:
+    """The control instants t_k = k·Tc of a run, both ends included (s)."""
+    return np.arange(math.floor(duration / control_period + 1e-9) + 1) * control_period
+
+
+def physics_times(samples: int, n_sub: int, dt: float) -> NDArray[np.float64]:
+    """The physics instants of a run of `samples` control instants, n_sub steps apart (s)."""
+    return np.arange((samples - 1) * n_sub + 1) * dt
+
+
 def check_noise(noise: Mapping[str, float] | None) -> None:
     """Raise ValueError for unknown keys or negative deviations in a noise setting."""
-    if not noise:
+    if noise is None:
         return
+    if not isinstance(noise, Mapping):
+        raise ValueError(f"noise must be a table of {', '.join(NOISE_KEYS)}, got {noise!r}")
     unknown = set(noise) - set(NOISE_KEYS)
     if unknown:
         raise ValueError(f"unknown noise setting(s) {sorted(unknown)}; use {', '.join(NOISE_KEYS)}")
-    if not (float(noise.get("theta", 0.0)) >= 0 and float(noise.get("omega", 0.0)) >= 0):
-        raise ValueError(f"noise standard deviations must be >= 0, got {dict(noise)}")
+    for key in ("theta", "omega"):
+        value = noise.get(key, 0.0)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"noise {key} must be a number, got {value!r}")
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"noise {key} (a standard deviation) must be >= 0, got {value!r}")
+    seed = noise.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"noise seed must be a whole number >= 0, got {seed!r}")
 
 
 def check_run_settings(
@@ -225,16 +275,50 @@ def check_run_settings(
     ValueError
         The first setting that is unknown or out of range, named.
     """
-    if plant not in PLANTS:
-        raise ValueError(f"unknown plant {plant!r}; choose one of {sorted(PLANTS)}")
-    if motor not in MOTORS:
-        raise ValueError(f"unknown motor {motor!r}; choose one of {sorted(MOTORS)}")
-    if variant not in VARIANTS:
-        raise ValueError(f"unknown model variant {variant!r}; choose one of {sorted(VARIANTS)}")
-    if duration is not None and not (duration > 0 and math.isfinite(duration)):
-        raise ValueError(f"duration must be > 0 s, got {duration!r}")
+    for what, value, known in (
+        ("plant", plant, PLANTS),
+        ("motor", motor, MOTORS),
+        ("model variant", variant, VARIANTS),
+    ):
+        if not isinstance(value, str) or value not in known:
+            raise ValueError(f"unknown {what} {value!r}; choose one of {sorted(known)}")
+    if duration is not None:
+        _positive_seconds("duration", duration)
     check_noise(noise)
-    return steps_per_period(dt, control_period)
+    n_sub = steps_per_period(dt, control_period)
+    if duration is not None:
+        check_run_size(duration, control_period, n_sub)
+    return n_sub
+
+
+RUN_MEMORY_ENV = "MARYLAND_MAX_RUN_GIB"
+"""Environment variable raising (or lowering) the memory one run may take, in GiB (default 4)."""
+
+_BYTES_PER_SAMPLE = 1024  # logs and references per control period (~100 floats, rounded up)
+_BYTES_PER_STEP = 128  # the reachability check and the decoupled load, per physics step
+
+
+def max_run_bytes() -> float:
+    """The memory limit of one run (bytes): `RUN_MEMORY_ENV` GiB, default 4 GiB."""
+    raw = os.environ.get(RUN_MEMORY_ENV, "4")
+    try:
+        gib = float(raw)
+    except ValueError:
+        raise ValueError(f"{RUN_MEMORY_ENV}={raw!r} is not a number of GiB") from None
+    return gib * 2**30
+
+
+def check_run_size(duration: float, control_period: float, n_sub: int) -> None:
+    """Refuse a run whose sampled series would not fit the memory limit (before allocating)."""
+    samples = duration / control_period + 1
+    need = samples * (_BYTES_PER_SAMPLE + n_sub * _BYTES_PER_STEP)
+    limit = max_run_bytes()
+    if need > limit:
+        raise ValueError(
+            f"a run of {duration:g} s at {control_period:g} s control period needs about "
+            f"{need / 2**30:.3g} GiB, over the limit of {limit / 2**30:.3g} GiB "
+            f"(set {RUN_MEMORY_ENV} to change it)"
+        )
 
 
 # ----------------------------------------------------------------------------- references
@@ -299,26 +383,42 @@ class _ControllerView:
         obs.voltage_ff = self.voltage[k]
 
 
-def _clipped_voltage(controller: Controller, obs: Observation, v_max: float) -> NDArray:
-    """Call the controller once on `obs` and clip its voltage to ±v_max."""
-    volt = controller.update(obs)
+def clip_voltage(volt, obs: Observation, v_max: float, who: str) -> NDArray:
+    """A controller's (or a policy's) voltage, checked and clipped to ±v_max.
+
+    Raises
+    ------
+    ValueError
+        Not three values, or non-finite while the observed state is finite (`who`
+        names the source).
+    SimulationDiverged
+        Non-finite because the state already is.
+    """
     if not isinstance(volt, np.ndarray) or volt.shape != (3,):
         volt = np.asarray(volt, dtype=float)
         if volt.shape != (3,):
-            raise ValueError(
-                f"controller {controller.name!r} returned voltage of shape {volt.shape}, not (3,)"
-            )
+            raise ValueError(f"{who} returned voltage of shape {volt.shape}, not (3,)")
     values = volt.tolist()  # plain floats: far cheaper than NumPy reductions on 3 items
     if not (max(values) <= v_max and min(values) >= -v_max):  # also catches NaN
         if not np.isfinite(volt).all():
             if not (np.isfinite(obs.theta).all() and np.isfinite(obs.omega).all()):
                 raise SimulationDiverged(obs.t, "state became NaN/inf")
-            raise ValueError(f"controller {controller.name!r} returned non-finite voltage {values}")
+            raise ValueError(f"{who} returned non-finite voltage {values}")
         volt = np.minimum(np.maximum(volt, -v_max), v_max)
     return volt
 
 
 # ----------------------------------------------------------------------------- plants
+
+
+def _as_slice(index: NDArray) -> slice | NDArray:
+    """`index` as a slice when evenly spaced (a view instead of a copy), else itself."""
+    index = np.asarray(index)
+    steps = np.diff(index)
+    if index.size and (steps.size == 0 or (steps[0] > 0 and (steps == steps[0]).all())):
+        step = int(steps[0]) if steps.size else 1
+        return slice(int(index[0]), int(index[-1]) + 1, step)
+    return index
 
 
 class _MujocoPlant:
@@ -334,36 +434,48 @@ class _MujocoPlant:
         qpos0, _, _ = state_from_platform(self.model, ref.p[0])
         self.data.qpos[:] = qpos0
         mujoco.mj_forward(self.model, self.data)
-        n, model = ref.t.size, self.model
+        n, model, data = ref.t.size, self.model, self.data
         self.nres = 3 * model.neq
         self.qpos_log = np.empty((n, model.nq))
         self.qvel_log = np.empty((n, model.nv))
         self.current = np.empty((n, 3))
         self.residual = np.empty((n, self.nres))
         self.checked = 0  # samples before this one have passed the divergence checks
+        # Views of MjData arrays that never move (the efc ones do), fetched once.
+        self._qpos, self._qvel, self._act, self._ctrl = data.qpos, data.qvel, data.act, data.ctrl
+        self._warnings = data.warning.number
+        self._theta = _as_slice(self.layout.input_qpos)
+        self._hook = None
+        self._omega = _as_slice(self.layout.input_dof)
 
-    @contextlib.contextmanager
-    def running(self) -> Iterator[None]:
-        """The Python motor's callback, installed for this run's MjData only."""
-        if self.motor != "python":
-            yield
-            return
-        with python_motor_callbacks(self.model, self.data, self.prm.motor):
-            yield
+    def running(self) -> contextlib.AbstractContextManager:
+        """The Python motor's callback, installed for this run's MjData only (built once)."""
+        if self.motor not in CALLBACK_MOTORS:
+            return contextlib.nullcontext()
+        if self._hook is None:
+            compiled = CALLBACK_MOTORS[self.motor]
+            self._hook = python_motor_callbacks(
+                self.model, self.data, self.prm.motor, compiled=compiled
+            )
+        return self._hook
 
     def record(self, k: int) -> tuple[NDArray, NDArray]:
-        """Log sample k and return the measured (θ, θ̇) (copies)."""
-        data = self.data
-        self.qpos_log[k] = data.qpos
-        self.qvel_log[k] = data.qvel
-        self.current[k] = data.act
+        """Log sample k; return the measured (θ, θ̇) as views of the log (never rewritten)."""
+        qpos, qvel = self.qpos_log[k], self.qvel_log[k]
+        qpos[:] = self._qpos
+        qvel[:] = self._qvel
+        self.current[k] = self._act
         # efc arrays live on MuJoCo's arena and move between steps: fetch them each time.
-        self.residual[k] = data.efc_pos[: self.nres]
-        return data.qpos[self.layout.input_qpos], data.qvel[self.layout.input_dof]
+        self.residual[k] = self.data.efc_pos[: self.nres]
+        return qpos[self._theta], qvel[self._omega]
+
+    def current_at(self, k: int) -> NDArray:
+        """The motor currents logged at sample k (A)."""
+        return self.current[k]
 
     def advance(self, k: int, volt: NDArray) -> None:
         """Hold `volt` for one control period; check for divergence every CHECK_EVERY."""
-        self.data.ctrl[:] = volt
+        self._ctrl[:] = volt
         mujoco.mj_step(self.model, self.data, self.n_sub)
         if k % CHECK_EVERY == 0:
             self.check(k)
@@ -374,7 +486,7 @@ class _MujocoPlant:
         window = slice(start, k + 1)
         qpos, residual = self.qpos_log[window], self.residual[window]
         for code, what in _BAD_WARNINGS.items():
-            if data.warning[code].number > 0:
+            if self._warnings[code] > 0:
                 bad = ~np.isfinite(qpos).all(axis=1)
                 when = t[start + int(np.argmax(bad))] if bad.any() else data.time
                 raise SimulationDiverged(float(when), f"MuJoCo warning: {what}")
@@ -445,59 +557,224 @@ class _DecoupledPlant:
         self.w = np.einsum("kjl,js->kls", load, gamma_tau)  # (period, joint, state)
         self.x = np.zeros((3, 3))  # rows: joints; columns: i, ω, θ
         self.x[:, 2] = ref.theta[0]
+        self._spare, self._drive = np.empty((3, 3)), np.empty((3, 3))  # no allocation per step
         self.t = ref.t
-        self.theta, self.omega, self.current = (np.empty((n, 3)) for _ in range(3))
+        self.log = np.empty((n, 3, 3))  # x at every sample
 
     def running(self) -> contextlib.AbstractContextManager:
         return contextlib.nullcontext()
 
     def record(self, k: int) -> tuple[NDArray, NDArray]:
-        x = self.x
-        self.current[k], self.omega[k], self.theta[k] = x[:, 0], x[:, 1], x[:, 2]
-        return self.theta[k], self.omega[k]
+        row = self.log[k]
+        row[:] = self.x
+        return row[:, 2], row[:, 1]
+
+    def current_at(self, k: int) -> NDArray:
+        """The motor currents logged at sample k (A)."""
+        return self.log[k, :, 0]
 
     def advance(self, k: int, volt: NDArray) -> None:
-        self.x = self.x @ self.phit + volt[:, None] * self.gamma_v + self.w[k]
+        # x Φ + V Γ + w, summed in that order (as one expression would), in place.
+        x = np.dot(self.x, self.phit, self._spare)
+        x += np.multiply(volt[:, None], self.gamma_v, self._drive)
+        x += self.w[k]
+        self._spare, self.x = self.x, x
 
     def check(self, k: int) -> None:
-        finite = np.isfinite(self.theta[: k + 1]).all(axis=1)
+        finite = np.isfinite(self.log[: k + 1, :, 2]).all(axis=1)
         if not finite.all():
             first = int(np.argmin(finite))
             raise SimulationDiverged(float(self.t[first]), "state became NaN/inf")
 
     def series(self) -> dict[str, NDArray]:
         n = self.t.size
+        current, omega, theta = (np.ascontiguousarray(self.log[:, :, j]) for j in range(3))
         return {
-            "theta": self.theta,
-            "omega": self.omega,
-            "current": self.current,
-            "torque": self.prm.motor.kt * self.current,
-            "platform": forward(self.theta, self.prm, invalid="nan"),
+            "theta": theta,
+            "omega": omega,
+            "current": current,
+            "torque": self.prm.motor.kt * current,
+            "platform": forward(theta, self.prm, invalid="nan"),
             "closure_violation": np.zeros(n),
             "tilt": np.zeros(n),
         }
 
 
-def _run_loop(plant, controller: Controller, view: _ControllerView, v_max: float) -> NDArray:
-    """The closed loop, one controller update per control period; returns the voltages."""
-    n = len(view.t)
-    voltage = np.empty((n, 3))
-    obs = Observation()
-    with plant.running():
-        for k in range(n):
-            theta, omega = plant.record(k)
-            view.observe(obs, k, theta, omega)
-            try:
-                volt = _clipped_voltage(controller, obs, v_max)
-            except SimulationDiverged:
-                plant.check(k)  # names the cause when the plant can
-                raise
-            voltage[k] = volt
-            if k == n - 1:
-                break
-            plant.advance(k, volt)
-    plant.check(n - 1)
-    return voltage
+class _Running:
+    """`ClosedLoop.running`: the warning collector and the plant's motor hook, as one block."""
+
+    __slots__ = ("hook", "loop", "previous")
+
+    def __init__(self, loop: ClosedLoop) -> None:
+        self.loop, self.hook = loop, loop.plant.running()
+
+    def __enter__(self) -> None:
+        self.previous = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(self.loop.messages.append)
+        try:
+            self.hook.__enter__()
+        except BaseException:
+            mujoco.set_mju_user_warning(self.previous)
+            raise
+
+    def __exit__(self, kind, exc, traceback) -> bool:
+        try:
+            self.hook.__exit__(kind, exc, traceback)
+        finally:
+            mujoco.set_mju_user_warning(self.previous)
+        if isinstance(exc, SimulationDiverged):  # carry MuJoCo's own words along
+            raise SimulationDiverged(exc.time, exc.reason, tuple(self.loop.messages)) from None
+        return False
+
+
+class ClosedLoop:
+    """One run, one control period at a time: the one code path of `simulate` and the env.
+
+    Validates the settings, computes the references, builds the plant; then per control
+    period k: `observe` logs sample k and returns what the controller sees, `apply` takes
+    the voltage for the period (checked, clipped to ±V_max, held for Tc/dt physics steps).
+    Stepping needs `running()`: it installs the process-global MuJoCo hooks (the Python
+    motor's callback, the warning collector) for this run, and restores them on exit, so
+    several runs can be stepped in turn in one process. `result` is the finished run.
+
+    Parameters
+    ----------
+    trajectory, plant, motor, duration, params, dt, control_period, variant, nominal_params, noise
+        As for `simulate` (which has a controller besides).
+
+    Raises
+    ------
+    TypeError, ValueError
+        As `simulate`'s, before anything is simulated.
+    """
+
+    def __init__(
+        self,
+        trajectory: str | Trajectory = "paper",
+        *,
+        plant: str = "mujoco",
+        motor: str = "python",
+        duration: float | None = None,
+        params: Params | None = None,
+        dt: float = 0.0005,
+        control_period: float = 0.001,
+        variant: str = "lumped",
+        nominal_params: Params | None = None,
+        noise: Mapping[str, float] | None = None,
+    ) -> None:
+        if params is not None and not isinstance(params, Params):
+            raise TypeError(f"params must be maryland_mj.Params, got {type(params).__name__}")
+        self.params = prm = Params() if params is None else params
+        self.trajectory = traj = get_trajectory(trajectory)
+        if duration is None:
+            duration = traj.duration
+        self.n_sub = check_run_settings(
+            plant=plant,
+            motor=motor,
+            variant=variant,
+            dt=dt,
+            control_period=control_period,
+            duration=duration,
+            noise=noise,
+        )
+        self.duration, self.dt, self.control_period = float(duration), dt, control_period
+        self.plant_name, self.motor, self.variant = plant, motor, variant
+        self.t = sample_times(self.duration, control_period)
+        check_reachable(traj, physics_times(self.t.size, self.n_sub, dt), prm)
+        self.ref = _reference(traj, self.t, prm)
+        nominal = self.ref if nominal_params is None else _reference(traj, self.t, nominal_params)
+        self.view = _ControllerView(self.ref, nominal, noise)
+        self.v_max = prm.motor.v_max
+        self.started = time.perf_counter()
+        self.plant = (
+            _MujocoPlant(prm, self.ref, self.n_sub, dt, motor, variant)
+            if plant == "mujoco"
+            else _DecoupledPlant(prm, self.ref, traj, self.n_sub, dt)
+        )
+        self.voltage = np.empty((self.t.size, 3))
+        self.messages: list[str] = []
+        self.obs = Observation()
+        self.theta: NDArray | None = None  # the plant's angles at the sample observed last
+        self.k = 0
+        self.last = self.t.size - 1
+
+    def running(self) -> _Running:
+        """This run's MuJoCo hooks installed (motor callback, warnings), restored after.
+
+        Cheap to enter again and again (an environment enters it once per step).
+        """
+        return _Running(self)
+
+    def observe(self) -> Observation:
+        """Log sample k and return the observation at t_k (the same object, refilled)."""
+        theta, omega = self.plant.record(self.k)
+        self.theta = theta  # the plant's own angles at sample k, for `errors`
+        self.view.observe(self.obs, self.k, theta, omega)
+        return self.obs
+
+    def errors(self) -> tuple[NDArray, NDArray]:
+        """θ_d − θ (rad) and Tm_des − Kt·i (N·m) at the sample observed last (call it after
+        `observe`), from the plant's own state, without measurement noise: what the SSE
+        metrics sum."""
+        k = self.k - 1 if self.finished else self.k
+        return (
+            self.ref.theta[k] - self.theta,
+            self.ref.torque_des[k] - self.params.motor.kt * self.plant.current_at(k),
+        )
+
+    def apply(self, volt, who: str = "controller") -> NDArray:
+        """Hold the voltage for control period k, checked and clipped; return it as applied.
+
+        After the last sample nothing is stepped: the run is complete (`finished`).
+        """
+        try:
+            volt = clip_voltage(volt, self.obs, self.v_max, who)
+        except SimulationDiverged:
+            self.plant.check(self.k)  # names the cause when the plant can
+            raise
+        k = self.k
+        self.voltage[k] = volt
+        if k == self.last:
+            self.plant.check(k)
+            self.k = k + 1
+        else:
+            self.plant.advance(k, volt)
+            self.k = k + 1
+        return volt
+
+    @property
+    def finished(self) -> bool:
+        """Every sample has been observed and given its voltage."""
+        return self.k > self.last
+
+    def result(self, controller: Controller) -> SimulationResult:
+        """The finished run (its logs; the controller named in it)."""
+        if not self.finished:
+            raise RuntimeError(f"the run is at sample {self.k} of {self.t.size}: not finished")
+        ref, traj = self.ref, self.trajectory
+        mujoco_plant = self.plant_name == "mujoco"
+        return SimulationResult(
+            t=self.t,
+            theta_des=ref.theta,
+            omega_des=ref.omega,
+            torque_des=ref.torque_des,
+            platform_des=ref.p,
+            voltage=self.voltage,
+            controller=controller.name,
+            controller_config=controller.describe(),
+            trajectory=traj.name,
+            plant=self.plant_name,
+            motor=self.motor if mujoco_plant else "decoupled",
+            variant=self.variant if mujoco_plant else "lumped",
+            dt=self.dt,
+            control_period=self.control_period,
+            params=self.params,
+            switch_times=tuple(s for s in traj.switch_times if s <= self.duration),
+            physics_steps=self.last * self.n_sub,
+            **self.plant.series(),
+            messages=tuple(self.messages),
+            wall_time_s=time.perf_counter() - self.started,
+        )
 
 
 # ----------------------------------------------------------------------------- simulate
@@ -566,50 +843,22 @@ def simulate(
         raise TypeError(
             f"controller must be a controllers.Controller, got {type(controller).__name__}"
         )
-    n_sub = check_run_settings(
+    loop = ClosedLoop(
+        trajectory,
         plant=plant,
         motor=motor,
-        variant=variant,
+        duration=duration,
+        params=params,
         dt=dt,
         control_period=control_period,
-        duration=duration,
+        variant=variant,
+        nominal_params=nominal_params,
         noise=noise,
     )
-    prm = Params() if params is None else params
-    traj = get_trajectory(trajectory)
-    duration = traj.duration if duration is None else float(duration)
-    t = np.arange(math.floor(duration / control_period + 1e-9) + 1) * control_period
-    n = t.size
-    check_reachable(traj, np.arange((n - 1) * n_sub + 1) * dt, prm)
-    ref = _reference(traj, t, prm)
-    nominal = ref if nominal_params is None else _reference(traj, t, nominal_params)
-    controller.reset(control_period, prm.motor.v_max)
-
-    start = time.perf_counter()
-    runner = (
-        _MujocoPlant(prm, ref, n_sub, dt, motor, variant)
-        if plant == "mujoco"
-        else _DecoupledPlant(prm, ref, traj, n_sub, dt)
-    )
-    voltage = _run_loop(runner, controller, _ControllerView(ref, nominal, noise), prm.motor.v_max)
-    return SimulationResult(
-        t=t,
-        theta_des=ref.theta,
-        omega_des=ref.omega,
-        torque_des=ref.torque_des,
-        platform_des=ref.p,
-        voltage=voltage,
-        controller=controller.name,
-        controller_config=controller.describe(),
-        trajectory=traj.name,
-        plant=plant,
-        motor=motor if plant == "mujoco" else "decoupled",
-        variant=variant if plant == "mujoco" else "lumped",
-        dt=dt,
-        control_period=control_period,
-        params=prm,
-        switch_times=tuple(s for s in traj.switch_times if s <= duration),
-        physics_steps=(n - 1) * n_sub,
-        **runner.series(),
-        wall_time_s=time.perf_counter() - start,
-    )
+    controller.reset(control_period, loop.v_max)
+    who = f"controller {controller.name!r}"
+    observe, apply, update = loop.observe, loop.apply, controller.update  # looked up once
+    with loop.running():
+        for _ in range(loop.t.size):
+            apply(update(observe()), who)
+    return loop.result(controller)

@@ -24,6 +24,7 @@ PUBLIC_MODULES = [
     "maryland_mj.physics.trajectories",
     "maryland_mj.physics.linearize",
     "maryland_mj.simulation",
+    "maryland_mj.env",
     "maryland_mj.bench.registry",
     "maryland_mj.bench.runs",
     "maryland_mj.bench.metrics",
@@ -41,6 +42,7 @@ PUBLIC_MODULES = [
     "controllers.fractional",
     "controllers.design",
     "controllers.presets",
+    "controllers.policy",
 ]
 
 NUMPYDOC = [
@@ -75,6 +77,11 @@ NUMPYDOC = [
     "controllers.design.first_order_motor",
     "controllers.design.bode_ideal_loop",
     "controllers.design.loop_margins",
+    "controllers.PolicyController",
+    "controllers.policy.observation_vector",
+    "maryland_mj.env.MarylandTrackingEnv",
+    "maryland_mj.env.random_minimum_jerk",
+    "maryland_mj.simulation.ClosedLoop",
 ]
 
 

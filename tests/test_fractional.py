@@ -1,5 +1,6 @@
 import warnings
 
+import control
 import numpy as np
 import pytest
 from scipy import signal, special
@@ -92,7 +93,9 @@ def test_gl_weights_equal_gamma_formula():
     np.testing.assert_allclose(grunwald_letnikov_weights(1.0, 4), [1, -1, 0, 0])
 
 
-@pytest.mark.parametrize(("alpha", "p"), [(0.5, 1.0), (0.5, 2.0), (0.3, 1.5)])
+@pytest.mark.parametrize(
+    ("alpha", "p"), [(0.5, 1.0), (0.5, 2.0), (0.3, 1.5), (1.5, 2.0), (1.3, 2.5)]
+)
 def test_gl_derivative_of_power(alpha, p):
     """D^α t^p = Γ(p+1)/Γ(p+1−α) t^(p−α) (Riemann–Liouville from t = 0)."""
     dt, n = 1e-3, 2001
@@ -102,6 +105,19 @@ def test_gl_derivative_of_power(alpha, p):
     closed = special.gamma(p + 1) / special.gamma(p + 1 - alpha) * t ** (p - alpha)
     late = t > 0.5
     assert np.abs(y[late] / closed[late] - 1).max() < 2e-3
+
+
+def test_gl_integral_of_step_is_first_order_accurate():
+    """D^−1.5 of a unit step is t^1.5/Γ(2.5); GL's error is first order, ∝ Ts/t."""
+    dt, n, alpha = 1e-3, 2001, -1.5
+    t = np.arange(n) * dt
+    op = GrunwaldLetnikov(alpha, dt, memory=n)
+    y = np.array([op.step(np.ones(3))[0] for _ in t])
+    closed = t ** (-alpha) / special.gamma(1 - alpha)
+    late = t > 0.5
+    err = np.abs(y[late] / closed[late] - 1)
+    # Measured: 3.7e-3 at t = 0.5 s, 0.94e-3 at 2 s: err·t ≈ 1.9e-3 s ≈ 1.25·|α|·Ts.
+    assert (err * t[late]).max() < 2e-3 and err[-1] < 1e-3
 
 
 def test_gl_short_memory_error_is_bounded():
@@ -201,10 +217,66 @@ def test_bad_fractional_arguments():
         oustaloup(0.5, 10.0, 1.0, 5)
     with pytest.raises(ValueError, match="positive integer"):
         oustaloup(0.5, WB, WH, 0)
-    with pytest.raises(ValueError, match="lam"):
-        FOPID(lam=1.5)
+    with pytest.raises(ValueError, match=r"lam must lie in \[0, 2\)"):
+        FOPID(lam=2.0)
+    with pytest.raises(ValueError, match="mu"):
+        FOPID(mu=-0.1)
     with pytest.raises(ValueError, match="method"):
         FOPID(method="crone")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         discretize(oustaloup(0.5, WB, WH, 5), 1e-3)
+
+
+@pytest.mark.parametrize("method", ["oustaloup", "refined"])
+@pytest.mark.parametrize("alpha", [1.3, 1.5, 1.8])
+def test_fopid_derivative_above_one_matches_exact_response(method, alpha):
+    """s^α for 1 < α < 2 (a backward difference times s^(α−1)) against (jω)^α in band."""
+    ts = 1e-3
+    op = FOPID(method=method).operator(alpha, ts, refined=method == "refined")
+    w = np.logspace(0, 1, 21)  # two decades inside the band [1e-2, 1e3] rad/s
+    h = op.frequency_response(w)
+    assert np.abs(db(h) - db(exact(w, alpha))).max() < 0.2
+    assert np.abs(np.angle(h / exact(w, alpha), deg=True)).max() < 2.0
+
+
+def _controller_response(ctrl, w, ts=1e-3):
+    """C(e^{jωTs}) of a linear controller's realisation (one joint)."""
+    a, b, c, d, _ = ctrl.realisation(ts)
+    sys = control.ss(a, np.reshape(b, (-1, 1)), np.reshape(c, (1, -1)), d, dt=ts)
+    return control.frequency_response(sys, w).complex.reshape(-1)
+
+
+@pytest.mark.parametrize("method", ["oustaloup", "refined"])
+@pytest.mark.parametrize("lam", [0.5, 1.3, 1.7])
+def test_fopid_integral_of_any_order_matches_exact_response(method, lam):
+    """KI s^−λ realised as s^(1−λ)/s, 0 < λ < 2: the whole controller against (jω)^−λ."""
+    w = np.logspace(0, 1, 21)
+    h = _controller_response(FOPID(ki=1.0, lam=lam, method=method), w)
+    assert np.abs(db(h) - db(exact(w, -lam))).max() < 0.2
+    assert np.abs(np.angle(h / exact(w, -lam), deg=True)).max() < 2.0
+
+
+@pytest.mark.parametrize("method", ["oustaloup", "refined", "gl"])
+@pytest.mark.parametrize("mu", [0.5, 1.5])
+def test_fopid_derivative_of_parabola_matches_closed_form(method, mu):
+    """KD D^μ of e = t² is 2 t^(2−μ)/Γ(3−μ), for orders below and above one."""
+    ts = 1e-3
+    t = np.arange(3001) * ts
+    ctrl = FOPID(kd=1.0, mu=mu, lam=1.0, method=method, wb=1e-3, n=15, memory=4000)
+    out = _drive(ctrl, np.repeat((t**2)[:, None], 3, axis=1), ts=ts)[:, 0]
+    closed = 2 * t ** (2 - mu) / special.gamma(3 - mu)
+    window = t > 1.0
+    assert np.abs(out[window] / closed[window] - 1).max() < 0.02
+
+
+@pytest.mark.parametrize("method", ["oustaloup", "refined", "gl"])
+def test_fopid_integral_above_one_matches_closed_form(method):
+    """KI D^−λ of a unit step is t^λ/Γ(1+λ) (λ = 1.5: a fractional double integral)."""
+    ts, lam = 1e-3, 1.5
+    t = np.arange(3001) * ts
+    ctrl = FOPID(ki=1.0, lam=lam, mu=1.0, method=method, wb=1e-3, n=15, memory=4000)
+    out = _drive(ctrl, np.ones((t.size, 3)), ts=ts)[:, 0]
+    closed = t**lam / special.gamma(1 + lam)
+    window = t > 1.0
+    assert np.abs(out[window] / closed[window] - 1).max() < 0.02

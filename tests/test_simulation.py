@@ -1,8 +1,9 @@
+import mujoco
 import numpy as np
 import pytest
 
-from controllers import PID, Controller
-from maryland_mj import Params, SimulationDiverged, simulate
+from controllers import PID, Controller, paper_fopid
+from maryland_mj import Params, SimulationDiverged, load_model, simulate
 from maryland_mj.physics.dynamics import inverse_dynamics
 from maryland_mj.physics.trajectories import Circle
 
@@ -92,6 +93,50 @@ def test_python_and_native_motor_agree_in_closed_loop():
     assert np.abs(py.theta - nat.theta).max() < 1e-5
     assert np.abs(py.current - nat.current).max() < 2e-3
     assert py.closure_violation.max() < 1e-6
+
+
+SERIES = ("theta", "omega", "voltage", "current", "torque", "platform", "closure_violation", "tilt")
+
+
+@pytest.mark.parametrize("controller", [stiff_pid, paper_fopid], ids=["stiff_pid", "fopid"])
+def test_compiled_and_interpreted_motor_are_bit_identical_in_closed_loop(controller):
+    # Through the jump of the desired pose at t = 5 s, where the stiff PID saturates.
+    runs = [
+        simulate(controller(), "paper", duration=5.5, motor=motor)
+        for motor in ("python", "python_interpreted")
+    ]
+    assert runs[1].motor == "python_interpreted"
+    if controller is stiff_pid:
+        assert np.abs(runs[0].voltage).max() == Params().motor.v_max
+    for name in (*SERIES, "qpos"):
+        np.testing.assert_array_equal(getattr(runs[0], name), getattr(runs[1], name), name)
+
+
+class SteppingForeignData(Controller):
+    """Steps a second MjData of the same kind of model once, during its tenth update."""
+
+    name = "stepping_foreign_data"
+
+    def __init__(self):
+        self.model = load_model(motor="python")
+        self.other = mujoco.MjData(self.model)
+        self.updates = 0
+
+    def update(self, obs):
+        self.updates += 1
+        if self.updates == 10:
+            self.other.ctrl[:] = 10.0
+            mujoco.mj_step(self.model, self.other)
+        return np.zeros(3)
+
+
+def test_runner_refuses_a_foreign_mjdata_stepped_inside_the_run():
+    ctrl = SteppingForeignData()
+    with pytest.raises(RuntimeError, match="different MjData"):
+        simulate(ctrl, "hold", duration=0.05)
+    # Its current was made NaN, never silently computed from the run's MjData.
+    assert ctrl.other.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 1
+    assert mujoco.get_mjcb_act_dyn() is None
 
 
 def test_decoupled_plant_matches_mujoco_when_tracking_is_good():

@@ -1,8 +1,6 @@
 """The sweep engine: executors agree bit for bit, failures are reported, sweeps resume."""
 
 import json
-import os
-from pathlib import Path
 
 import pytest
 
@@ -128,8 +126,10 @@ def test_lost_worker_is_retried_once(tmp_path):
     out = run_sweep(
         [Case(once, {}), Case(always, {})], tmp_path / "c.jsonl", executor="process", jobs=1
     )
+    # The pool breaks for both; each is rerun alone: KillOnce works, KillAlways dies again.
     assert out[0]["status"] == "ok"
-    assert out[1] == {**out[1], "status": "failed", "reason": "worker process lost twice"}
+    assert out[1]["status"] == "failed" and out[1]["name"] == always.name
+    assert out[1]["reason"] == "WorkerDied: its worker process died (exited with status 3)"
 
 
 def test_sweep_file_and_cli(tmp_path):
@@ -155,7 +155,7 @@ def test_sweep_file_and_cli(tmp_path):
     with pytest.raises(ValueError, match="cannot sweep 'gains'"):
         load_sweep_file(path)
     path.write_text("controllers = []\n")
-    with pytest.raises(ValueError, match="at least one controller"):
+    with pytest.raises(ValueError, match="'controllers' must be a list of controller specs"):
         load_sweep_file(path)
 
 
@@ -173,15 +173,3 @@ def test_summary_rows_handle_failures():
         [{"name": "x", "status": "failed", "reason": "r", "labels": {"a": 1}, "metrics": {}}]
     )
     assert rows[0]["sse_torque"] is None and rows[0]["a"] == 1
-
-
-def test_tuned_presets_match_committed_tuning():
-    from maryland_mj.bench.registry import TUNED_GAINS
-
-    root = Path(__file__).resolve().parents[1] / "benchmarks"
-    for error in ("speed", "position"):
-        doc = json.loads((root / f"tuned_{error}.json").read_text())
-        for kind in ("pid", "fopid"):
-            preset = {k: v for k, v in TUNED_GAINS[f"tuned_{kind}_{error}"].items() if k != "error"}
-            assert preset == doc[kind]["gains"]
-    assert os.path.exists(root / "baseline.json")

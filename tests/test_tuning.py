@@ -1,52 +1,220 @@
-import json
+"""The fair-tuning protocol: search spaces, the nested invariant, any controller, executors."""
 
+import json
+import math
+
+import numpy as np
 import pytest
 
-from maryland_mj import cli
-from maryland_mj.bench.registry import parse_spec
-from maryland_mj.experiments.tuning import SEARCH_SPACE, TuningCost, controller_spec, decode, encode
-from maryland_mj.experiments.tuning import bounds as search_bounds
+from controllers import FOPID, PID
+from controllers.fopid import ORDER_RANGE
+from maryland_mj import SimulationDiverged, cli
+from maryland_mj.bench.metrics import compute_metrics
+from maryland_mj.bench.registry import BUILTIN, build_controller, parse_spec, tuned_file
+from maryland_mj.experiments import tuning
+from maryland_mj.experiments.optimizers import OPTIMIZERS
+from maryland_mj.experiments.tuning import (
+    NESTED_SLACK,
+    Protocol,
+    SearchSpace,
+    TuningCost,
+    candidate,
+    tune,
+)
+
+# A short training run keeps the protocol tests fast: 3 s at rest at home.
+FAST = {"trajectory": "hold", "heldout": ()}
+
+USER = """
+import numpy as np
+from controllers import JointController
+
+class MyPD(JointController):
+    search_space = {"kp": ("log", 1.0, 1e3), "kd": ("log", 0.1, 100.0)}
+
+    def __init__(self, kp=50.0, kd=1.0, error="position"):
+        super().__init__(error=error)
+        self.kp, self.kd = kp, kd
+
+    def update(self, obs):
+        return self.kp * self.error(obs) + self.kd * (obs.omega_des - obs.omega)
+
+class Inverted(MyPD):
+    search_space = {"kp": ("log", 10.0, 1.0)}
+
+class NoSpace(JointController):
+    def update(self, obs):
+        return np.zeros(3)
+"""
 
 
-def test_encoding_round_trip_and_bounds():
-    space = {**SEARCH_SPACE["speed"], "lam": ("lin", 0.05, 1.0)}
-    gains = {"kp": 0.15, "ki": 0.05, "kd": 0.04, "lam": 0.5}
-    assert decode(encode(gains, space), space) == pytest.approx(gains)
-    assert search_bounds(space)[0] == pytest.approx((-3.0, 1.69897), abs=1e-5)
-    spec = controller_spec("fopid", gains, "speed")
-    assert parse_spec(spec) == ("FOPID", {**gains, "error": "speed"})
+def test_search_space_round_trip_and_flags():
+    space = SearchSpace.of(FOPID(error="speed"), "fopid")
+    assert space.names == ("kp", "ki", "kd", "lam", "mu")
+    gains = {"kp": 0.15, "ki": 0.05, "kd": 0.04, "lam": 0.5, "mu": 1.5}
+    assert space.decode(space.encode(gains)) == pytest.approx(gains, rel=1e-12)
+    assert space.bounds()[0] == pytest.approx((-3.0, 3.0))  # log10 of the speed kp bounds
+    assert space.at_bound(space.encode(gains)) == []
+    corner = space.encode({**gains, "kp": 999.0, "mu": 0.02})
+    assert space.at_bound(corner) == ["kp", "mu"]
+    # The position error has its own gain bounds (the units differ).
+    assert SearchSpace.of(PID(error="position"), "pid").lower[0] == 1e-2
 
 
-def test_cost_is_torque_mse_and_inf_on_divergence():
-    cost = TuningCost("pid", "position", trajectory="hold")
-    good = cost(encode({"kp": 300, "ki": 3000, "kd": 10}, SEARCH_SPACE["position"]))
-    weak = cost(encode({"kp": 0.15, "ki": 0.05, "kd": 0.04}, SEARCH_SPACE["position"]))
+def test_cost_is_training_mse_and_infinite_on_divergence(monkeypatch):
+    cand = candidate("PID(error=position)", "position")
+    cost = TuningCost(cand.name, cand.fixed, cand.space, "hold", "torque")
+    x = cand.space.encode({"kp": 300, "ki": 3000, "kd": 10})
+    good = cost(x)
+    weak = cost(cand.space.encode({"kp": 0.15, "ki": 0.05, "kd": 0.04}))
     assert 0 < good < weak
+    result = tuning.simulate(build_controller(cand.spec(cand.space.decode(x))), "hold")
+    assert good == pytest.approx(sum(compute_metrics(result)["mse_torque"]), rel=1e-12)
+
+    def diverges(*args, **kwargs):
+        raise SimulationDiverged(0.1, "state became NaN/inf")
+
+    monkeypatch.setattr(tuning, "simulate", diverges)
+    assert cost(x) == math.inf
 
 
-def test_tune_then_tuned(tmp_path, capsys):
+SMALL = Protocol(error="position", budget=12, starts=2, **FAST)
+
+
+@pytest.fixture(scope="module")
+def nested():
+    return tune(["pid", "fopid"], SMALL, executor="sequential")
+
+
+def test_nested_family_never_ends_worse_than_its_special_case(nested):
+    pid, fopid = nested["controllers"]["pid"], nested["controllers"]["fopid"]
+    assert fopid["train_cost"] <= pid["train_cost"] * (1 + NESTED_SLACK)
+    start = next(s for s in fopid["starts"] if s["label"] == "special case optimum")
+    assert start["start"]["lam"] == start["start"]["mu"] == pytest.approx(1.0)
+    for k in ("kp", "ki", "kd"):
+        assert start["start"][k] == pytest.approx(pid["gains"][k], rel=1e-12)
+    # FOPID(λ = μ = 1) is the PID: the start costs what the PID's optimum cost.
+    assert start["start_cost"] == pytest.approx(pid["train_cost"], rel=1e-9)
+    assert nested["comparisons"][0]["special_case"] == "pid"
+
+
+def test_tuning_document_has_every_field(nested):
+    for label, entry in nested["controllers"].items():
+        for key in ("class", "gains", "train_cost", "evaluations", "starts", "bounds"):
+            assert key in entry, (label, key)
+        assert isinstance(entry["converged"], bool) and isinstance(entry["at_bound"], list)
+        assert entry["evaluations"] <= SMALL.budget
+        assert len(entry["starts"]) == 2
+        for start in entry["starts"]:
+            assert {"start", "best_cost", "evaluations"} <= set(start)
+        # The stored gains reproduce the stored cost.
+        cand = candidate(entry["controller"], "position")
+        cost = TuningCost(cand.name, cand.fixed, cand.space, "hold", "torque")
+        assert cost(cand.space.encode(entry["gains"])) == pytest.approx(entry["train_cost"])
+        assert entry["train_metrics"]["cost"] == pytest.approx(entry["train_cost"])
+
+
+def test_executors_give_identical_gains(nested):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=50,
+    ) as cluster:
+        on_dask = tune(["pid"], SMALL, executor="dask", address=cluster.scheduler_address)
+    pooled = tune(["pid"], SMALL, executor="process", jobs=2)
+    expected = nested["controllers"]["pid"]
+    for doc in (pooled, on_dask):
+        assert doc["controllers"]["pid"]["gains"] == expected["gains"]
+        assert doc["controllers"]["pid"]["train_cost"] == expected["train_cost"]
+
+
+def test_differential_evolution_keeps_its_budget_and_finds_a_minimum():
+    target = np.array([0.3, -0.7, 1.2])
+    res = OPTIMIZERS["de"](
+        lambda x: float(np.sum((x - target) ** 2)),
+        [0, 0, 0],
+        [(-2, 2)] * 3,
+        max_evaluations=600,
+        seed=3,
+    )
+    assert res.evaluations <= 600 and len(res.history) == res.evaluations
+    np.testing.assert_allclose(res.x, target, atol=0.02)
+    again = OPTIMIZERS["de"](
+        lambda x: float(np.sum((x - target) ** 2)),
+        [0, 0, 0],
+        [(-2, 2)] * 3,
+        max_evaluations=600,
+        seed=3,
+    )
+    np.testing.assert_array_equal(again.x, res.x)  # seeded: reproducible
+
+
+def test_user_controller_with_declared_space_is_tuned_from_the_cli(tmp_path, capsys):
+    mine = tmp_path / "mine.py"
+    mine.write_text(USER)
     gains = tmp_path / "tuned.json"
     rc = cli.main(
         [
             "tune",
+            "--controllers",
+            f"pid,{mine}:MyPD",
             "--budget",
-            "4",
+            "8",
+            "--starts",
+            "2",
             "--trajectory",
             "hold",
+            "--heldout",
+            "",
+            "--error",
+            "position",
+            "--executor",
+            "sequential",
             "--gains",
             str(gains),
             "--quiet",
-            "--jobs",
-            "2",
+            "--no-figures",
         ]
     )
-    assert rc == 0
+    assert rc in (0, 1)  # 1: an 8-evaluation search does not converge, and says so
     doc = json.loads(gains.read_text())
-    assert doc["budget"] == 4 and doc["trajectory"] == "hold" and doc["error"] == "speed"
-    for kind in ("pid", "fopid"):
-        assert doc[kind]["evaluations"] <= 4
-        assert doc[kind]["cost"] <= doc[kind]["start_cost"]
-    assert set(doc["fopid"]["gains"]) == {"kp", "ki", "kd", "lam", "mu"}
+    entry = doc["controllers"][f"{mine}:MyPD"]
+    assert entry["class"].endswith(".MyPD") and set(entry["gains"]) == {"kp", "kd"}
+    assert 1.0 <= entry["gains"]["kp"] <= 1e3 and entry["evaluations"] <= 8
+    assert doc["protocol"]["budget"] == 8 and doc["protocol"]["starts"] == 2
+    text = capsys.readouterr().out
+    assert f"{mine}:MyPD: kp=" in text and ("NOT CONVERGED" in text or rc == 0)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--optimizer", "anneal"], "argument --optimizer: invalid choice: 'anneal'"),
+        (["--budget", "3", "--starts", "4"], "budget must be at least one evaluation per start"),
+        (["--controllers", "{mine}:Inverted"], "bounds must be finite with lower < upper"),
+        (["--controllers", "{mine}:NoSpace"], "declares no search space"),
+        (["--heldout", "moon"], "unknown held-out case(s) ['moon']"),
+        (["--optimizer", "de", "--budget", "20"], "differential evolution needs 15 for 'pid'"),
+    ],
+)
+def test_bad_tuning_input_exits_2_with_one_line(tmp_path, capsys, extra, message):
+    mine = tmp_path / "mine.py"
+    mine.write_text(USER)
+    gains = tmp_path / "out" / "tuned.json"
+    argv = ["tune", "--gains", str(gains), "--quiet", *(a.format(mine=mine) for a in extra)]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not gains.parent.exists()
+
+
+def test_tuned_command_evaluates_a_tuning(tmp_path, capsys, nested):
+    gains = tmp_path / "tuned.json"
+    gains.write_text(json.dumps(nested))
     out = tmp_path / "out"
     rc = cli.main(
         [
@@ -63,13 +231,49 @@ def test_tune_then_tuned(tmp_path, capsys):
     )
     assert rc == 0
     text = capsys.readouterr().out
-    assert "fair tuning (speed error, trained on hold, 4 evaluations each)" in text
+    assert "fair tuning (position error, trained on hold, 12 evaluations each)" in text
     runs = {r["name"] for r in json.loads((out / "metrics.json").read_text())["runs"]}
     assert {
-        "paper_tuned_pid_speed",
-        "paper_tuned_fopid_speed",
+        "paper_tuned_pid_position",
+        "paper_tuned_fopid_position",
         "paper_model_based_mujoco",
-        "paper_pid_ff_mujoco",
-        "paper_fopid_ff_mujoco",
     } <= runs
     assert cli.main(["tuned", "--gains", str(tmp_path / "none.json")]) == 2
+
+
+# ------------------------------------------------------------------- the committed tuning
+
+
+@pytest.mark.parametrize("error", ["speed", "position"])
+def test_committed_tuning_is_converged_nested_and_reproducible(error):
+    doc = json.loads(tuned_file(error).read_text())
+    pid, fopid = doc["controllers"]["pid"], doc["controllers"]["fopid"]
+    assert doc["protocol"]["error"] == error and doc["protocol"]["trajectory"] == "minjerk"
+    assert fopid["train_cost"] <= pid["train_cost"] * (1 + NESTED_SLACK)
+    for entry in (pid, fopid):
+        assert entry["converged"]
+        # No gain ever sits at a bound of its search range. With the position error the
+        # FOPID's integral order runs to the top of PI^λD^μ's own range (λ → 2, the
+        # family's definition, not a choice of box): reported, and nowhere else.
+        flagged = set(entry["at_bound"])
+        assert flagged <= ({"lam"} if (error, entry is fopid) == ("position", True) else set())
+        for name in flagged:
+            assert entry["gains"][name] > 0.98 * ORDER_RANGE[1]
+        cand = candidate(entry["controller"], error)
+        cost = TuningCost(cand.name, cand.fixed, cand.space, "minjerk", doc["protocol"]["cost"])
+        assert cost(cand.space.encode(entry["gains"])) == pytest.approx(
+            entry["train_cost"], rel=1e-9
+        )
+
+
+@pytest.mark.parametrize("error", ["speed", "position"])
+def test_tuned_presets_are_the_committed_gains(error):
+    doc = json.loads(tuned_file(error).read_text())
+    for label, entry in doc["controllers"].items():
+        preset = build_controller(f"tuned_{label}_{error}")
+        cls_name, kwargs = parse_spec(entry["controller"])
+        assert type(preset) is type(BUILTIN[cls_name](**kwargs))
+        described = preset.describe()
+        for k, v in entry["gains"].items():
+            assert described[k] == v
+        assert described["error"] == error

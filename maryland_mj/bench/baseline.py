@@ -2,35 +2,55 @@
 
 `benchmarks/baseline.json` holds runs (their full configuration) and the metrics they
 gave. `check` reruns exactly those runs and reports every metric that moved beyond its
-tolerance: |new − old| > atol + rtol·|old|, elementwise. The tolerances live in the
-file: rtol 1e-3 on the SSE/MSE and peak errors (a change of the physics, the motor or
-a controller moves them by far more; floating-point differences between machines stay
-below 1e-9 relative), an absolute 1e-7 m on the loop-closure violation.
+tolerance: |new − old| > atol + rtol·|old|, elementwise. Every stored metric is checked:
+with its own tolerance from the file (`TOLERANCES`: rtol 1e-3 on the SSE/MSE and peak
+errors — a change of the physics, the motor or a controller moves them by far more, and
+floating-point differences between machines stay below 1e-9 relative — an absolute 1e-7
+on the loop-closure violation and the tilt), else with the file's default tolerance
+(`DEFAULT_TOLERANCE`, rtol 1e-3, atol 1e-9). A baseline with no runs is an error.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..documents import read_document
-from .outputs import versions, write_json
+from .outputs import write_json
+from .provenance import versions
 from .runs import RunConfig, RunRecord, paper_runs
 
-__all__ = ["DEFAULT_TOLERANCES", "baseline_runs", "compare", "load", "make_baseline"]
+__all__ = [
+    "DEFAULT_TOLERANCE",
+    "TOLERANCES",
+    "baseline_runs",
+    "compare",
+    "load",
+    "make_baseline",
+]
 
-DEFAULT_TOLERANCES: dict[str, dict[str, float]] = {
+TOLERANCES: dict[str, dict[str, float]] = {
     "sse_torque": {"rtol": 1e-3, "atol": 1e-12},
     "mse_torque": {"rtol": 1e-3, "atol": 1e-15},
     "sse_angle": {"rtol": 1e-3, "atol": 1e-12},
     "mse_angle": {"rtol": 1e-3, "atol": 1e-15},
     "max_abs_torque_error": {"rtol": 1e-3, "atol": 1e-9},
     "max_abs_angle_error": {"rtol": 1e-3, "atol": 1e-9},
+    "overshoot_rad": {"rtol": 1e-3, "atol": 1e-6},
     "max_closure_violation_m": {"rtol": 0.0, "atol": 1e-7},
+    "max_tilt_rad": {"rtol": 0.0, "atol": 1e-7},
+    # One sample in 15 001 is 6.7e-5: a sample flipping at the limit is no regression.
+    "saturation_fraction": {"rtol": 0.0, "atol": 1e-3},
+    "platform_error_coverage": {"rtol": 0.0, "atol": 1e-3},
+    "samples": {"rtol": 0.0, "atol": 0.0},
 }
-"""Checked metrics and their tolerances (written into the baseline file)."""
+"""Metrics with a tolerance of their own (written into the baseline file)."""
+
+DEFAULT_TOLERANCE = {"rtol": 1e-3, "atol": 1e-9}
+"""The tolerance of every other metric: every stored metric is checked."""
 
 
 def baseline_runs() -> list[RunConfig]:
@@ -42,43 +62,118 @@ def baseline_runs() -> list[RunConfig]:
     ]
 
 
-def make_baseline(records: list[RunRecord], tolerances=None) -> dict[str, Any]:
-    """The baseline document of finished runs: their configs, statuses and checked metrics."""
-    tol = DEFAULT_TOLERANCES if tolerances is None else tolerances
+def make_baseline(records: list[RunRecord]) -> dict[str, Any]:
+    """The baseline document of finished runs: configs, statuses and every metric."""
     return {
         "description": "Regression baseline of maryland-bench; rewrite with "
         "`maryland-bench check --update-baseline`.",
         "versions": versions(),
-        "tolerances": tol,
+        "tolerances": TOLERANCES,
+        "default_tolerance": DEFAULT_TOLERANCE,
         "runs": [
             {
                 "name": r.config.name,
                 "status": r.status,
                 "reason": r.reason,
                 "config": r.config.to_dict(),
-                "metrics": {k: r.metrics[k] for k in tol} if r.status == "ok" else {},
+                "metrics": r.metrics if r.status == "ok" else {},
             }
             for r in records
         ],
     }
 
 
+def _check_tolerance(path: Path, metric: str, tol: Any) -> None:
+    ok = isinstance(tol, dict) and set(tol) == {"rtol", "atol"}
+    ok = ok and all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
+        for v in tol.values()
+    )
+    if not ok:
+        raise ValueError(
+            f"baseline file {path}: tolerance of {metric!r} must be "
+            f'{{"rtol": >= 0, "atol": >= 0}}, got {tol!r}'
+        )
+
+
+def _check_document(path: Path, doc: dict[str, Any]) -> None:
+    runs = doc.get("runs")
+    if not isinstance(runs, list) or not runs:
+        raise ValueError(f"baseline file {path} has no runs: a check of nothing cannot fail")
+    tolerances = doc.get("tolerances", {})
+    if not isinstance(tolerances, dict):
+        raise ValueError(f"baseline file {path}: 'tolerances' must be a table")
+    for metric, tol in tolerances.items():
+        _check_tolerance(path, metric, tol)
+    _check_tolerance(path, "default_tolerance", doc.get("default_tolerance", DEFAULT_TOLERANCE))
+    for k, run in enumerate(runs):
+        if not isinstance(run, dict):
+            raise ValueError(f"baseline file {path}: run {k} is not a table")
+        for key, kind in (("name", str), ("status", str), ("config", dict), ("metrics", dict)):
+            if not isinstance(run.get(key), kind):
+                raise ValueError(f"baseline file {path}: run {k} has no valid {key!r}")
+        if run["status"] == "ok" and not run["metrics"]:
+            raise ValueError(f"baseline file {path}: run {run['name']!r} is ok but has no metrics")
+
+
 def load(path: Path) -> tuple[list[RunConfig], dict[str, Any]]:
-    """The run configs and the document of a baseline file."""
+    """The run configs and the document of a baseline file.
+
+    Raises
+    ------
+    ValueError
+        Missing, unreadable or malformed: no runs, a run without name, status, config or
+        metrics, a tolerance that is not {"rtol": >= 0, "atol": >= 0}.
+    """
     path = Path(path)
     doc = read_document(path, "baseline file", fmt="json")
+    _check_document(path, doc)
     try:
         configs = [RunConfig(**run["config"]) for run in doc["runs"]]
-        doc["tolerances"]
-    except (KeyError, TypeError) as exc:
-        raise ValueError(f"baseline file {path} is malformed: missing {exc}") from None
+    except TypeError as exc:
+        raise ValueError(f"baseline file {path}: a run's config is malformed: {exc}") from None
     return configs, doc
 
 
-def compare(doc: dict[str, Any], records: list[RunRecord]) -> list[str]:
-    """One message per drifted metric (or changed status); empty when all agree."""
+def _flat(value: Any) -> list:
+    if isinstance(value, list | tuple):
+        return [x for v in value for x in _flat(v)]
+    return [value]
+
+
+def _metric_problems(name: str, metric: str, before: Any, after: Any, tol: dict) -> list[str]:
+    b, a = _flat(before), _flat(after)
+    if len(a) != len(b) or any((x is None) != (y is None) for x, y in zip(a, b, strict=False)):
+        return [f"{name}: {metric} changed shape from {before!r} to {after!r}"]
+    pairs = [(j, x, y) for j, (x, y) in enumerate(zip(b, a, strict=True)) if x is not None]
+    if not pairs:
+        return []
+    idx, old, new = (np.array(v, dtype=float) for v in zip(*pairs, strict=True))
+    # |new − old| <= atol + rtol·|old|, elementwise; NaN never agrees.
+    agree = np.isclose(new, old, rtol=tol["rtol"], atol=tol["atol"])
     problems = []
-    tol = doc["tolerances"]
+    for k in np.flatnonzero(~agree):
+        j, x, y = int(idx[k]), float(old[k]), float(new[k])
+        limit = tol["atol"] + tol["rtol"] * abs(x)
+        where = f"[motor {j % 3 + 1}]" if len(b) > 1 else ""
+        rel = abs(y - x) / abs(x) if x else float("inf")
+        problems.append(
+            f"{name}: {metric}{where} drifted from {x:.6g} to {y:.6g} "
+            f"(|Δ| = {abs(y - x):.3g}, {rel:.2%}; allowed {limit:.3g})"
+        )
+    return problems
+
+
+def compare(doc: dict[str, Any], records: list[RunRecord]) -> list[str]:
+    """One message per drifted metric (or changed status); empty when all agree.
+
+    Every metric stored for a run is checked, with its tolerance from the file or else
+    the file's default tolerance; a metric the run no longer gives, or gives new, is a
+    problem too (rewrite the baseline on purpose).
+    """
+    problems = []
+    tolerances = doc.get("tolerances", {})
+    default = doc.get("default_tolerance", DEFAULT_TOLERANCE)
     for old, new in zip(doc["runs"], records, strict=True):
         name = old["name"]
         if new.status != old["status"]:
@@ -87,22 +182,17 @@ def compare(doc: dict[str, Any], records: list[RunRecord]) -> list[str]:
             continue
         if new.status != "ok":
             continue
-        for metric, bounds in tol.items():
-            before = np.atleast_1d(np.asarray(old["metrics"][metric], dtype=float))
-            after = np.atleast_1d(np.asarray(new.metrics[metric], dtype=float))
-            # |after − before| <= atol + rtol·|before|, elementwise; NaN never agrees.
-            agree = np.isclose(after, before, rtol=bounds["rtol"], atol=bounds["atol"])
-            for j in np.flatnonzero(~agree):
-                b, a = float(before[j]), float(after[j])
-                limit = bounds["atol"] + bounds["rtol"] * abs(b)
-                where = f"[motor {j + 1}]" if before.size > 1 else ""
-                rel = abs(a - b) / abs(b) if b else float("inf")
-                problems.append(
-                    f"{name}: {metric}{where} drifted from {b:.6g} to {a:.6g} "
-                    f"(|Δ| = {abs(a - b):.3g}, {rel:.2%}; allowed {limit:.3g})"
-                )
+        for metric in sorted(set(old["metrics"]) ^ set(new.metrics)):
+            side = "missing from the run" if metric in old["metrics"] else "not in the baseline"
+            problems.append(f"{name}: metric {metric!r} {side} (update the baseline on purpose)")
+        for metric in sorted(set(old["metrics"]) & set(new.metrics)):
+            tol = tolerances.get(metric, default)
+            problems += _metric_problems(
+                name, metric, old["metrics"][metric], new.metrics[metric], tol
+            )
     return problems
 
 
 def write(path: Path, doc: dict[str, Any]) -> None:
+    """Write a baseline document atomically."""
     write_json(path, doc)

@@ -1,18 +1,39 @@
-"""Process pools for independent work: one place that decides how workers start.
+"""Where independent work runs: in this process, a local process pool, or a Dask cluster.
 
 Runs of a study, cases of a sweep and the cost evaluations of a tuning all go through
-`process_pool`. On Linux workers are forked (they inherit the imported modules and
-start in milliseconds); elsewhere they are spawned.
+this module. `EXECUTORS` names the choices; `process_pool` is the one place that decides
+how local workers start (forked on Linux: they inherit the imported modules and start in
+milliseconds; spawned elsewhere, and where a deep-learning library is loaded);
+`dask_client` connects to a `dask.distributed` scheduler (no home-made scheduler);
+`open_map` gives an order-preserving ``map`` over any of them, for optimisers that
+evaluate a batch of points at a time.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
+import ctypes
 import multiprocessing
 import os
+import signal
 import sys
+from collections.abc import Callable, Iterable, Iterator
 
-__all__ = ["default_jobs", "process_pool"]
+__all__ = [
+    "EXECUTORS",
+    "WorkerDied",
+    "dask_client",
+    "default_jobs",
+    "open_map",
+    "process_pool",
+    "run_alone",
+    "run_isolated",
+    "worker_setup",
+]
+
+EXECUTORS = ("sequential", "process", "dask")
+"""Where work runs: this process, a local process pool, a Dask cluster (by address)."""
 
 
 def default_jobs(jobs: int | None, tasks: int | None = None) -> int:
@@ -23,7 +44,211 @@ def default_jobs(jobs: int | None, tasks: int | None = None) -> int:
     return max(1, min(cores, tasks)) if tasks else cores
 
 
-def process_pool(jobs: int) -> cf.ProcessPoolExecutor:
-    """A process pool of `jobs` workers (fork on Linux, spawn elsewhere)."""
-    ctx = multiprocessing.get_context("fork" if sys.platform == "linux" else "spawn")
-    return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+FORK_UNSAFE = ("torch", "tensorflow", "jax")
+"""Libraries whose thread pools deadlock in a forked child once the parent has used them
+(a learned policy's `predict`): with one of them imported, workers are spawned instead."""
+
+
+def _context(start_method: str | None = None):
+    if start_method is None:
+        unsafe = any(name in sys.modules for name in FORK_UNSAFE)
+        start_method = "fork" if sys.platform == "linux" and not unsafe else "spawn"
+    return multiprocessing.get_context(start_method)
+
+
+def worker_setup() -> None:
+    """Run first in every worker: die with the parent, and take SIGTERM as the default does.
+
+    PR_SET_PDEATHSIG (Linux) makes the kernel kill a worker whose parent died, even by
+    SIGKILL, so no orphan keeps computing. A forked worker would otherwise inherit the
+    command's SIGTERM handler.
+    """
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+        if os.getppid() == 1:  # the parent died before prctl took effect
+            os._exit(1)
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def process_pool(jobs: int, start_method: str | None = None) -> cf.ProcessPoolExecutor:
+    """A process pool of `jobs` workers that die with us.
+
+    Workers are forked on Linux (they inherit the imported modules and the compiled motor
+    callback, loaded here once for all of them) and spawned elsewhere, or when a library
+    of `FORK_UNSAFE` is loaded; `start_method` forces one.
+    """
+    context = _context(start_method)
+    if context.get_start_method() == "fork":
+        from ..physics.actuator import load_compiled_motor
+
+        load_compiled_motor()
+    return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=worker_setup)
+
+
+class WorkerDied(RuntimeError):
+    """The process running an item ended without a result (killed, or exited)."""
+
+    def __init__(self, exitcode: int | None) -> None:
+        if exitcode is not None and exitcode < 0:
+            how = f"killed by signal {-exitcode} ({signal.Signals(-exitcode).name})"
+        else:
+            how = f"exited with status {exitcode}"
+        super().__init__(f"its worker process died ({how})")
+        self.exitcode = exitcode
+
+
+def _alone(fun, item, conn) -> None:
+    worker_setup()
+    try:
+        conn.send((True, fun(item)))
+    except BaseException as exc:  # sent back, raised in the parent
+        conn.send((False, exc))
+    finally:
+        conn.close()
+
+
+def run_alone(fun: Callable, item):
+    """`fun(item)` in a process of its own; WorkerDied if that process dies without a result."""
+    ctx = _context()
+    receive, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_alone, args=(fun, item, send), daemon=True)
+    proc.start()
+    send.close()
+    try:
+        ok, value = receive.recv()
+    except EOFError:
+        proc.join()
+        raise WorkerDied(proc.exitcode) from None
+    finally:
+        receive.close()
+    proc.join()
+    if not ok:
+        raise value
+    return value
+
+
+def _stop(pool: cf.ProcessPoolExecutor) -> None:
+    """Cancel what is queued and kill the workers (the standard shutdown waits for them)."""
+    processes = list(getattr(pool, "_processes", {}).values())  # no public handle before 3.14
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        with contextlib.suppress(Exception):
+            proc.kill()
+
+
+def run_isolated(
+    fun: Callable,
+    items: list,
+    jobs: int,
+    done: Callable[[int, object], None],
+    started: Callable[[], None] | None = None,
+) -> None:
+    """`fun` on every item in a process pool, so that one item cannot take the others down.
+
+    `done(i, result)` is called as each item finishes; `result` is a `WorkerDied` for
+    an item whose own process died. When a worker dies the pool breaks and every item in
+    flight loses its result: those are run again, each in a process of its own, which
+    tells the guilty item (it dies again) from the healthy ones. `started()` is called
+    once every item is submitted (to overlap other work with the workers').
+    """
+    lost: list[int] = []
+    pool = process_pool(jobs)
+    try:
+        futures = {pool.submit(fun, item): i for i, item in enumerate(items)}
+        if started is not None:
+            started()
+        for future in cf.as_completed(futures):
+            try:
+                done(futures[future], future.result())
+            except cf.process.BrokenProcessPool:
+                lost.append(futures[future])
+    except BaseException:  # interrupted: stop the workers now, not after their runs
+        _stop(pool)
+        raise
+    pool.shutdown(wait=True)
+    for i in sorted(lost):
+        try:
+            result = run_alone(fun, items[i])
+        except WorkerDied as exc:
+            result = exc
+        done(i, result)
+
+
+def check_executor(executor: str, address: str | None) -> None:
+    """Raise ValueError for an unknown executor or a Dask executor without an address."""
+    if executor not in EXECUTORS:
+        raise ValueError(f"unknown executor {executor!r}; choose one of {EXECUTORS}")
+    if executor == "dask" and not address:
+        raise ValueError("the dask executor needs a scheduler address (--scheduler tcp://...)")
+
+
+@contextlib.contextmanager
+def dask_client(address: str):
+    """A `distributed.Client` connected to the scheduler at `address`, closed on exit.
+
+    Raises
+    ------
+    ValueError
+        dask.distributed is not installed, or the scheduler cannot be reached.
+    """
+    try:
+        from distributed import Client
+    except ImportError as exc:
+        raise ValueError(
+            "the dask executor needs dask.distributed (pip install 'maryland-mj[dask]')"
+        ) from exc
+    try:
+        client = Client(address, timeout="10s")
+    except OSError as exc:
+        raise ValueError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from exc
+    try:
+        yield client
+    finally:
+        client.close()
+
+
+Map = Callable[[Callable, Iterable], list]
+
+
+@contextlib.contextmanager
+def open_map(
+    executor: str, *, jobs: int | None = None, address: str | None = None
+) -> Iterator[Map]:
+    """An order-preserving ``map(fun, items) -> list`` on the chosen executor.
+
+    Parameters
+    ----------
+    executor : str
+        One of `EXECUTORS`.
+    jobs : int, optional
+        Processes of the "process" executor (default: all cores); 1 runs in this process.
+    address : str, optional
+        Scheduler address of the "dask" executor.
+
+    Yields
+    ------
+    callable
+        ``map(fun, items)``; `fun` must be picklable for "process" and "dask".
+    """
+    check_executor(executor, address)
+    if executor == "sequential" or (executor == "process" and default_jobs(jobs) == 1):
+        yield lambda fun, items: list(map(fun, items))
+    elif executor == "process":
+        with process_pool(default_jobs(jobs)) as pool:
+            yield lambda fun, items: list(pool.map(fun, items))
+    else:
+        with dask_client(address) as client:
+
+            def dask_map(fun, items):
+                futures = client.map(fun, list(items), pure=False)
+                try:
+                    return client.gather(futures)
+                finally:
+                    client.cancel(futures)
+
+            yield dask_map

@@ -10,26 +10,28 @@ import contextlib
 import csv
 import io
 import json
+import math
 import os
-import platform
+import shutil
 import tempfile
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-import mujoco
 import numpy as np
 
-from .. import __version__
 from .metrics import CSV_METRICS, METRIC_UNITS
+from .provenance import versions
 
 __all__ = [
+    "FIGURE_PATTERNS",
     "atomic_write",
+    "check_output_folder",
     "csv_text",
+    "json_safe",
     "metrics_csv",
     "metrics_document",
     "umask_mode",
-    "versions",
     "write_json",
     "write_outputs",
 ]
@@ -62,16 +64,6 @@ def write_json(path: Path, doc: Any) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(path, (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode())
-
-
-def versions() -> dict[str, str]:
-    """Versions of maryland-mj, MuJoCo, NumPy and Python (for reproducibility records)."""
-    return {
-        "maryland_mj": __version__,
-        "mujoco": mujoco.__version__,
-        "numpy": np.__version__,
-        "python": platform.python_version(),
-    }
 
 
 def metrics_document(records: Iterable, command: str, extra: dict | None = None) -> dict:
@@ -109,6 +101,61 @@ def metrics_csv(records: Iterable) -> str:
     return csv_text(header, rows)
 
 
+FIGURE_PATTERNS = ("trajectory.png", "torque_*.png", "angle_error_*.png", "platform_path.png")
+"""The figures `paper`, `compare` and `tuned` write: older ones not written again are removed."""
+
+_SCRATCH = ".figures-"
+
+
+def check_output_folder(path: str | Path, what: str = "--out") -> Path:
+    """The output folder, checked before any work: named, a folder, and writable.
+
+    Nothing is created: a folder that does not exist yet must be creatable, which is
+    probed in its nearest existing parent with a temporary file (it tells a read-only
+    file system even to root, for whom permission bits do not count).
+
+    Raises
+    ------
+    ValueError
+        Empty, an existing file, or not writable.
+    """
+    if not str(path).strip():
+        raise ValueError(f"{what} must name a folder, got an empty string")
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{what} {path} is a file, not a folder")
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"{what} {path}: {parent} is a file, not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as exc:
+        raise ValueError(f"{what} {path} is not writable: {exc.strerror or exc}") from None
+    return path
+
+
+def _remove_stale_scratch(out_dir: Path) -> None:
+    """Scratch folders left by a killed command (its process is gone) are removed."""
+    for folder in out_dir.glob(f"{_SCRATCH}*"):
+        try:
+            pid = int(folder.name[len(_SCRATCH) :].split("-")[0])
+            os.kill(pid, 0)  # still running: leave it alone
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+        except (ValueError, PermissionError):
+            continue
+
+
+def _remove_stale_figures(out_dir: Path, keep: set[Path]) -> None:
+    for pattern in FIGURE_PATTERNS:
+        for path in out_dir.glob(pattern):
+            if path not in keep:
+                path.unlink(missing_ok=True)
+
+
 def write_outputs(
     out_dir: Path,
     records: Sequence,
@@ -119,23 +166,64 @@ def write_outputs(
 ) -> list[Path]:
     """Write metrics.json, metrics.csv and figures into out_dir, each file atomically.
 
-    Figures are rendered into a scratch folder first and moved in only when all of
-    them succeeded; metrics.json is written last.
+    The documents are built first (so a run's bad value cannot leave half the output);
+    figures are rendered into a scratch folder and moved in only when all of them
+    succeeded; figures of an earlier command that this one did not write are removed;
+    metrics.json is written last.
     """
     out_dir = Path(out_dir)
+    document = json.dumps(metrics_document(records, command, extra), indent=1, allow_nan=False)
+    table = metrics_csv(records)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ValueError(f"cannot create output folder {out_dir}: {exc.strerror}") from exc
+    _remove_stale_scratch(out_dir)
     written: list[Path] = []
     if figures is not None:
-        with tempfile.TemporaryDirectory(dir=out_dir, prefix=".figures-") as scratch:
+        scratch = tempfile.mkdtemp(dir=out_dir, prefix=f"{_SCRATCH}{os.getpid()}-")
+        try:
             for path in figures(Path(scratch)):
                 target = out_dir / path.name
                 os.replace(path, target)
                 written.append(target)
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
+    _remove_stale_figures(out_dir, set(written))
     csv_path = out_dir / "metrics.csv"
-    atomic_write(csv_path, metrics_csv(records).encode())
+    atomic_write(csv_path, table.encode())
+    log = mujoco_log(records)
+    log_path = out_dir / MUJOCO_LOG
+    if log:
+        atomic_write(log_path, log.encode())
+        written.append(log_path)
+    else:
+        log_path.unlink(missing_ok=True)  # an earlier command's log is not this one's
     json_path = out_dir / "metrics.json"
-    write_json(json_path, metrics_document(records, command, extra))
+    atomic_write(json_path, (document + "\n").encode())
     return [*written, csv_path, json_path]
+
+
+MUJOCO_LOG = "mujoco.log"
+"""MuJoCo's warnings of the runs, under the output folder (not MUJOCO_LOG.TXT in the cwd)."""
+
+
+def mujoco_log(records: Iterable) -> str:
+    """One line per MuJoCo warning: the run's name, then the message."""
+    return "".join(f"{r.config.name}: {m}\n" for r in records for m in r.messages)
+
+
+def json_safe(value: Any) -> Any:
+    """`value` with every non-finite float as its name ("nan", "inf", "-inf") and every
+    object JSON cannot hold as its repr: a result document can always be written."""
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if isinstance(value, bool | int | str) or value is None:
+        return value
+    if isinstance(value, float | np.floating):
+        return float(value) if math.isfinite(value) else repr(float(value))
+    if isinstance(value, np.integer):
+        return int(value)
+    return repr(value)

@@ -6,9 +6,10 @@ are thinned to at most `MAX_POINTS` points per line (a plot cannot show more).
 
 from __future__ import annotations
 
-import multiprocessing
+import contextlib
 import os
 import sys
+import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -21,9 +22,12 @@ import numpy as np
 
 from ..physics.trajectories import Trajectory
 from ..simulation import SimulationResult
+from .executors import process_pool
+from .outputs import umask_mode
 
 __all__ = [
     "plot_angle_error",
+    "plot_convergence",
     "plot_platform_path",
     "plot_torque",
     "plot_trajectory",
@@ -50,9 +54,21 @@ def _thin(n: int) -> slice:
     return slice(None, None, max(1, int(np.ceil(n / MAX_POINTS))))
 
 
-def _save(fig, path: Path) -> Path:
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+def save_figure(fig, path: Path, dpi: int = DPI) -> Path:
+    """Save a figure atomically and close it: a kill mid-write leaves the old file."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=dpi)
+        os.chmod(tmp, umask_mode())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -75,7 +91,7 @@ def plot_trajectory(trajectory: Trajectory, path: Path, samples: int = 3001) -> 
             ax.axvline(s, color="grey", lw=0.6, ls=":")
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(f"Desired platform trajectory '{trajectory.name}' (paper Fig. 6)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_torque(runs: Sequence[tuple[str, SimulationResult]], path: Path) -> Path:
@@ -98,7 +114,7 @@ def plot_torque(runs: Sequence[tuple[str, SimulationResult]], path: Path) -> Pat
             ax.grid(alpha=0.3)
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_angle_error(runs: Sequence[tuple[str, SimulationResult]], path: Path) -> Path:
@@ -115,7 +131,7 @@ def plot_angle_error(runs: Sequence[tuple[str, SimulationResult]], path: Path) -
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
     axes[-1, 0].set_xlabel("time (s)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_platform_path(runs: Sequence[tuple[str, SimulationResult]], path: Path) -> Path:
@@ -140,7 +156,49 @@ def plot_platform_path(runs: Sequence[tuple[str, SimulationResult]], path: Path)
     for ax in (top, side):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
-    return _save(fig, path)
+    return save_figure(fig, path)
+
+
+def plot_convergence(doc: dict, path: Path) -> Path:
+    """Best training cost against evaluations, every start of every tuned controller.
+
+    One panel per controller (log cost axis); a dot marks where each start came within
+    1 % of its final best.
+    """
+    entries = doc["controllers"]
+    fig, axes = _figure(1, len(entries), (5.0 * len(entries), 4.2), sharey=True)
+    for ax, (label, entry) in zip(axes[0], entries.items(), strict=True):
+        for start in entry["starts"]:
+            steps = np.array(start["improvements"], dtype=float)
+            if not np.isfinite(steps[:, 1]).any():
+                continue
+            evals = np.append(steps[:, 0], start["evaluations"])
+            costs = np.append(steps[:, 1], steps[-1, 1])
+            (line,) = ax.step(evals, costs, where="post", lw=1.0, label=start["label"])
+            near = start["evaluations_to_1pct"]
+            if near is not None:
+                ax.plot(
+                    near,
+                    costs[np.searchsorted(evals, near, side="right") - 1],
+                    "o",
+                    ms=4,
+                    color=line.get_color(),
+                )
+        ax.set_yscale("log")
+        ax.set_xlabel("evaluations")
+        flag = "" if entry["converged"] else " (NOT converged)"
+        ax.set_title(f"{label}: best {entry['train_cost']:.4g}{flag}", fontsize=9)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+    protocol = doc["protocol"]
+    axes[0, 0].set_ylabel(f"training cost (Σ motors {protocol['cost']} MSE)")
+    fig.suptitle(
+        f"tuning convergence: {protocol['optimizer']}, {protocol['starts']} starts, "
+        f"{protocol['budget']} evaluations per controller, {protocol['error']} error, "
+        f"trained on {protocol['trajectory']}",
+        fontsize=10,
+    )
+    return save_figure(fig, path)
 
 
 _TASKS: list[Callable[[], Path]] = []
@@ -169,9 +227,9 @@ def render_study_figures(records, trajectory_name: str, folder: Path, jobs: int 
     jobs = min(len(tasks), os.cpu_count() or 1) if jobs is None else max(1, jobs)
     if jobs == 1 or sys.platform != "linux":
         return [task() for task in tasks]
-    _TASKS[:] = tasks
+    _TASKS[:] = tasks  # before the workers fork: they inherit the tasks, not a copy by pickle
     try:
-        with multiprocessing.get_context("fork").Pool(jobs) as pool:
-            return [Path(p) for p in pool.map(_run_task, range(len(tasks)), chunksize=1)]
+        with process_pool(jobs, start_method="fork") as pool:  # the tasks are closures
+            return [Path(p) for p in pool.map(_run_task, range(len(tasks)))]
     finally:
         _TASKS.clear()

@@ -21,22 +21,28 @@ import ast
 import hashlib
 import importlib
 import importlib.util
+import inspect
 import re
 import sys
+import typing
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from controllers import FOPID, PID, Controller, paper_fopid, paper_pid
+from controllers.base import ERROR_SIGNALS
+
+from ..documents import read_document, shipped_file
 
 __all__ = [
     "BUILTIN",
-    "TUNED_GAINS",
     "build_controller",
     "format_spec",
     "parse_spec",
     "spec_label",
     "split_specs",
+    "tuned_file",
 ]
 
 
@@ -54,7 +60,17 @@ def _named(factory: Callable[..., Controller], name: str, **preset: Any):
         return controller
 
     build.__doc__ = f"{name}: {factory.__name__} with {preset}"
+    build.target = target_class(factory)  # whose constructor types the keywords
     return build
+
+
+def target_class(factory: Callable[..., Controller]) -> type:
+    """The controller class a factory builds: the class itself, or a preset's class."""
+    if isinstance(factory, type):
+        return factory
+    if hasattr(factory, "target"):
+        return factory.target
+    return typing.get_type_hints(factory)["return"]
 
 
 BUILTIN: dict[str, Callable[..., Controller]] = {
@@ -71,41 +87,33 @@ BUILTIN: dict[str, Callable[..., Controller]] = {
     "FOPID": FOPID,
 }
 
-TUNED_GAINS: dict[str, dict[str, Any]] = {
-    # From `maryland-bench tune` (60 evaluations each, training trajectory `minjerk`), as
-    # committed in benchmarks/tuned_speed.json and benchmarks/tuned_position.json (a test
-    # checks they agree). See docs/paper-reproduction.md.
-    "tuned_pid_speed": {
-        "kp": 47.034775327660356,
-        "ki": 2012.7896768132532,
-        "kd": 1.7888543819998324,
-        "error": "speed",
-    },
-    "tuned_fopid_speed": {
-        "kp": 27.950849718747357,
-        "ki": 1405.3860252613838,
-        "kd": 0.33570763309816376,
-        "lam": 0.7375,
-        "mu": 0.975,
-        "error": "speed",
-    },
-    "tuned_pid_position": {
-        "kp": 230.98897890892385,
-        "ki": 57.7390992344729,
-        "kd": 25.133951663381488,
-        "error": "position",
-    },
-    "tuned_fopid_position": {
-        "kp": 124.99999999999994,
-        "ki": 45.628375125944906,
-        "kd": 8.694895053995772,
-        "lam": 0.975,
-        "mu": 0.975,
-        "error": "position",
-    },
-}
-for _name, _gains in TUNED_GAINS.items():
-    BUILTIN[_name] = _named(PID if "_pid_" in _name else FOPID, _name, **_gains)
+
+def tuned_file(error: str) -> Path:
+    """The committed tuning for an error signal, benchmarks/tuned/tuned_{error}.json (shipped)."""
+    return shipped_file("maryland_mj.tuned", "benchmarks/tuned", f"tuned_{error}.json")
+
+
+def _tuned_presets() -> dict[str, Callable[..., Controller]]:
+    """`tuned_{controller}_{error}` for every controller of the committed tunings.
+
+    Each preset is its controller class with the tuned gains (and the fixed settings it
+    was tuned with); keywords given to the preset override them, e.g.
+    ``tuned_fopid_position(method=gl)``.
+    """
+    presets = {}
+    for error in ERROR_SIGNALS:
+        try:
+            path = tuned_file(error)
+        except FileNotFoundError:  # not tuned yet: `maryland-bench tune` writes it
+            continue
+        doc = read_document(path, "committed tuning", fmt="json")
+        for label, entry in doc["controllers"].items():
+            cls_name, kwargs = parse_spec(entry["controller"])
+            name = f"tuned_{spec_label(label)}_{error}"
+            presets[name] = _named(BUILTIN[cls_name], name, **kwargs)
+    return presets
+
+
 """Built-in controller names (presets and classes)."""
 
 _SPEC_PATTERN = re.compile(r"^\s*(?P<name>[^()\s]+)\s*(?:\((?P<args>.*)\))?\s*$", re.S)
@@ -134,34 +142,153 @@ def split_specs(text: str) -> list[str]:
     return parts
 
 
+@dataclass(frozen=True)
+class _Word:
+    """A bare word in a spec (``error=position``): its type is the keyword's, decided later."""
+
+    text: str
+
+
 def _value(node: ast.expr, spec: str) -> Any:
     if isinstance(node, ast.Name):
-        return {"True": True, "False": False, "None": None}.get(node.id, node.id)
+        return _Word(node.id)
     try:
         return ast.literal_eval(node)
-    except ValueError:
+    except (ValueError, SyntaxError, TypeError):
         raise ValueError(
             f"controller spec {spec!r}: cannot read value {ast.unparse(node)!r}"
         ) from None
 
 
-def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
-    """(name, keyword arguments) of one controller spec."""
+def _parse_call(spec: str) -> tuple[str, dict[str, Any]]:
+    """(name, keywords) with bare words kept as `_Word`."""
     match = _SPEC_PATTERN.match(spec)
     if not match:
         raise ValueError(f"controller spec {spec!r}: expected NAME or NAME(key=value, ...)")
     name, args = match["name"], match["args"]
+    if not (args and args.strip()):
+        return name, {}
+    try:
+        call = ast.parse(f"f({args})", mode="eval").body
+    except SyntaxError:
+        raise ValueError(f"controller spec {spec!r}: cannot parse the arguments") from None
+    if not (isinstance(call, ast.Call) and isinstance(call.func, ast.Name)) or call.args:
+        raise ValueError(f"controller spec {spec!r}: expected NAME(key=value, ...)")
     kwargs: dict[str, Any] = {}
-    if args and args.strip():
-        try:
-            call = ast.parse(f"f({args})", mode="eval").body
-        except SyntaxError:
-            raise ValueError(f"controller spec {spec!r}: cannot parse the arguments") from None
-        if not isinstance(call, ast.Call) or call.args:
+    for kw in call.keywords:
+        if kw.arg is None:
             raise ValueError(f"controller spec {spec!r}: arguments must be key=value pairs")
-        for kw in call.keywords:
-            kwargs[kw.arg] = _value(kw.value, spec)
+        if kw.arg in kwargs:
+            raise ValueError(f"controller spec {spec!r}: keyword {kw.arg!r} given twice")
+        kwargs[kw.arg] = _value(kw.value, spec)
     return name, kwargs
+
+
+def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
+    """(name, keyword arguments) of one controller spec, values as written.
+
+    Numbers, quoted strings, True/False/None are Python literals; a bare word
+    (``error=position``) is returned as a string, and `build_controller` types it against
+    the constructor (a string for a string argument, true/false for a flag).
+
+    Raises
+    ------
+    ValueError
+        Not ``NAME`` or ``NAME(key=value, ...)``, a repeated keyword, an unreadable value.
+    """
+    name, kwargs = _parse_call(spec)
+    return name, {k: v.text if isinstance(v, _Word) else v for k, v in kwargs.items()}
+
+
+_SCALARS = (bool, int, float, str)
+
+
+def _expected_types(cls: type) -> dict[str, tuple[set[type], bool]]:
+    """Per constructor argument: the scalar types it takes and whether None is allowed.
+
+    From the annotations where they resolve, else from the default's type; arguments
+    with neither are left out (any value goes).
+    """
+    try:
+        hints = typing.get_type_hints(cls.__init__)
+    except Exception:  # unresolvable annotations in a user's file: use the defaults
+        hints = {}
+    out = {}
+    for param in inspect.signature(cls.__init__).parameters.values():
+        hint = hints.get(param.name)
+        members = set(typing.get_args(hint)) if typing.get_args(hint) else {hint}
+        scalars = {t for t in members if t in _SCALARS}
+        none_ok = type(None) in members or param.default is None
+        if not scalars and param.default is not inspect.Parameter.empty:
+            scalars = {type(param.default)} & set(_SCALARS)
+        if scalars:
+            out[param.name] = (scalars, none_ok)
+    return out
+
+
+def _typed(spec: str, key: str, value: Any, expected: tuple[set[type], bool]) -> Any:
+    """`value` as the type `key` takes; ValueError naming both otherwise."""
+    scalars, none_ok = expected
+    if isinstance(value, _Word):
+        word = value.text
+        if bool in scalars and word.lower() in ("true", "false"):
+            return word.lower() == "true"
+        if none_ok and word.lower() == "none":
+            return None
+        if str in scalars:
+            return word
+        value = word
+    elif value is None and none_ok:
+        return None
+    elif bool in scalars and isinstance(value, bool):
+        return value
+    elif isinstance(value, bool):
+        pass  # True/False is no number
+    elif int in scalars and isinstance(value, int):
+        return value
+    elif float in scalars and isinstance(value, int | float):
+        return float(value)
+    elif str in scalars and isinstance(value, str):
+        return value
+    wanted = " or ".join(
+        {"bool": "true or false", "int": "an integer", "float": "a number", "str": "a word"}[
+            t.__name__
+        ]
+        for t in sorted(scalars, key=lambda t: t.__name__)
+    )
+    raise ValueError(f"controller spec {spec!r}: {key} must be {wanted}, got {value!r}")
+
+
+def typed_kwargs(spec: str, cls: type) -> dict[str, Any]:
+    """The spec's keywords checked and converted against `cls`'s constructor.
+
+    Booleans only from true/false, integers only from integers, floats from numbers,
+    strings from words or quoted strings; an unknown keyword is an error.
+
+    Raises
+    ------
+    ValueError
+        Naming the spec and the keyword.
+    """
+    _, kwargs = _parse_call(spec)
+    params = inspect.signature(cls.__init__).parameters
+    open_kwargs = any(p.kind is p.VAR_KEYWORD for p in params.values())
+    expected = _expected_types(cls)
+    out = {}
+    for key, value in kwargs.items():
+        if key not in params and not open_kwargs:
+            known = [p for p in params if p != "self"]
+            raise ValueError(
+                f"controller spec {spec!r}: unknown keyword {key!r} for {cls.__name__} "
+                f"(it takes {', '.join(known) or 'no keywords'})"
+            )
+        if key in expected:
+            out[key] = _typed(spec, key, value, expected[key])
+        elif isinstance(value, _Word):
+            out[key] = value.text
+        else:
+            out[key] = value
+    return out
 
 
 def _load_class(target: str) -> type:
@@ -174,14 +301,26 @@ def _load_class(target: str) -> type:
         if key not in sys.modules:
             spec = importlib.util.spec_from_file_location(key, path)
             module = importlib.util.module_from_spec(spec)
+            try:
+                spec.loader.exec_module(module)
+            except Exception as exc:  # the user's file: a syntax error, a failed import, ...
+                raise ValueError(
+                    f"cannot load controller file {path}: {type(exc).__name__}: {exc}"
+                ) from None
             sys.modules[key] = module
-            spec.loader.exec_module(module)
         module = sys.modules[key]
     else:
+        if not module_name or module_name.startswith("."):
+            raise ValueError(
+                f"cannot import controller module {module_name!r}: give an absolute module "
+                "name (package.module:Class) or a file (path/to/file.py:Class)"
+            )
         try:
             module = importlib.import_module(module_name)
-        except ImportError as exc:
-            raise ValueError(f"cannot import controller module {module_name!r}: {exc}") from None
+        except Exception as exc:  # ImportError, or whatever the module raises on import
+            raise ValueError(
+                f"cannot import controller module {module_name!r}: {type(exc).__name__}: {exc}"
+            ) from None
     try:
         cls = getattr(module, attr)
     except AttributeError:
@@ -193,7 +332,7 @@ def _load_class(target: str) -> type:
 
 def build_controller(spec: str) -> Controller:
     """A fresh controller from a spec (see module docstring). Bad specs raise ValueError."""
-    name, kwargs = parse_spec(spec)
+    name, _ = _parse_call(spec)
     factory = BUILTIN.get(name)
     if factory is None:
         if ":" not in name:
@@ -202,6 +341,7 @@ def build_controller(spec: str) -> Controller:
                 "or give module:Class / file.py:Class"
             )
         factory = _load_class(name)
+    kwargs = typed_kwargs(spec, target_class(factory))
     try:
         controller = factory(**kwargs)
     except TypeError as exc:
@@ -227,3 +367,6 @@ def spec_label(spec: str) -> str:
     if kwargs:
         base += "_" + "_".join(f"{k}{v}" for k, v in kwargs.items())
     return re.sub(r"[^A-Za-z0-9_.-]+", "-", base).strip("-")
+
+
+BUILTIN.update(_tuned_presets())

@@ -7,17 +7,26 @@ status "ok" (metrics and the result) or "failed" (the reason; no numbers).
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import numpy as np
+
 from ..physics.params import Params
-from ..physics.trajectories import get_trajectory
-from ..simulation import SimulationDiverged, SimulationResult, check_run_settings, simulate
-from .executors import default_jobs, process_pool
+from ..physics.trajectories import check_reachable, get_trajectory
+from ..simulation import (
+    SimulationDiverged,
+    SimulationResult,
+    check_run_settings,
+    physics_times,
+    sample_times,
+    simulate,
+)
+from .executors import WorkerDied, default_jobs, run_isolated
 from .metrics import compute_metrics
+from .outputs import json_safe
 from .progress import Progress
 from .registry import build_controller, spec_label
 
@@ -52,20 +61,36 @@ class RunConfig:
             object.__setattr__(self, "name", default_run_name(self))
 
     def validate(self) -> None:
-        """Raise ValueError now for anything that would make the run fail to start."""
+        """Raise ValueError now for anything that would make the run fail to start.
+
+        The controller spec, the trajectory and its reachability for these parameters,
+        the plant settings, the noise, the parameter sets, and the run's memory estimate:
+        bad input is found before the first simulation, not reported as a failed run.
+        """
+        for field_name in ("controller", "trajectory", "name"):
+            value = getattr(self, field_name)
+            if not isinstance(value, str) or not value:
+                raise ValueError(f"run {field_name} must be a non-empty string, got {value!r}")
+        for field_name in ("params", "nominal_params"):
+            value = getattr(self, field_name)
+            if value is not None and not isinstance(value, dict):
+                raise ValueError(f"run {field_name} must be a table of parameters, got {value!r}")
         build_controller(self.controller)
-        get_trajectory(self.trajectory)
-        check_run_settings(
+        trajectory = get_trajectory(self.trajectory)
+        duration = trajectory.duration if self.duration is None else self.duration
+        n_sub = check_run_settings(
             plant=self.plant,
             motor=self.motor,
             variant=self.variant,
             dt=self.dt,
             control_period=self.control_period,
-            duration=self.duration,
+            duration=duration,
             noise=self.noise,
         )
-        self.make_params()
+        params = self.make_params()
         self.make_nominal_params()
+        samples = sample_times(duration, self.control_period).size
+        check_reachable(trajectory, physics_times(samples, n_sub, self.dt), params)
 
     def make_params(self) -> Params:
         """The plant's `Params`."""
@@ -98,6 +123,8 @@ class RunRecord:
     result: SimulationResult | None = None
     wall_time_s: float = 0.0
     metrics_time_s: float = 0.0
+    messages: tuple[str, ...] = ()
+    """MuJoCo's warnings during the run."""
 
     def to_json(self) -> dict[str, Any]:
         out = {
@@ -112,7 +139,7 @@ class RunRecord:
             "config": self.config.to_dict(),
         }
         if self.result is not None:
-            out["controller_config"] = self.result.controller_config
+            out["controller_config"] = json_safe(self.result.controller_config)
         return out
 
 
@@ -135,13 +162,20 @@ def execute(config: RunConfig) -> RunRecord:
             noise=config.noise,
         )
     except SimulationDiverged as exc:
-        return RunRecord(config, "failed", str(exc), wall_time_s=time.perf_counter() - start)
-    except Exception as exc:  # a user's controller may raise anything: report, don't crash
+        wall = time.perf_counter() - start
+        return RunRecord(config, "failed", str(exc), wall_time_s=wall, messages=exc.messages)
+    except KeyboardInterrupt:  # the user's Ctrl-C stops the command
+        raise
+    except BaseException as exc:  # a user's controller may raise anything, SystemExit too
         reason = f"{type(exc).__name__}: {exc}"
         return RunRecord(config, "failed", reason, wall_time_s=time.perf_counter() - start)
     sim_time = time.perf_counter() - start
     t0 = time.perf_counter()
     metrics = compute_metrics(result)
+    bad = _non_finite(metrics)
+    if bad:  # a failed run is reported as failed, never as numbers
+        reason = f"metric {bad} is not finite (the run went unstable without diverging)"
+        return RunRecord(config, "failed", reason, wall_time_s=sim_time)
     return RunRecord(
         config,
         "ok",
@@ -149,7 +183,17 @@ def execute(config: RunConfig) -> RunRecord:
         result=result,
         wall_time_s=sim_time,
         metrics_time_s=time.perf_counter() - t0,
+        messages=result.messages,
     )
+
+
+def _non_finite(metrics: dict[str, Any]) -> str | None:
+    """The first metric holding NaN or inf, or None."""
+    for name, value in metrics.items():
+        values = np.ravel(np.asarray(value if value is not None else 0.0, dtype=float))
+        if not np.isfinite(values).all():
+            return name
+    return None
 
 
 def run_all(
@@ -203,18 +247,15 @@ def run_all(
             while_waiting()
         return records
     records: list[RunRecord | None] = [None] * len(configs)
-    with process_pool(jobs) as pool:
-        futures = {pool.submit(execute, config): i for i, config in enumerate(configs)}
-        if while_waiting is not None:
-            while_waiting()
-        for future in cf.as_completed(futures):
-            i = futures[future]
-            try:
-                records[i] = future.result()
-            except Exception as exc:  # the worker process itself died
-                records[i] = RunRecord(configs[i], "failed", f"worker failed: {exc!r}")
-            report(records[i])
-    return [r for r in records if r is not None]
+
+    def done(i: int, result) -> None:
+        if isinstance(result, WorkerDied):  # only this run: the others are rerun alone
+            result = RunRecord(configs[i], "failed", f"{type(result).__name__}: {result}")
+        records[i] = result
+        report(result)
+
+    run_isolated(execute, list(configs), jobs, done, started=while_waiting)
+    return records
 
 
 PAPER_CONTROLLERS = ("pid", "fopid")

@@ -42,7 +42,24 @@ class Timer:
     def summary(self) -> str:
         total = time.perf_counter() - self.start
         parts = ", ".join(f"{k} {v:.2f} s" for k, v in self.parts.items())
-        return f"wall time {total:.2f} s ({parts})"
+        return f"wall time {total:.2f} s" + (f" ({parts})" if parts else "")
+
+
+def positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
+
+
+def add_jobs_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--jobs", type=positive_int, default=None, help="parallel processes (default: all cores)"
+    )
 
 
 def add_serve_options(p: argparse.ArgumentParser) -> None:
@@ -68,7 +85,7 @@ def add_output_options(p: argparse.ArgumentParser) -> None:
     )
     add_serve_options(p)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    p.add_argument("--jobs", type=int, default=None, help="parallel processes (default: all cores)")
+    add_jobs_option(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -92,9 +109,13 @@ def load_params(path: str | None) -> dict | None:
     return Params.from_file(path).to_dict() if path else None
 
 
-def check_rerun_target(args: argparse.Namespace) -> None:
-    """Fail before any simulation if --rerun cannot be written or --serve cannot serve."""
+def check_targets(args: argparse.Namespace) -> None:
+    """Fail before any simulation if --out or --rerun cannot be written or --serve cannot
+    serve (nothing is created)."""
+    from ..bench.outputs import check_output_folder
     from ..bench.recording import check_serve, check_target
+
+    check_output_folder(args.out)
 
     if args.serve and not args.rerun:
         raise ValueError("--serve needs --rerun FILE.rrd (the recording to serve)")

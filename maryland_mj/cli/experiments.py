@@ -9,45 +9,91 @@ from pathlib import Path
 
 from controllers.base import ERROR_SIGNALS
 
+from ..bench.executors import EXECUTORS
+from ..experiments.optimizers import OPTIMIZERS
 from ..experiments.studies import STUDIES, Study
-from ..experiments.sweep import EXECUTORS
-from ..experiments.tuning import COSTS
+from ..experiments.tuning import COSTS, HELDOUT
 from ..physics.trajectories import TRAJECTORIES
-from .common import FORMATTER, Timer
+from .common import FORMATTER, Timer, add_jobs_option
+
+
+def _protocol(args: argparse.Namespace):
+    from ..experiments.tuning import Protocol
+
+    heldout = tuple(h.strip() for h in args.heldout.split(",") if h.strip())
+    return Protocol(
+        error=args.error,
+        trajectory=args.trajectory,
+        cost=args.cost,
+        budget=args.budget,
+        starts=args.starts,
+        optimizer=args.optimizer,
+        seed=args.seed,
+        heldout=heldout,
+    )
+
+
+def _print_tuning(doc: dict) -> None:
+    for label, entry in doc["controllers"].items():
+        gains = ", ".join(f"{k}={v:.4g}" for k, v in entry["gains"].items())
+        flags = []
+        if entry["at_bound"]:
+            flags.append(f"AT BOUND: {', '.join(entry['at_bound'])}")
+        if not entry["converged"]:
+            flags.append("NOT CONVERGED")
+        flags += entry["notes"]
+        costs = ", ".join(f"{s['best_cost']:.4g}" for s in entry["starts"])
+        near = f"{entry['starts_near_best']}/{len(entry['starts'])} starts within 1 % of the best"
+        print(
+            f"{label}: {gains}\n  train cost {entry['train_cost']:.6g} "
+            f"({entry['evaluations']} evaluations; starts: {costs}; {near})"
+            f"{'  ' + '; '.join(flags) if flags else ''}"
+        )
+        heldout = ", ".join(
+            f"{case} {cost:.4g}" if cost is not None else f"{case} failed"
+            for case, cost in entry["heldout"].items()
+        )
+        print(f"  held out: {heldout}")
+    for c in doc["comparisons"]:
+        ratios = ", ".join(f"{case} {r:.3f}" for case, r in c["sse_torque_ratio"].items() if r)
+        print(f"torque SSE {c['special_case']}/{c['general']}: {ratios}")
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    """Tune PID and FOPID with the same cost, budget and training trajectory."""
+    """Tune controllers under one protocol (cost, budget, starts, training trajectory)."""
+    from ..bench.outputs import check_output_folder
+    from ..bench.registry import split_specs
     from ..experiments import tuning
 
     out = Path(args.gains)
-    if out.exists() and out.is_dir():
+    if out.is_dir():
         raise ValueError(f"--gains {out} is a folder; give a file name")
+    check_output_folder(out.parent, "--gains's folder")
+    protocol = _protocol(args)
 
-    def progress(kind: str, iteration: int, cost: float) -> None:
+    def progress(line: str) -> None:
         if not args.quiet:
-            print(f"  {kind}: iteration {iteration}, best cost {cost:.6g}", file=sys.stderr)
+            print(f"  {line}", file=sys.stderr)
 
     timer = Timer()
     doc = tuning.tune(
-        error=args.error,
-        budget=args.budget,
-        trajectory=args.trajectory,
-        cost=args.cost,
+        split_specs(args.controllers),
+        protocol,
+        executor=args.executor,
         jobs=args.jobs,
+        address=args.scheduler,
         progress=progress,
     )
     tuning.save(doc, out)
-    for kind in ("pid", "fopid"):
-        entry = doc[kind]
-        gains = ", ".join(f"{k}={v:.4g}" for k, v in entry["gains"].items())
-        print(
-            f"{kind.upper():>5}: {gains}  cost {entry['start_cost']:.4g} -> {entry['cost']:.4g}"
-            f" in {entry['evaluations']} evaluations ({entry['stopped']})"
-        )
+    _print_tuning(doc)
     print(f"tuned gains saved to {out}")
+    if not args.no_figures:
+        from ..bench.plots import plot_convergence
+
+        figure = plot_convergence(doc, out.with_name(f"{out.stem}_convergence.png"))
+        print(f"convergence: {figure}")
     print(timer.summary())
-    return 0
+    return 0 if all(e["converged"] for e in doc["controllers"].values()) else 1
 
 
 def _run_cases(study: Study, store: Path, args: argparse.Namespace) -> list[dict]:
@@ -66,11 +112,14 @@ def _run_cases(study: Study, store: Path, args: argparse.Namespace) -> list[dict
         jobs=args.jobs,
         address=args.scheduler,
         progress=progress,
+        retry_failed=args.retry_failed,
+        notice=lambda line: print(line, file=sys.stderr),
     )
 
 
 def _write_summary(study: Study, folder: Path, entries: list[dict], rows: list[dict]) -> None:
-    from ..bench.outputs import atomic_write, csv_text, versions, write_json
+    from ..bench.outputs import atomic_write, csv_text, write_json
+    from ..bench.provenance import versions
 
     doc = {
         "study": study.name,
@@ -87,10 +136,13 @@ def _write_summary(study: Study, folder: Path, entries: list[dict], rows: list[d
 
 def run_study(study: Study, args: argparse.Namespace) -> int:
     """Run (or resume) a study's cases, print its table, write its summary and plot."""
+    from ..bench.outputs import check_output_folder
     from ..experiments.studies import plot_study, summary_rows, summary_table
+    from ..experiments.sweep import validate_cases
 
     timer = Timer()
-    folder = Path(args.out) / study.name
+    validate_cases(study.cases)  # everything is checked before anything is touched
+    folder = check_output_folder(Path(check_output_folder(args.out)) / study.name)
     store = folder / "cases.jsonl"
     if args.fresh and store.exists():
         store.unlink()
@@ -132,8 +184,11 @@ def _add_sweep_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="results", help="output folder (a subfolder per study)")
     p.add_argument("--executor", default="process", choices=list(EXECUTORS))
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:port)")
-    p.add_argument("--jobs", type=int, default=None, help="processes (default: all cores)")
+    add_jobs_option(p)
     p.add_argument("--fresh", action="store_true", help="discard stored cases, run all again")
+    p.add_argument(
+        "--retry-failed", action="store_true", help="rerun stored cases that failed, too"
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the plot")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -141,10 +196,22 @@ def _add_sweep_options(p: argparse.ArgumentParser) -> None:
 def register(sub: argparse._SubParsersAction) -> None:
     """Add tune, study and sweep to the subcommands."""
     p = sub.add_parser(
-        "tune", help="tune PID and PI^λD^μ fairly by pattern search", formatter_class=FORMATTER
+        "tune",
+        help="tune controllers fairly: one cost, budget, starts and training trajectory",
+        formatter_class=FORMATTER,
+    )
+    p.add_argument(
+        "--controllers",
+        default="pid,fopid",
+        help="controllers to tune; each class declares its search_space",
     )
     p.add_argument("--error", default="speed", choices=list(ERROR_SIGNALS))
-    p.add_argument("--budget", type=int, default=60, help="cost evaluations per controller")
+    p.add_argument(
+        "--budget", type=int, default=400, help="cost evaluations per controller, over all starts"
+    )
+    p.add_argument("--starts", type=int, default=4, help="starts per controller")
+    p.add_argument("--optimizer", default="pattern", choices=list(OPTIMIZERS))
+    p.add_argument("--seed", type=int, default=0, help="seed of the quasi-random starts and of DE")
     p.add_argument(
         "--trajectory",
         default="minjerk",
@@ -154,8 +221,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--cost", default="torque", choices=list(COSTS), help="sum over motors of this MSE"
     )
-    p.add_argument("--gains", default="results/tuned.json", help="where to save the gains")
-    p.add_argument("--jobs", type=int, default=None, help="parallel processes per poll")
+    p.add_argument(
+        "--heldout",
+        default=",".join(HELDOUT),
+        help=f"held-out cases, comma-separated (of {', '.join(HELDOUT)}); '' for none",
+    )
+    p.add_argument("--gains", default="results/tuned.json", help="where to save the tuning")
+    p.add_argument("--executor", default="process", choices=list(EXECUTORS))
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:port)")
+    add_jobs_option(p)
+    p.add_argument("--no-figures", action="store_true", help="skip the convergence plot")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_tune)
 

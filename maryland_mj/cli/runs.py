@@ -14,9 +14,10 @@ from .common import (
     FORMATTER,
     PLANT_HELP,
     Timer,
+    add_jobs_option,
     add_output_options,
     add_plant_options,
-    check_rerun_target,
+    check_targets,
     finish,
     load_params,
     simulate_runs,
@@ -35,7 +36,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
     timer = Timer()
     params = load_params(args.params)
-    check_rerun_target(args)
+    check_targets(args)
     records = simulate_runs(paper_runs(params), args, timer)
     for plant in PAPER_PLANTS:
         print(paper_table(records, plant))
@@ -76,7 +77,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         for plant in _plants(args.plant)
         for c in split_specs(args.controllers)
     ]
-    check_rerun_target(args)
+    check_targets(args)
     records = simulate_runs(configs, args, timer)
     print(runs_table(records))
     print()
@@ -85,24 +86,41 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _tuned_configs(doc: dict, trajectory: str, duration: float | None):
+    from ..bench.registry import spec_label
     from ..bench.runs import RunConfig
-    from ..experiments import tuning
 
-    err = doc["error"]
-    tuned = [
-        RunConfig(
-            controller=tuning.controller_spec(kind, doc[kind]["gains"], err),
+    err = doc["protocol"]["error"]
+    tuned = {
+        label: RunConfig(
+            controller=entry["controller"],
             trajectory=trajectory,
             duration=duration,
-            name=f"{trajectory}_tuned_{kind}_{err}",
+            name=f"{trajectory}_tuned_{spec_label(label)}_{err}",
         )
-        for kind in ("pid", "fopid")
-    ]
+        for label, entry in doc["controllers"].items()
+    }
     references = [
         RunConfig(controller=c, trajectory=trajectory, duration=duration)
         for c in REFERENCE_CONTROLLERS
     ]
     return tuned, references
+
+
+def _print_ratios(doc: dict, records: dict) -> None:
+    """Special case / nested family SSE ratios on this trajectory, as `tune` compared them."""
+    protocol = doc["protocol"]
+    for c in doc["comparisons"]:
+        a, b = records[c["special_case"]], records[c["general"]]
+        if not a.status == b.status == "ok":
+            continue
+        torque = sum(a.metrics["sse_torque"]) / sum(b.metrics["sse_torque"])
+        angle = sum(a.metrics["sse_angle"]) / sum(b.metrics["sse_angle"])
+        print(
+            f"fair tuning ({protocol['error']} error, trained on {protocol['trajectory']}, "
+            f"{protocol['budget']} evaluations each): torque SSE {c['special_case']}/"
+            f"{c['general']} = {torque:.3f}, angle SSE = {angle:.3f} (the paper claims > 2 "
+            "for torque)"
+        )
 
 
 def cmd_tuned(args: argparse.Namespace) -> int:
@@ -113,19 +131,11 @@ def cmd_tuned(args: argparse.Namespace) -> int:
     doc = tuning.load(Path(args.gains))
     tuned, references = _tuned_configs(doc, args.trajectory, args.duration)
     timer = Timer()
-    check_rerun_target(args)
-    records = simulate_runs([*tuned, *references], args, timer)
+    check_targets(args)
+    records = simulate_runs([*tuned.values(), *references], args, timer)
     print(runs_table(records))
     print()
-    a, b = records[0], records[1]
-    if a.status == b.status == "ok":
-        ratio = sum(a.metrics["sse_torque"]) / sum(b.metrics["sse_torque"])
-        angle = sum(a.metrics["sse_angle"]) / sum(b.metrics["sse_angle"])
-        print(
-            f"fair tuning ({doc['error']} error, trained on {doc['trajectory']}, "
-            f"{doc['budget']} evaluations each): torque SSE PID/FOPID = {ratio:.3f}, "
-            f"angle SSE PID/FOPID = {angle:.3f} (the paper claims > 2 for torque)"
-        )
+    _print_ratios(doc, dict(zip(tuned, records, strict=False)))
     extra = {"tuned_gains": doc}
     return finish(args, records, "maryland-bench tuned", timer, args.trajectory, extra=extra)
 
@@ -133,10 +143,14 @@ def cmd_tuned(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     """Rerun what the baseline covers; exit 1 when a metric drifts."""
     from ..bench import baseline
+    from ..bench.outputs import check_output_folder
     from ..bench.runs import run_all
 
     path = Path(args.baseline)
     if args.update_baseline:
+        check_output_folder(path.parent, "--baseline's folder")
+        if path.is_dir():
+            raise ValueError(f"--baseline {path} is a folder; give a file name")
         configs = baseline.baseline_runs() if not path.exists() else baseline.load(path)[0]
         records = run_all(configs, jobs=args.jobs, progress=not args.quiet)
         baseline.write(path, baseline.make_baseline(records))
@@ -183,7 +197,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "tuned", help="evaluate tuned gains on the paper trajectory", formatter_class=FORMATTER
     )
-    p.add_argument("--gains", default="results/tuned.json", help="file written by `tune`")
+    p.add_argument(
+        "--gains",
+        default="results/tuned.json",
+        help="file written by `tune` (benchmarks/tuned/tuned_speed.json is the committed one)",
+    )
     p.add_argument("--trajectory", default="paper", choices=list(TRAJECTORIES))
     p.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
     add_output_options(p)
@@ -196,6 +214,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--baseline", default=str(DEFAULT_BASELINE), help="baseline file")
     p.add_argument("--update-baseline", action="store_true", help="rerun and rewrite the baseline")
-    p.add_argument("--jobs", type=int, default=None, help="parallel processes")
+    add_jobs_option(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_check)

@@ -13,20 +13,26 @@ from .common import FORMATTER, add_serve_options, serve_recording
 ORACLE_AGREEMENT = 1e-5
 """`model` fails when MuJoCo's inverse dynamics of the lumped model is further off."""
 
+CLOSURE_AT_HOME = 1e-6
+"""`model` fails when the loop closures held at home open wider than this (m)."""
 
-def _hold_at_home(model, seconds: float = 2.0) -> tuple[float, float]:
-    """Step the model held by its home key; (largest closure violation (m), steps/s)."""
+
+def _hold_at_home(model, seconds: float = 2.0) -> tuple[float, float, list[str]]:
+    """Step the model held by its home key: largest closure violation (m), steps/s, warnings."""
     import mujoco
+
+    from ..simulation import mujoco_messages
 
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
     steps = int(seconds / model.opt.timestep)
-    start = time.perf_counter()
-    for _ in range(steps):
-        mujoco.mj_step(model, data)
-    elapsed = time.perf_counter() - start
+    with mujoco_messages() as messages:
+        start = time.perf_counter()
+        for _ in range(steps):
+            mujoco.mj_step(model, data)
+        elapsed = time.perf_counter() - start
     closure = np.abs(data.site_xpos[model.eq_obj1id] - data.site_xpos[model.eq_obj2id]).max()
-    return float(closure), steps / elapsed
+    return float(closure), steps / elapsed, list(messages)
 
 
 def cmd_model(args: argparse.Namespace) -> int:
@@ -53,9 +59,15 @@ def cmd_model(args: argparse.Namespace) -> int:
         f"oracle load torque on the paper trajectory: {oracle.min():.4f} .. {oracle.max():.4f} N·m"
     )
     print(f"MuJoCo inverse dynamics vs oracle: max relative difference {rel:.2e}")
-    closure, rate = _hold_at_home(model)
+    closure, rate, warnings = _hold_at_home(model)
     print(f"held at home for 2 s: closure violation {closure:.2e} m; {rate:,.0f} steps/s")
-    return 0 if (rel < ORACLE_AGREEMENT or args.variant != "lumped") else 1
+    for message in warnings:
+        print(f"MuJoCo warning: {message}")
+    healthy = not warnings and np.isfinite(closure) and closure < CLOSURE_AT_HOME
+    agrees = rel < ORACLE_AGREEMENT or args.variant != "lumped"
+    if not healthy:
+        print("FAILED: the model is not stable held at home")
+    return 0 if (agrees and healthy) else 1
 
 
 def cmd_view(args: argparse.Namespace) -> int:

@@ -1,4 +1,12 @@
-"""Generalised pattern search (GPS), the derivative-free optimiser the paper tuned with.
+"""Box-bounded derivative-free optimisers with one interface, for tuning controllers.
+
+`OPTIMIZERS` maps a name to a function ``(fun, x0, bounds, *, max_evaluations, map, seed)``
+returning a `SearchResult`: "pattern" is the generalised pattern search below (the paper
+tuned with it), "de" is SciPy's differential evolution. Both evaluate points through
+`map` (a process pool's or a Dask cluster's map runs them in parallel) and never exceed
+the evaluation budget.
+
+Generalised pattern search (GPS), the derivative-free optimiser the paper tuned with:
 
 Coordinate search on a mesh, in coordinates scaled to the bounds (u = (x − lo)/(hi − lo)):
 each iteration polls the 2n points u ± Δ e_i that lie inside the bounds (points outside
@@ -18,11 +26,36 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.optimize
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["PatternSearchResult", "pattern_search"]
+__all__ = [
+    "OPTIMIZERS",
+    "PatternSearchResult",
+    "SearchResult",
+    "differential_evolution",
+    "pattern_search",
+]
 
 Map = Callable[[Callable, Iterable], Iterable]
+
+
+@dataclass
+class SearchResult:
+    """The outcome of an optimiser in `OPTIMIZERS`."""
+
+    x: NDArray[np.float64]
+    """Best point found."""
+    fun: float
+    """Its cost."""
+    evaluations: int
+    """Cost evaluations made."""
+    reason: str
+    """Why the search stopped."""
+    converged: bool
+    """It stopped on its own criterion (mesh or population tolerance), not the budget."""
+    history: list[tuple[NDArray[np.float64], float]] = field(default_factory=list)
+    """Every evaluated (x, cost), in evaluation order."""
 
 
 @dataclass
@@ -179,3 +212,103 @@ def pattern_search(
     return PatternSearchResult(
         evaluate.to_x(u), f, len(evaluate.history), iterations, delta, reason, evaluate.history
     )
+
+
+def _pattern(fun, x0, bounds, *, max_evaluations: int, map: Map, seed: int) -> SearchResult:
+    """`pattern_search` behind the common interface (it is deterministic: no seed)."""
+    res = pattern_search(fun, x0, bounds, max_evaluations=max_evaluations, map=map)
+    return SearchResult(
+        res.x, res.fun, res.evaluations, res.reason, res.reason.startswith("mesh"), res.history
+    )
+
+
+DE_POPULATION = 5
+"""Population size of `differential_evolution`, per dimension (SciPy's `popsize`)."""
+
+
+def differential_evolution(
+    fun: Callable[[NDArray[np.float64]], float],
+    x0: ArrayLike,
+    bounds: Sequence[tuple[float, float]],
+    *,
+    max_evaluations: int,
+    map: Map = map,
+    seed: int = 0,
+) -> SearchResult:
+    """SciPy's differential evolution within an evaluation budget, from a start point.
+
+    The population (`DE_POPULATION` × n members, Halton-initialised, `x0` one of them)
+    is evaluated generation by generation through `map` (SciPy's ``workers``, with
+    deferred updating); the number of generations is what the budget allows. No
+    polishing step: every evaluation counts against the budget.
+
+    Parameters
+    ----------
+    fun : callable
+        Cost of a point x (shape (n,)); non-finite costs count as +inf.
+    x0 : array_like, shape (n,)
+        A start point inside the bounds; it is a member of the first generation.
+    bounds : sequence of (lo, hi)
+        One pair per variable.
+    max_evaluations : int
+        Budget; at least one generation (`DE_POPULATION` × n evaluations).
+    map : callable
+        ``map(fun, points)`` for one generation.
+    seed : int
+        Seed of the initial population and of the mutations.
+
+    Returns
+    -------
+    SearchResult
+
+    Raises
+    ------
+    ValueError
+        The budget does not allow one generation, or inconsistent bounds or x0.
+    """
+    lo = np.array([b[0] for b in bounds], dtype=float)
+    hi = np.array([b[1] for b in bounds], dtype=float)
+    x0 = np.asarray(x0, dtype=float)
+    _check_arguments(x0, lo, hi, 0.5, 2.0, max_evaluations)
+    generation = DE_POPULATION * lo.size
+    if max_evaluations < generation:
+        raise ValueError(
+            f"differential evolution needs at least {generation} evaluations "
+            f"({DE_POPULATION} x {lo.size} parameters) per start, got {max_evaluations}"
+        )
+    history: list[tuple[NDArray, float]] = []
+
+    def recording_map(f, points):
+        points = [np.array(p, dtype=float) for p in points]
+        values = [_finite(v) for v in map(f, points)]
+        history.extend(zip(points, values, strict=True))
+        return values
+
+    res = scipy.optimize.differential_evolution(
+        fun,
+        list(zip(lo, hi, strict=True)),
+        x0=x0,
+        maxiter=max_evaluations // generation - 1,
+        popsize=DE_POPULATION,
+        init="halton",
+        polish=False,
+        updating="deferred",
+        workers=recording_map,
+        rng=seed,
+    )
+    converged = bool(res.success) and "maximum number of iterations" not in res.message
+    return SearchResult(
+        np.asarray(res.x, dtype=float),
+        _finite(res.fun),
+        len(history),
+        res.message,
+        converged,
+        history,
+    )
+
+
+OPTIMIZERS: dict[str, Callable[..., SearchResult]] = {
+    "pattern": _pattern,
+    "de": differential_evolution,
+}
+"""Optimisers by name: "pattern" (generalised pattern search), "de" (differential evolution)."""

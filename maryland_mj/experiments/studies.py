@@ -28,6 +28,8 @@ A TOML file describes a user's own grid (`maryland-bench sweep FILE`):
 from __future__ import annotations
 
 import math
+import os
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bench.registry import TUNED_GAINS, format_spec, spec_label
+from ..bench.registry import format_spec, spec_label
 from ..bench.runs import RunConfig
 from ..documents import read_document
 from ..physics.params import Params
@@ -153,7 +155,7 @@ def sampling_study(duration: float | None = None) -> Study:
     ]
     for label, extra in approximations:
         slug = label.replace(" ", "").replace("=", "").replace(".", "")
-        controller = format_spec("FOPID", {**TUNED_GAINS[tuned], **extra})
+        controller = format_spec(tuned, extra)
         config = RunConfig(controller, duration=duration, name=f"approx_{slug}")
         cases.append(Case(config, {"variant": label, "controller": tuned}))
     return Study("sampling", "controller period and fractional approximation", cases, "variant")
@@ -173,36 +175,89 @@ _SWEEPABLE = (*_RUN_SETTINGS, "params", "noise")
 _SWEEP_KEYS = {"name", "controllers", "grid", *_RUN_SETTINGS}
 
 
-def load_sweep_file(path: str | Path) -> Study:
-    """A user's sweep from a TOML file (format in the module docstring)."""
-    path = Path(path)
-    doc = read_document(path, "sweep file", fmt="toml")
+CASES_ENV = "MARYLAND_MAX_CASES"
+"""Environment variable raising (or lowering) the number of cases a sweep may have (10000)."""
+
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+
+
+def max_cases() -> int:
+    """The largest sweep (cases): `CASES_ENV`, default 10000."""
+    raw = os.environ.get(CASES_ENV, "10000")
+    if not raw.isdigit():
+        raise ValueError(f"{CASES_ENV}={raw!r} is not a whole number of cases")
+    return int(raw)
+
+
+def _check_sweep_document(path: Path, doc: dict) -> tuple[str, list[str], dict[str, list]]:
+    """(name, controllers, grid) of a sweep file, every type checked; ValueError otherwise."""
     unknown = sorted(set(doc) - _SWEEP_KEYS)
     if unknown:
         raise ValueError(f"{path}: unknown key(s) {unknown}; known: {sorted(_SWEEP_KEYS)}")
-    if not doc.get("controllers"):
-        raise ValueError(f"{path}: 'controllers' must list at least one controller")
-    name = str(doc.get("name", path.stem))
-    base = {k: doc[k] for k in _RUN_SETTINGS if k in doc}
+    name = doc.get("name", path.stem)
+    if not (isinstance(name, str) and _NAME.fullmatch(name) and ".." not in name):
+        raise ValueError(
+            f"{path}: name must be a plain folder name (letters, digits, _ . -), got {name!r}"
+        )
+    controllers = doc.get("controllers")
+    if not (isinstance(controllers, list) and controllers):
+        raise ValueError(
+            f"{path}: 'controllers' must be a list of controller specs, got {controllers!r}"
+        )
+    if not all(isinstance(c, str) and c.strip() for c in controllers):
+        raise ValueError(f"{path}: every controller must be a spec string, got {controllers!r}")
+    for key in _RUN_SETTINGS:
+        value = doc.get(key)
+        numeric = key in ("duration", "dt", "control_period")
+        if value is not None and (
+            (numeric and (isinstance(value, bool) or not isinstance(value, int | float)))
+            or (not numeric and not isinstance(value, str))
+        ):
+            kind = "a number of seconds" if numeric else "a name"
+            raise ValueError(f"{path}: {key} must be {kind}, got {value!r}")
     axes = doc.get("grid", {})
     if not isinstance(axes, dict) or any(not isinstance(v, list) or not v for v in axes.values()):
         raise ValueError(f"{path}: every [grid] entry must be a non-empty list of values")
     for key in axes:
         if key.split(".")[0] not in _SWEEPABLE:
             raise ValueError(f"{path}: cannot sweep {key!r}; sweepable: {sorted(_SWEEPABLE)}")
+    size = math.prod(len(v) for v in axes.values()) * len(controllers)
+    if size > max_cases():
+        raise ValueError(
+            f"{path}: the grid has {size} cases, over the limit of {max_cases()} "
+            f"(set {CASES_ENV} to change it)"
+        )
+    return name, controllers, axes
+
+
+def load_sweep_file(path: str | Path) -> Study:
+    """A user's sweep from a TOML file (format in the module docstring).
+
+    Raises
+    ------
+    ValueError
+        An unreadable file, an unknown key, a value of the wrong type, a name that is no
+        plain folder name, or a grid over the case limit (before building a case).
+    """
+    path = Path(path)
+    doc = read_document(path, "sweep file", fmt="toml")
+    name, controllers, axes = _check_sweep_document(path, doc)
+    base = {k: doc[k] for k in _RUN_SETTINGS if k in doc}
     cases = []
-    for i, combo in enumerate(grid(base, axes)):
+    for combo in grid(base, axes):
         params = combo.pop("params", None)
         if params is not None:
             try:
                 params = Params().replace(**params).to_dict()
             except TypeError as exc:
                 raise ValueError(f"{path}: bad params entry in [grid]: {exc}") from None
-        for ctrl in doc["controllers"]:
-            labels = {key: _lookup(combo, params, key) for key in axes}
-            config = RunConfig(
-                controller=ctrl, params=params, name=f"{name}_{i}_{spec_label(ctrl)}", **combo
-            )
+        labels = {key: _lookup(combo, params, key) for key in axes}
+        # Named by the grid values, not the position: adding values renames nothing.
+        where = "_".join(f"{key}{value}" for key, value in labels.items())
+        for ctrl in controllers:
+            label = spec_label(ctrl)
+            run_name = "_".join(part for part in (name, where, label) if part)
+            config = RunConfig(controller=ctrl, params=params, name=run_name, **combo)
             cases.append(Case(config, {**labels, "controller": ctrl}))
     factor = next(iter(axes), "controller")
     return Study(name, f"sweep from {path}", cases, factor)
@@ -287,7 +342,7 @@ def summary_table(rows: list[dict[str, Any]], label_keys: list[str]) -> str:
 def plot_study(rows: list[dict[str, Any]], factor: str, title: str, path: Path) -> Path:
     """Torque MSE, angle MSE and overshoot against the study's factor, one line per controller
     (MSE, not SSE, so that different control periods compare)."""
-    from ..bench.plots import plt
+    from ..bench.plots import plt, save_figure
 
     levels = list(dict.fromkeys(str(r[factor]) for r in rows))
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
@@ -321,6 +376,4 @@ def plot_study(rows: list[dict[str, Any]], factor: str, title: str, path: Path) 
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     fig.suptitle(title)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

@@ -10,16 +10,18 @@ executor is one of
 
 Every finished case is appended at once to a JSON-lines store (`cases.jsonl`, one
 flushed and fsynced line per case), so an interrupted sweep keeps what it finished and a
-rerun with the same store resumes, skipping those cases. Results do not depend on the
-executor: a case is a deterministic simulation, its metrics are plain floats that
-round-trip through JSON exactly. A case whose worker dies is retried once; a case that
-fails (diverges, raises, or loses its worker twice) is recorded with status "failed" and
-its reason, never dropped.
+rerun with the same store resumes, skipping those cases. A stored case carries what
+decides its result: its configuration (the key) and a fingerprint of the code that
+computed it (package version, sources, models, committed tunings, a user's controller
+file); a resume reuses it only while both are the same, and says how many it reran.
+Results do not depend on the executor: a case is a deterministic simulation, its metrics
+are plain floats that round-trip through JSON exactly. A case whose worker dies is rerun
+alone, so only the guilty case fails; a case that fails (diverges, raises, or kills its
+worker) is recorded with status "failed", its name and its reason, never dropped.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import hashlib
 import itertools
 import json
@@ -29,12 +31,27 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..bench.executors import default_jobs, process_pool
+from .. import __version__
+from ..bench.executors import (
+    EXECUTORS,
+    WorkerDied,
+    check_executor,
+    dask_client,
+    default_jobs,
+    run_isolated,
+)
+from ..bench.provenance import case_fingerprint
 from ..bench.runs import RunConfig, execute
 
-__all__ = ["EXECUTORS", "Case", "CaseStore", "grid", "run_case", "run_sweep"]
-
-EXECUTORS = ("sequential", "process", "dask")
+__all__ = [
+    "EXECUTORS",
+    "Case",
+    "CaseStore",
+    "grid",
+    "run_case",
+    "run_sweep",
+    "validate_cases",
+]
 
 
 @dataclass(frozen=True)
@@ -46,9 +63,19 @@ class Case:
 
     @property
     def key(self) -> str:
-        """A stable identifier of the case's full configuration."""
-        blob = json.dumps(self.config.to_dict(), sort_keys=True, default=str)
+        """A stable identifier of what the case computes: its configuration, name aside.
+
+        The name (and so the case's position in a grid) is left out, so adding values to
+        a grid does not change the keys of the cases that were already there.
+        """
+        config = {k: v for k, v in self.config.to_dict().items() if k != "name"}
+        blob = json.dumps(config, sort_keys=True, default=str)
         return hashlib.sha1(blob.encode()).hexdigest()[:16]
+
+    @property
+    def fingerprint(self) -> str:
+        """What decides the case's result besides its configuration: the code that computes it."""
+        return case_fingerprint(self.config.controller)
 
 
 def run_case(config: dict[str, Any]) -> dict[str, Any]:
@@ -64,12 +91,17 @@ def run_case(config: dict[str, Any]) -> dict[str, Any]:
 
 
 class CaseStore:
-    """Append-only JSON-lines store of finished cases (crash-safe: a torn last line is ignored)."""
+    """Append-only JSON-lines store of finished cases, one fsynced line per case.
+
+    Crash-safe: a line torn by a kill mid-write is dropped when the store is opened
+    (`repair`), so the next entry starts on a line of its own.
+    """
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
 
     def load(self) -> dict[str, dict[str, Any]]:
+        """The stored entries by case key (the last one of a key wins)."""
         done: dict[str, dict[str, Any]] = {}
         if not self.path.exists():
             return done
@@ -78,8 +110,20 @@ class CaseStore:
                 entry = json.loads(line)
             except json.JSONDecodeError:
                 continue  # an interrupted write
-            done[entry["key"]] = entry
+            if isinstance(entry, dict) and "key" in entry:
+                done[entry["key"]] = entry
         return done
+
+    def repair(self) -> None:
+        """Cut a torn last line (no newline at the end) off the store."""
+        if not self.path.exists():
+            return
+        data = self.path.read_bytes()
+        if data and not data.endswith(b"\n"):
+            with self.path.open("r+b") as fh:
+                fh.truncate(data.rfind(b"\n") + 1)
+                fh.flush()
+                os.fsync(fh.fileno())
 
     def append(self, entry: dict[str, Any]) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -90,79 +134,85 @@ class CaseStore:
 
 
 def _entry(case: Case, index: int, result: dict[str, Any]) -> dict[str, Any]:
-    return {"key": case.key, "index": index, "labels": case.labels, **result}
+    return {
+        "key": case.key,
+        "code": case.fingerprint,
+        "version": __version__,
+        "index": index,
+        "labels": case.labels,
+        **result,
+    }
 
 
-def _failed(reason: str) -> dict[str, Any]:
-    return {"name": "", "status": "failed", "reason": reason, "metrics": {}, "wall_time_s": 0.0}
+def _reusable(entry: dict[str, Any] | None, case: Case, retry_failed: bool) -> bool:
+    """Whether a stored entry stands for the case now: same code, and not a lost worker."""
+    if entry is None or entry.get("code") != case.fingerprint:
+        return False
+    if entry.get("status") != "ok":
+        return not (retry_failed or str(entry.get("reason", "")).startswith("WorkerDied"))
+    return True
+
+
+def validate_cases(cases: Sequence[Case]) -> None:
+    """Raise ValueError for duplicate cases or a case that would fail to start."""
+    keys = [c.key for c in cases]
+    if len(set(keys)) != len(keys):
+        raise ValueError("the sweep has duplicate cases (identical configurations)")
+    for case in cases:
+        case.config.validate()
+
+
+def _failed(case: Case, reason: str) -> dict[str, Any]:
+    return {
+        "name": case.config.name,
+        "status": "failed",
+        "reason": reason,
+        "metrics": {},
+        "wall_time_s": 0.0,
+    }
 
 
 def _run_local(
     todo: list[tuple[int, Case]], jobs: int, emit: Callable[[int, Case, dict], None]
 ) -> None:
-    """Process pool with one retry per case when a worker dies (BrokenProcessPool)."""
-    attempts = {i: 0 for i, _ in todo}
-    pending = list(todo)
-    while pending:
-        lost: list[tuple[int, Case]] = []
-        pool = process_pool(jobs)
-        try:
-            futures = {
-                pool.submit(run_case, case.config.to_dict()): (i, case) for i, case in pending
-            }
-            for future in cf.as_completed(futures):
-                i, case = futures[future]
-                try:
-                    emit(i, case, future.result())
-                except cf.process.BrokenProcessPool:
-                    attempts[i] += 1
-                    if attempts[i] > 1:
-                        emit(i, case, _failed("worker process lost twice"))
-                    else:
-                        lost.append((i, case))
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-        pool.shutdown(wait=True)
-        pending = lost
+    """A process pool in which a case that kills its worker fails alone (bench.executors)."""
+
+    def done(k: int, result) -> None:
+        i, case = todo[k]
+        if isinstance(result, WorkerDied):
+            result = _failed(case, f"{type(result).__name__}: {result}")
+        emit(i, case, result)
+
+    run_isolated(run_case, [case.config.to_dict() for _, case in todo], jobs, done)
 
 
 def _run_dask(
     todo: list[tuple[int, Case]], address: str, emit: Callable[[int, Case, dict], None]
 ) -> None:
-    try:
-        from distributed import Client, as_completed
-    except ImportError as exc:
-        raise ValueError(
-            "the dask executor needs dask.distributed (pip install 'maryland-mj[dask]')"
-        ) from exc
-    try:
-        client = Client(address, timeout="10s")
-    except OSError as exc:
-        raise ValueError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from exc
-    futures = []
-    try:
-        # retries=1: a case whose worker is lost (or that errors on it) runs once more.
-        futures = [
-            client.submit(
-                run_case, case.config.to_dict(), key=f"case-{case.key}", pure=False, retries=1
-            )
-            for _, case in todo
-        ]
-        index = {fut.key: item for fut, item in zip(futures, todo, strict=True)}
-        for fut in as_completed(futures):
-            i, case = index[fut.key]
-            if fut.status == "finished":
-                emit(i, case, fut.result())
-            else:
-                exc = fut.exception()
-                emit(i, case, _failed(f"dask: {type(exc).__name__}: {exc}"))
-    except BaseException:
-        if futures:
-            client.cancel(futures)
-        raise
-    finally:
-        client.close()
+    from distributed import as_completed
+
+    with dask_client(address) as client:
+        futures = []
+        try:
+            # retries=1: a case whose worker is lost (or that errors on it) runs once more.
+            futures = [
+                client.submit(
+                    run_case, case.config.to_dict(), key=f"case-{case.key}", pure=False, retries=1
+                )
+                for _, case in todo
+            ]
+            index = {fut.key: item for fut, item in zip(futures, todo, strict=True)}
+            for fut in as_completed(futures):
+                i, case = index[fut.key]
+                if fut.status == "finished":
+                    emit(i, case, fut.result())
+                else:
+                    exc = fut.exception()
+                    emit(i, case, _failed(case, f"dask: {type(exc).__name__}: {exc}"))
+        except BaseException:
+            if futures:
+                client.cancel(futures)
+            raise
 
 
 def run_sweep(
@@ -173,23 +223,48 @@ def run_sweep(
     jobs: int | None = None,
     address: str | None = None,
     progress: Callable[[int, int, dict], None] | None = None,
+    retry_failed: bool = False,
+    notice: Callable[[str], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run every case not yet in `store`; return all entries in case order."""
-    if executor not in EXECUTORS:
-        raise ValueError(f"unknown executor {executor!r}; choose one of {EXECUTORS}")
-    if executor == "dask" and not address:
-        raise ValueError("the dask executor needs a scheduler address (--scheduler tcp://...)")
-    keys = [c.key for c in cases]
-    if len(set(keys)) != len(keys):
-        raise ValueError("the sweep has duplicate cases (identical configurations)")
-    for case in cases:
-        case.config.validate()
+    """Run every case the store does not hold for the current code; all entries in order.
+
+    Parameters
+    ----------
+    cases : sequence of Case
+        Validated here first (bad input raises before anything runs or is written).
+    store : Path
+        The JSON-lines store (`CaseStore`); created as cases finish.
+    executor, jobs, address
+        Where the cases run (see `bench.executors`).
+    progress : callable, optional
+        ``progress(done, total, entry)`` after every case.
+    retry_failed : bool
+        Also rerun stored cases that failed (those whose worker died always rerun).
+    notice : callable, optional
+        Called with a line of text about reused or recomputed stored cases.
+
+    Returns
+    -------
+    list of dict
+        One entry per case, in case order.
+    """
+    check_executor(executor, address)
+    validate_cases(cases)
     store = CaseStore(store)
-    done = store.load()
+    store.repair()
+    stored = store.load()
     results: dict[int, dict[str, Any]] = {
-        i: {**done[c.key], "index": i} for i, c in enumerate(cases) if c.key in done
+        i: {**stored[c.key], "index": i}
+        for i, c in enumerate(cases)
+        if _reusable(stored.get(c.key), c, retry_failed)
     }
-    todo = [(i, c) for i, c in enumerate(cases) if c.key not in done]
+    todo = [(i, c) for i, c in enumerate(cases) if i not in results]
+    stale = sum(1 for _, c in todo if c.key in stored)
+    if notice is not None and (results or stale):
+        notice(
+            f"{len(results)} stored case(s) reused; {stale} stored case(s) rerun (computed by "
+            "other code, or failed)"
+        )
     total = len(cases)
 
     def emit(i: int, case: Case, result: dict) -> None:
@@ -199,8 +274,6 @@ def run_sweep(
         if progress is not None:
             progress(len(results), total, entry)
 
-    if progress is not None and results:
-        progress(len(results), total, {"name": f"{len(results)} cases resumed", "status": "ok"})
     if todo:
         if executor == "sequential":
             for i, case in todo:

@@ -1,188 +1,674 @@
-"""Fair tuning of PID and PI^λD^μ by pattern search (paper Section IV; issue: fairness).
+"""Fair tuning: any controller, one protocol, a search that converges and says so.
 
-Both controllers get the same cost, the same evaluation budget, the same training
-trajectory (not the paper's: `minjerk`, point-to-point moves over the workspace) and the
-same error signal. Gains are searched in log10 (KP, KI, KD in [1e-3, upper]) and the
-orders λ, μ linearly in [0.05, 1]. The cost of a gain set is the sum over the motors of
-the torque-error MSE (Table II's criterion) on the coupled MuJoCo plant; a run that
-diverges costs +inf.
+Every controller named gets the same protocol (`Protocol`): the same cost (the sum over
+the motors of the torque- or angle-error MSE on the coupled MuJoCo plant; a diverged run
+costs +inf), the same training trajectory (`minjerk`, not the paper's), the same error
+signal, the same number of starts and the same evaluation budget, split evenly over the
+starts, and the same optimiser (`optimizers.OPTIMIZERS`). A controller class declares its
+own search space (`Controller.search_space`: bounds per parameter, log or linear scale);
+gains are searched in log10, orders linearly.
+
+Starts: the spec's own values (the paper's gains for `pid` and `fopid`), then quasi-random
+points (a scrambled Halton sequence, seeded). A nested family is searched fairly: a class
+that declares `special_case` (FOPID: λ = μ = 1 is the PID) gets the tuned simpler
+controller as one of its starts, so it cannot end worse than it on the training cost; if
+it does anyway the result is marked not converged, never a verdict. A parameter that ends
+within 1 % of a bound (in search coordinates) is flagged. The tuned gains are then
+evaluated on held-out cases (`HELDOUT`).
 """
 
 from __future__ import annotations
 
-import contextlib
+import hashlib
+import inspect
 import math
-from dataclasses import dataclass
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from controllers import FOPID, PID
-from controllers.presets import PAPER_FOPID_GAINS, PAPER_PID_GAINS
+from controllers.base import ERROR_SIGNALS, Controller, JointController
 
-from ..bench.executors import default_jobs, process_pool
+from ..bench.executors import open_map
 from ..bench.metrics import compute_metrics
-from ..bench.outputs import versions, write_json
-from ..bench.registry import format_spec
+from ..bench.outputs import write_json
+from ..bench.provenance import versions
+from ..bench.registry import build_controller, format_spec, parse_spec, spec_label
+from ..bench.runs import RunConfig, execute
 from ..documents import read_document
+from ..physics.params import Params
 from ..physics.trajectories import get_trajectory
 from ..simulation import SimulationDiverged, simulate
-from .optimizers import pattern_search
+from .optimizers import OPTIMIZERS, SearchResult
 
-__all__ = ["COSTS", "SEARCH_SPACE", "TuningCost", "tune"]
+__all__ = [
+    "COSTS",
+    "HELDOUT",
+    "Candidate",
+    "Protocol",
+    "SearchSpace",
+    "TuningCost",
+    "assess",
+    "assess_start",
+    "candidate",
+    "load",
+    "save",
+    "tune",
+]
 
-COSTS = ("torque", "angle")
+COSTS = {"torque": "mse_torque", "angle": "mse_angle"}
+"""Training costs: the sum over the motors of this metric."""
 
-SEARCH_SPACE: dict[str, dict[str, tuple[str, float, float]]] = {
-    # name: (scale, lower, upper); gains in V per unit error (rad/s for speed, rad for position)
-    "speed": {"kp": ("log", 1e-3, 50.0), "ki": ("log", 1e-3, 3000.0), "kd": ("log", 1e-3, 2.0)},
-    "position": {"kp": ("log", 1e-3, 1000.0), "ki": ("log", 1e-3, 1e4), "kd": ("log", 1e-3, 30.0)},
+HELDOUT: dict[str, dict[str, Any]] = {
+    "paper": {"trajectory": "paper"},
+    "circle": {"trajectory": "circle"},
+    "helix": {"trajectory": "helix"},
+    "paper_payload2x": {"trajectory": "paper", "params": {"m_p": 2 * Params().m_p}},
 }
-ORDERS = {"lam": ("lin", 0.05, 1.0), "mu": ("lin", 0.05, 1.0)}
+"""Held-out evaluation cases: RunConfig settings (the paper trajectory with 2× payload last)."""
 
-START = {"pid": PAPER_PID_GAINS, "fopid": PAPER_FOPID_GAINS}
-"""Both searches start from the paper's own gains."""
+BOUND_MARGIN = 0.01
+"""A parameter within this fraction of its search range from a bound is flagged."""
 
+NEAR_BEST = 0.01
+"""`evaluations_to_1pct`: evaluations until the best cost is within 1 % of the final best."""
 
-def _space(kind: str, error: str) -> dict[str, tuple[str, float, float]]:
-    space = dict(SEARCH_SPACE[error])
-    if kind == "fopid":
-        space.update(ORDERS)
-    return space
+FLAT_TAIL, FLAT_TOLERANCE, FLAT_MIN_TAIL = 0.25, 1e-3, 100
+"""A start's curve has flattened when its last quarter — at least 100 evaluations — improved
+the best cost by less than 0.1 %."""
 
+NESTED_SLACK = 1e-3
+"""A nested family may end at most 0.1 % above its special case (rounding: FOPID(λ = μ = 1)
+equals the PID to ~1e-12, not bit for bit)."""
 
-def encode(gains: dict[str, float], space) -> np.ndarray:
-    out = []
-    for name, (scale, lo, hi) in space.items():
-        v = min(max(gains[name], lo), hi)
-        out.append(math.log10(v) if scale == "log" else v)
-    return np.array(out)
+SCALES = ("log", "lin")
 
 
-def decode(x: np.ndarray, space) -> dict[str, float]:
-    return {
-        name: float(10.0**v if scale == "log" else v)
-        for v, (name, (scale, _, _)) in zip(x, space.items(), strict=True)
-    }
+# ------------------------------------------------------------------------- search space
 
 
-def bounds(space) -> list[tuple[float, float]]:
-    return [
-        (math.log10(lo), math.log10(hi)) if scale == "log" else (lo, hi)
-        for scale, lo, hi in space.values()
-    ]
+@dataclass(frozen=True)
+class SearchSpace:
+    """Bounded parameters, each searched in log10 ("log") or linearly ("lin")."""
+
+    names: tuple[str, ...]
+    scales: tuple[str, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+
+    @classmethod
+    def of(cls, controller: Controller, owner: str) -> SearchSpace:
+        """The space a controller's class declares, resolved for its error signal.
+
+        Raises
+        ------
+        ValueError
+            No declared space, or a bound that is empty, inverted, not finite, or
+            not positive on a log scale (`owner` names the controller).
+        """
+        declared = type(controller).search_space
+        if declared and set(declared) <= set(ERROR_SIGNALS):  # keyed by error signal
+            declared = declared.get(getattr(controller, "error_signal", None), {})
+        if not declared:
+            raise ValueError(
+                f"controller {owner!r} declares no search space: give its class a "
+                'search_space = {"kp": ("log", 1e-3, 1e3), ...} (see controllers.Controller)'
+            )
+        names, scales, lower, upper = [], [], [], []
+        for name, bound in declared.items():
+            try:
+                scale, lo, hi = bound
+                lo, hi = float(lo), float(hi)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"controller {owner!r}: search_space[{name!r}] must be (scale, lower, "
+                    f"upper), got {bound!r}"
+                ) from None
+            if scale not in SCALES:
+                raise ValueError(f"controller {owner!r}: {name} scale must be one of {SCALES}")
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise ValueError(
+                    f"controller {owner!r}: {name} bounds must be finite with lower < upper, "
+                    f"got ({lo!r}, {hi!r})"
+                )
+            if scale == "log" and lo <= 0:
+                raise ValueError(f"controller {owner!r}: {name} is log-scaled; lower must be > 0")
+            names.append(name), scales.append(scale), lower.append(lo), upper.append(hi)
+        return cls(tuple(names), tuple(scales), tuple(lower), tuple(upper))
+
+    def _to_search(self, value: float, scale: str) -> float:
+        return math.log10(value) if scale == "log" else float(value)
+
+    def bounds(self) -> list[tuple[float, float]]:
+        """The box in search coordinates."""
+        return [
+            (self._to_search(lo, s), self._to_search(hi, s))
+            for s, lo, hi in zip(self.scales, self.lower, self.upper, strict=True)
+        ]
+
+    def encode(self, values: dict[str, float]) -> np.ndarray:
+        """Search coordinates of parameter values, clipped into the box."""
+        out = []
+        for name, scale, lo, hi in zip(
+            self.names, self.scales, self.lower, self.upper, strict=True
+        ):
+            out.append(self._to_search(min(max(float(values[name]), lo), hi), scale))
+        return np.array(out)
+
+    def decode(self, x: np.ndarray) -> dict[str, float]:
+        """Parameter values of search coordinates."""
+        return {
+            name: float(10.0**v if scale == "log" else v)
+            for name, scale, v in zip(self.names, self.scales, x, strict=True)
+        }
+
+    def at_bound(self, x: np.ndarray) -> list[str]:
+        """Parameters within `BOUND_MARGIN` of their range from a bound."""
+        flagged = []
+        for name, v, (lo, hi) in zip(self.names, x, self.bounds(), strict=True):
+            if min(v - lo, hi - v) < BOUND_MARGIN * (hi - lo):
+                flagged.append(name)
+        return flagged
+
+    def to_json(self) -> dict[str, list]:
+        return {
+            n: [s, lo, hi]
+            for n, s, lo, hi in zip(self.names, self.scales, self.lower, self.upper, strict=True)
+        }
 
 
-def make_controller(kind: str, gains: dict[str, float], error: str):
-    cls = PID if kind == "pid" else FOPID
-    return cls(**gains, error=error)
+# ---------------------------------------------------------------------------- protocol
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """What every tuned controller shares: cost, budget, starts, optimiser, training run."""
+
+    error: str = "speed"
+    """The error signal of every controller that has one."""
+    trajectory: str = "minjerk"
+    cost: str = "torque"
+    budget: int = 400
+    """Cost evaluations per controller, split evenly over the starts."""
+    starts: int = 4
+    optimizer: str = "pattern"
+    seed: int = 0
+    heldout: tuple[str, ...] = tuple(HELDOUT)
+
+    def validate(self) -> None:
+        """Raise ValueError for the first bad setting."""
+        if self.error not in ERROR_SIGNALS:
+            raise ValueError(f"error must be one of {ERROR_SIGNALS}, got {self.error!r}")
+        if self.cost not in COSTS:
+            raise ValueError(f"cost must be one of {sorted(COSTS)}, got {self.cost!r}")
+        if self.optimizer not in OPTIMIZERS:
+            raise ValueError(
+                f"unknown optimizer {self.optimizer!r}; choose one of {sorted(OPTIMIZERS)}"
+            )
+        if not (isinstance(self.starts, int) and self.starts >= 1):
+            raise ValueError(f"starts must be a whole number >= 1, got {self.starts!r}")
+        if not (isinstance(self.budget, int) and self.budget >= self.starts):
+            raise ValueError(
+                f"budget must be at least one evaluation per start ({self.starts}), "
+                f"got {self.budget!r}"
+            )
+        get_trajectory(self.trajectory)
+        unknown = [h for h in self.heldout if h not in HELDOUT]
+        if unknown:
+            raise ValueError(f"unknown held-out case(s) {unknown}; choose from {sorted(HELDOUT)}")
+
+    @property
+    def per_start(self) -> int:
+        return self.budget // self.starts
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A controller to tune: its spec, what stays fixed, what is searched and where from."""
+
+    label: str
+    """The spec as given, e.g. "pid" or "mine.py:MyPD(kd=2)"."""
+    name: str
+    """Its registry name or module:Class."""
+    fixed: dict[str, Any]
+    """Constructor arguments that stay as given (the error signal among them)."""
+    space: SearchSpace
+    start: dict[str, float]
+    """The spec's own values of the searched parameters (the first start)."""
+    cls: type[Controller]
+
+    def spec(self, gains: dict[str, float]) -> str:
+        """The registry spec of this controller with `gains`."""
+        return format_spec(self.name, {**self.fixed, **gains})
+
+    @property
+    def key(self) -> str:
+        """The label as a file- and preset-name-safe word."""
+        return spec_label(self.label)
+
+
+def _takes_error(controller: Controller) -> bool:
+    return isinstance(controller, JointController) and (
+        "error" in inspect.signature(type(controller).__init__).parameters
+    )
+
+
+def candidate(spec: str, error: str) -> Candidate:
+    """The candidate for a controller spec under the protocol's error signal.
+
+    Raises
+    ------
+    ValueError
+        A bad spec, or a controller class without a valid search space.
+    """
+    name, kwargs = parse_spec(spec)
+    controller = build_controller(spec)
+    if _takes_error(controller):
+        kwargs = {**kwargs, "error": error}
+        controller = build_controller(format_spec(name, kwargs))
+    space = SearchSpace.of(controller, spec)
+    described = controller.describe()
+    missing = [n for n in space.names if not isinstance(described.get(n), int | float)]
+    if missing:
+        raise ValueError(
+            f"controller {spec!r}: searched parameter(s) {missing} are not numbers kept "
+            "under their own names (self.<name>)"
+        )
+    fixed = {k: v for k, v in kwargs.items() if k not in space.names}
+    start = {n: float(described[n]) for n in space.names}
+    return Candidate(spec, name, fixed, space, start, type(controller))
 
 
 @dataclass(frozen=True)
 class TuningCost:
-    """Picklable cost of one encoded gain vector (for parallel polls)."""
+    """The training cost of a point in a candidate's search space (picklable)."""
 
-    kind: str
-    error: str
-    trajectory: str = "minjerk"
-    cost: str = "torque"
+    name: str
+    fixed: dict[str, Any]
+    space: SearchSpace
+    trajectory: str
+    cost: str
 
     def __call__(self, x: np.ndarray) -> float:
-        gains = decode(np.asarray(x), _space(self.kind, self.error))
+        spec = format_spec(self.name, {**self.fixed, **self.space.decode(np.asarray(x))})
         try:
-            result = simulate(make_controller(self.kind, gains, self.error), self.trajectory)
-        except SimulationDiverged:
+            result = simulate(build_controller(spec), self.trajectory)
+        except (SimulationDiverged, ValueError):  # unstable, or gains the class refuses
             return math.inf
-        m = compute_metrics(result)
-        return float(sum(m["mse_torque"] if self.cost == "torque" else m["mse_angle"]))
+        return float(sum(compute_metrics(result)[COSTS[self.cost]]))
+
+
+# ---------------------------------------------------------------------------- searching
+
+
+def _halton(space: SearchSpace, n: int, seed: int) -> list[np.ndarray]:
+    if n <= 0:
+        return []
+    from scipy.stats import qmc  # imported when needed: scipy.stats is slow to import
+
+    lo, hi = np.array(space.bounds()).T
+    unit = qmc.Halton(d=len(space.names), scramble=True, rng=seed).random(n)
+    return list(lo + unit * (hi - lo))
+
+
+def start_points(
+    cand: Candidate, protocol: Protocol, nested: dict[str, float] | None
+) -> list[tuple[str, np.ndarray]]:
+    """(label, point) of every start: the spec's values, the nested start, Halton points."""
+    points = [("given", cand.space.encode(cand.start))]
+    if nested is not None and protocol.starts > 1:
+        points.append(("special case optimum", cand.space.encode(nested)))
+    # Seeded by the protocol and the parameter names, so that a rerun draws the same points.
+    digest = hashlib.sha256(",".join(cand.space.names).encode()).digest()
+    seed = protocol.seed + int.from_bytes(digest[:4], "little")
+    halton = _halton(cand.space, protocol.starts - len(points), seed)
+    points += [(f"quasi-random {i + 1}", x) for i, x in enumerate(halton)]
+    return points
+
+
+def _curve(history: list[tuple[np.ndarray, float]]) -> np.ndarray:
+    """Best cost so far after each evaluation."""
+    return np.minimum.accumulate([f for _, f in history])
+
+
+def assess_start(improvements: list[list[float]], evaluations: int, stopped_itself: bool):
+    """(converged, flattened, evaluations to within 1 % of the final best) of one start.
+
+    From the start's curve alone (its improvements: [evaluation, best cost so far]): it
+    converged when the optimiser stopped on its own criterion (mesh or population
+    tolerance) or when the curve flattened (`FLAT_TAIL`, `FLAT_TOLERANCE`, `FLAT_MIN_TAIL`).
+    """
+    final = improvements[-1][1]
+    if not math.isfinite(final):
+        return False, False, None
+    tail_start = math.floor((1 - FLAT_TAIL) * evaluations)
+    before_tail = [f for k, f in improvements if k <= tail_start]
+    at_tail = before_tail[-1] if before_tail else improvements[0][1]
+    flattened = evaluations - tail_start >= FLAT_MIN_TAIL and at_tail <= final * (
+        1 + FLAT_TOLERANCE
+    )
+    near = next(k for k, f in improvements if f <= final * (1 + NEAR_BEST))
+    return bool(stopped_itself or flattened), bool(flattened), int(near)
+
+
+def _start_record(label: str, x0, res: SearchResult, space: SearchSpace) -> dict[str, Any]:
+    """What a start did; its convergence flags are added by `assess`."""
+    best = _curve(res.history)
+    improvements = [[k + 1, float(f)] for k, f in enumerate(best) if k == 0 or f < best[k - 1]]
+    return {
+        "label": label,
+        "start": space.decode(x0),
+        "start_cost": float(res.history[0][1]) if res.history else None,
+        "best": space.decode(res.x),
+        "best_cost": float(best[-1]),
+        "evaluations": res.evaluations,
+        "stopped": res.reason,
+        "stopped_itself": bool(res.converged),
+        "improvements": improvements,
+    }
+
+
+def _search(
+    cand: Candidate,
+    protocol: Protocol,
+    pool_map: Callable,
+    nested: dict[str, float] | None,
+    progress: Callable[[str], None] | None,
+) -> tuple[SearchResult, list[dict[str, Any]]]:
+    """Every start's search; the best result and the per-start records."""
+    fun = TuningCost(cand.name, cand.fixed, cand.space, protocol.trajectory, protocol.cost)
+    optimizer = OPTIMIZERS[protocol.optimizer]
+    best, records = None, []
+    starts = start_points(cand, protocol, nested)
+    for i, (label, x0) in enumerate(starts):
+        res = optimizer(
+            fun,
+            x0,
+            cand.space.bounds(),
+            max_evaluations=protocol.per_start,
+            map=pool_map,
+            seed=protocol.seed + i,
+        )
+        records.append(_start_record(label, x0, res, cand.space))
+        if best is None or res.fun < best.fun:
+            best = res
+        if progress is not None:
+            progress(
+                f"{cand.label}: start {i + 1}/{len(starts)} ({label}): best cost "
+                f"{res.fun:.6g} after {res.evaluations} evaluations ({res.reason})"
+            )
+    return best, records
+
+
+# -------------------------------------------------------------------------- evaluation
+
+
+def _heldout_config(case: str, spec: str) -> RunConfig:
+    settings = dict(HELDOUT[case])
+    params = settings.pop("params", None)
+    if params is not None:
+        params = Params().replace(**params).to_dict()
+    return RunConfig(controller=spec, params=params, name=case, **settings)
+
+
+@dataclass(frozen=True)
+class _CaseSummary:
+    """Run one config and keep only what the tuning document needs (picklable, small)."""
+
+    cost: str
+
+    def __call__(self, config: RunConfig) -> dict[str, Any]:
+        record = execute(config)
+        if record.status != "ok":
+            return {"status": record.status, "reason": record.reason}
+        m = record.metrics
+        return {
+            "status": "ok",
+            "cost": float(sum(m[COSTS[self.cost]])),
+            "sse_torque": float(sum(m["sse_torque"])),
+            "sse_angle": float(sum(m["sse_angle"])),
+        }
+
+
+def _evaluate(entries: dict[str, dict], protocol: Protocol, pool_map: Callable) -> None:
+    """Re-simulate every tuned controller on the training run and the held-out cases."""
+    cases = ["train", *protocol.heldout]
+    configs = []
+    for entry in entries.values():
+        for case in cases:
+            if case == "train":
+                configs.append(
+                    RunConfig(entry["controller"], trajectory=protocol.trajectory, name="train")
+                )
+            else:
+                configs.append(_heldout_config(case, entry["controller"]))
+    summaries_all = iter(pool_map(_CaseSummary(protocol.cost), configs))
+    for entry in entries.values():
+        summaries = {case: next(summaries_all) for case in cases}
+        entry["train_metrics"] = summaries.pop("train")
+        entry["heldout"] = {case: s.get("cost") for case, s in summaries.items()}
+        entry["heldout_metrics"] = summaries
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return a / b if a is not None and b else None
+
+
+def _comparisons(entries: dict[str, dict], pairs: list[tuple[str, str]], protocol) -> list[dict]:
+    """Special case / nested family ratios of the torque and angle SSE, per case."""
+    out = []
+    for special, general in pairs:
+        a, b = entries[special], entries[general]
+        cases = {"train": (a["train_metrics"], b["train_metrics"])}
+        cases.update(
+            {c: (a["heldout_metrics"][c], b["heldout_metrics"][c]) for c in protocol.heldout}
+        )
+        out.append(
+            {
+                "special_case": special,
+                "general": general,
+                "train_cost_ratio": _ratio(a["train_cost"], b["train_cost"]),
+                "sse_torque_ratio": {
+                    c: _ratio(x.get("sse_torque"), y.get("sse_torque"))
+                    for c, (x, y) in cases.items()
+                },
+                "sse_angle_ratio": {
+                    c: _ratio(x.get("sse_angle"), y.get("sse_angle")) for c, (x, y) in cases.items()
+                },
+            }
+        )
+    return out
+
+
+# ------------------------------------------------------------------------------ tuning
+
+
+def _order(cands: list[Candidate]) -> tuple[list[Candidate], dict[str, str]]:
+    """Special cases first; {general label: special case label} for the nested pairs."""
+    special_of: dict[str, str] = {}
+    for cand in cands:
+        declared = cand.cls.special_case
+        if declared is None:
+            continue
+        simpler, _ = declared
+        for other in cands:
+            if other.cls is simpler and all(
+                other.fixed.get(k) == v for k, v in cand.fixed.items() if k in other.fixed
+            ):
+                special_of[cand.label] = other.label
+                break
+    ordered = sorted(cands, key=lambda c: c.label in special_of)
+    return ordered, special_of
+
+
+def _nested_start(cand: Candidate, special_entry: dict) -> dict[str, float]:
+    _, fixed_values = cand.cls.special_case
+    return {**special_entry["gains"], **fixed_values}
+
+
+def _entry(cand: Candidate, best: SearchResult, starts: list[dict]) -> dict[str, Any]:
+    gains = cand.space.decode(best.x)
+    return {
+        "spec": cand.label,
+        "class": f"{cand.cls.__module__}.{cand.cls.__qualname__}",
+        "controller": cand.spec(gains),
+        "gains": gains,
+        "fixed": cand.fixed,
+        "train_cost": float(best.fun),
+        "evaluations": sum(s["evaluations"] for s in starts),
+        "starts": starts,
+        "bounds": cand.space.to_json(),
+        "at_bound": cand.space.at_bound(best.x),
+    }
+
+
+def assess(doc: dict[str, Any]) -> dict[str, Any]:
+    """Set every convergence flag of a tuning document from its recorded searches.
+
+    A pure function of what the searches recorded (each start's curve, evaluations and
+    whether its optimiser stopped on its own criterion): per start `converged`,
+    `flattened` and `evaluations_to_1pct` (`assess_start`); per controller the spread
+    and agreement of its starts, `converged` (its best start converged and the cost is
+    finite) and the nested-family check against its special case (`NESTED_SLACK`).
+    Returns `doc`, changed in place.
+    """
+    entries = doc["controllers"]
+    for entry in entries.values():
+        for start in entry["starts"]:
+            start["converged"], start["flattened"], start["evaluations_to_1pct"] = assess_start(
+                start["improvements"], start["evaluations"], start["stopped_itself"]
+            )
+        costs = [s["best_cost"] for s in entry["starts"] if math.isfinite(s["best_cost"])]
+        best = entry["train_cost"]
+        best_start = min(entry["starts"], key=lambda s: s["best_cost"])
+        entry["spread"] = (max(costs) - min(costs)) / min(costs) if len(costs) > 1 else 0.0
+        entry["starts_near_best"] = sum(1 for c in costs if c <= best * (1 + NEAR_BEST))
+        entry["converged"] = bool(best_start["converged"] and math.isfinite(best))
+        entry["notes"] = [] if math.isfinite(best) else ["every evaluation diverged"]
+    for pair in doc["comparisons"]:
+        special, general = pair["special_case"], pair["general"]
+        a, b = entries[special]["train_cost"], entries[general]["train_cost"]
+        if not b <= a * (1 + NESTED_SLACK):
+            entries[general]["converged"] = False
+            entries[general]["notes"].append(
+                f"training cost {b:.6g} is worse than its special case {special!r} "
+                f"({a:.6g}): the search did not converge"
+            )
+    return doc
 
 
 def tune(
+    specs: Sequence[str] = ("pid", "fopid"),
+    protocol: Protocol | None = None,
     *,
-    error: str = "speed",
-    budget: int = 60,
-    trajectory: str = "minjerk",
-    cost: str = "torque",
+    executor: str = "process",
     jobs: int | None = None,
-    progress=None,
+    address: str | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Tune PID and FOPID identically by pattern search from the paper's gains.
+    """Tune controllers under one protocol; then evaluate them on the held-out cases.
 
     Parameters
     ----------
-    error : {"speed", "position"}
-        The error signal both controllers act on.
-    budget : int
-        Cost evaluations per controller.
-    trajectory : str
-        Training trajectory.
-    cost : {"torque", "angle"}
-        Sum over motors of this error's MSE on the MuJoCo plant.
+    specs : sequence of str
+        Controller specs (registry names, ``Class(...)``, ``module:Class``); each class
+        must declare a `search_space`.
+    protocol : Protocol, optional
+        Cost, budget, starts, optimiser, training trajectory, error signal, held-out
+        cases (default: `Protocol()`).
+    executor : str
+        Where cost evaluations run: one of `bench.executors.EXECUTORS`; the result does
+        not depend on it.
     jobs : int, optional
-        Processes evaluating each poll (default: all cores).
+        Processes of the "process" executor (default: all cores).
+    address : str, optional
+        Scheduler address of the "dask" executor.
     progress : callable, optional
-        Called as ``progress(kind, iteration, best_cost)``.
+        Called with one line of text after every start.
 
     Returns
     -------
     dict
-        The tuned gains document (JSON-ready).
+        The tuning document (JSON-ready): the protocol, and per controller (by spec)
+        its class, gains, training cost, evaluations, starts, bounds, parameters at a
+        bound, convergence and held-out costs; the special-case/general comparisons.
+
+    Raises
+    ------
+    ValueError
+        Bad protocol settings or specs, before any evaluation.
     """
-    if error not in SEARCH_SPACE:
-        raise ValueError(f"error must be one of {sorted(SEARCH_SPACE)}, got {error!r}")
-    if cost not in COSTS:
-        raise ValueError(f"cost must be one of {COSTS}, got {cost!r}")
-    if budget < 2:
-        raise ValueError(f"budget must be at least 2 evaluations, got {budget!r}")
-    get_trajectory(trajectory)
-    doc: dict[str, Any] = {
-        "error": error,
-        "trajectory": trajectory,
-        "cost": f"sum over motors of mse_{cost} on the MuJoCo plant",
-        "budget": budget,
+    protocol = Protocol() if protocol is None else protocol
+    protocol.validate()
+    if not specs:
+        raise ValueError("no controller to tune")
+    cands = [candidate(spec, protocol.error) for spec in specs]
+    if len({c.label for c in cands}) != len(cands):
+        raise ValueError(f"controllers to tune must be distinct, got {list(specs)}")
+    ordered, special_of = _order(cands)
+    _check_budget(ordered, protocol)
+    start = time.perf_counter()
+    entries: dict[str, dict] = {}
+    with open_map(executor, jobs=jobs, address=address) as pool_map:
+        for cand in ordered:
+            special = special_of.get(cand.label)
+            nested = _nested_start(cand, entries[special]) if special else None
+            best, starts = _search(cand, protocol, pool_map, nested, progress)
+            entries[cand.label] = _entry(cand, best, starts)
+        _evaluate(entries, protocol, pool_map)
+    pairs = [(special, general) for general, special in special_of.items()]
+    doc = {
+        "protocol": asdict(protocol),
+        "cost": f"sum over motors of {COSTS[protocol.cost]} on the MuJoCo plant",
         "versions": versions(),
+        "wall_time_s": time.perf_counter() - start,
+        "executor": executor,
+        "controllers": {c.label: entries[c.label] for c in cands},
+        "comparisons": _comparisons(entries, pairs, protocol),
     }
-    jobs = default_jobs(jobs)
-    with contextlib.ExitStack() as stack:
-        pool_map = stack.enter_context(process_pool(jobs)).map if jobs > 1 else map
-        for kind in ("pid", "fopid"):
-            doc[kind] = _tune_one(kind, error, trajectory, cost, budget, pool_map, progress)
-    return doc
+    return assess(doc)
 
 
-def _tune_one(kind, error, trajectory, cost, budget, pool_map, progress) -> dict[str, Any]:
-    space = _space(kind, error)
-    fun = TuningCost(kind, error, trajectory, cost)
-    x0 = encode(START[kind], space)
-    cb = None if progress is None else (lambda it, x, f: progress(kind, it, f))
-    res = pattern_search(fun, x0, bounds(space), max_evaluations=budget, map=pool_map, callback=cb)
-    return {
-        "gains": decode(res.x, space),
-        "cost": res.fun,
-        "start_cost": res.history[0][1],
-        "evaluations": res.evaluations,
-        "iterations": res.iterations,
-        "stopped": res.reason,
-    }
+def _check_budget(cands: list[Candidate], protocol: Protocol) -> None:
+    if protocol.optimizer != "de":
+        return
+    from .optimizers import DE_POPULATION
+
+    for cand in cands:
+        need = DE_POPULATION * len(cand.space.names)
+        if protocol.per_start < need:
+            raise ValueError(
+                f"budget {protocol.budget} over {protocol.starts} starts leaves "
+                f"{protocol.per_start} evaluations per start; differential evolution needs "
+                f"{need} for {cand.label!r} (one generation)"
+            )
+
+
+# ------------------------------------------------------------------------------- files
 
 
 def save(doc: dict[str, Any], path: Path) -> None:
+    """Write a tuning document atomically."""
     write_json(path, doc)
 
 
-def load(path: Path) -> dict[str, Any]:
+def load(path: str | Path) -> dict[str, Any]:
+    """Read a tuning document written by `tune` (or `maryland-bench tune`).
+
+    Raises
+    ------
+    ValueError
+        Missing or unreadable file, or a document without a controller's spec and gains.
+    """
     path = Path(path)
     doc = read_document(path, "tuned gains file", fmt="json")
     try:
-        for kind in ("pid", "fopid"):
-            doc[kind]["gains"]
-        doc["error"]
-    except (KeyError, TypeError) as exc:
-        raise ValueError(f"tuned gains file {path} is malformed: {exc}") from None
+        for entry in doc["controllers"].values():
+            entry["controller"], entry["gains"], entry["train_cost"]
+        doc["protocol"]["error"], doc["protocol"]["trajectory"]
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise ValueError(f"tuned gains file {path} is malformed: missing {exc}") from None
     return doc
-
-
-def controller_spec(kind: str, gains: dict[str, float], error: str) -> str:
-    """A registry spec for tuned gains, e.g. PID(kp=1.2, ki=3.4, kd=0.5, error='speed')."""
-    return format_spec("PID" if kind == "pid" else "FOPID", {**gains, "error": error})

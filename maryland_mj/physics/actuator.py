@@ -1,25 +1,35 @@
 """The PMDC motor (paper eqs. 17–19, docs/model.md §5) as a MuJoCo actuator.
 
-Two realisations of the same equations
+Three realisations of the same equations
 
     La di/dt = V − Ra i − Kv ω,    Jm dω/dt = Kt i − Bm ω − τ_load,    Tm = Kt i
 
-- motor="python": a `<general>` actuator with dyntype "user". Its activation is the
-  armature current i (A); di/dt comes from a Python `mjcb_act_dyn` callback; the
-  force is Kt·i (gain Kt, no bias); the control is the voltage V, clipped to ±V_max.
-  Rotor inertia Jm and damping Bm are the input joint's armature and damping.
+- motor="python" (default): a `<general>` actuator with dyntype "user". Its activation
+  is the armature current i (A); di/dt comes from an `mjcb_act_dyn` callback written in
+  Python here (`current_slope`) and compiled by numba into a C function, so MuJoCo calls
+  it with no Python interpreter in the physics step; the force is Kt·i (gain Kt, no
+  bias); the control is the voltage V, clipped to ±V_max. Rotor inertia Jm and damping
+  Bm are the input joint's armature and damping.
+- motor="python_interpreted": the same model and the same `current_slope`, run by the
+  interpreter in every physics step (≈ 7–11 µs per step on the 2-core machine of
+  benchmarks/closed_loop_rate.py, a step itself being ≈ 12–20 µs): for editing the
+  motor model in Python. The two give bit-identical currents.
 - motor="native": MuJoCo's own `<dcmotor>` with the same R, K, L and ctrlrange, an
   independent implementation to cross-check the Python one.
 
 MuJoCo callbacks are process-global: `python_motor_callbacks` installs the callback
 for one (model, data) pair and restores whatever was there before on exit, also
-when the body raises.
+when the body raises. The compiled callback is built once per process, on its first
+use: importing numba (≈ 0.2 s) and compiling (≈ 0.5 s) the first time after this file
+changes, loading from numba's on-disk cache (≈ 0.3 s) afterwards. It reads the control,
+current and joint speed of its MjData through their addresses, kept in one
+process-global block.
 """
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator
+import functools
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
@@ -27,19 +37,27 @@ import numpy as np
 from .params import MotorParams
 
 __all__ = [
+    "CALLBACK_MOTORS",
     "MOTORS",
+    "MotorHook",
     "add_motors",
+    "current_slope",
     "holding_controls",
+    "load_compiled_motor",
     "motor_kind",
     "python_motor_callbacks",
     "rotor_model",
 ]
 
 MOTORS = {
-    "python": "DC motor, current integrated from a Python mjcb_act_dyn callback (default)",
+    "python": "DC motor, current from the Python mjcb_act_dyn callback compiled by numba (default)",
+    "python_interpreted": "the same DC motor callback run by the Python interpreter (to edit it)",
     "native": "MuJoCo's native <dcmotor> actuator with the same constants (cross-check)",
     "torque": "plain torque actuator: ctrl is the joint torque (N·m); no motor electrics",
 }
+
+CALLBACK_MOTORS = {"python": True, "python_interpreted": False}
+"""The motors realised by `current_slope` in an mjcb_act_dyn callback: compiled or not."""
 
 
 def add_motors(spec: mujoco.MjSpec, motor: MotorParams, kind: str) -> None:
@@ -58,7 +76,7 @@ def _configure(act: mujoco.MjsActuator, motor: MotorParams, kind: str) -> None:
         act.ctrllimited = True
         act.ctrlrange = [-motor.stall_torque, motor.stall_torque]
         return
-    if kind == "python":
+    if kind in CALLBACK_MOTORS:
         act.dyntype = mujoco.mjtDyn.mjDYN_USER
         act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
         act.biastype = mujoco.mjtBias.mjBIAS_NONE
@@ -106,7 +124,11 @@ def holding_controls(
 
 
 def motor_kind(model: mujoco.MjModel) -> str:
-    """Which motor realisation a model's actuators use ("python", "native" or "torque")."""
+    """Which motor realisation a model's actuators use ("python", "native" or "torque").
+
+    "python" and "python_interpreted" build the same model (they differ in how the
+    callback runs), so both read as "python".
+    """
     dyn = int(model.actuator_dyntype[0])
     if dyn == mujoco.mjtDyn.mjDYN_USER:
         return "python"
@@ -115,60 +137,232 @@ def motor_kind(model: mujoco.MjModel) -> str:
     return "torque"
 
 
-@contextlib.contextmanager
-def python_motor_callbacks(
-    model: mujoco.MjModel, data: mujoco.MjData, motor: MotorParams
-) -> Iterator[None]:
-    """Install the Python DC-motor `mjcb_act_dyn` for (model, data), eq. (17).
+def current_slope(
+    volt: float, current: float, speed: float, ra: float, kv: float, v_max: float, slope: float
+) -> float:
+    """di/dt that MuJoCo's Euler update of the activation turns into the exact current.
 
-    Inside the block, mj_step on this pair integrates di/dt = (V − Ra i − Kv ω)/La.
-    Stepping any other MjData with user dynamics inside the block raises. The previous
-    callback is restored on exit, whatever happens.
+    MuJoCo advances user activations as i += h·di/dt. Returning the mean slope of the
+    exact solution of eq. (17) over one step (V and ω held) makes that update exact:
+    i(t+h) = i_ss + (i − i_ss) e^(−h/τe), τe = La/Ra, i_ss = (V − Kv ω)/Ra. Plain Euler
+    would err by h/(2τe) ≈ 4 % per step in the electrical transient (h = 0.5 ms).
+
+    Parameters
+    ----------
+    volt : float
+        Commanded voltage (V), clipped here to ±v_max.
+    current : float
+        Armature current i (A).
+    speed : float
+        Rotor speed ω (rad/s).
+    ra, kv, v_max : float
+        Resistance (Ω), back-EMF constant (V·s/rad), supply limit (V).
+    slope : float
+        (1 − e^(−h Ra/La))/h (1/s), from `_zoh_slope`.
+
+    Returns
+    -------
+    float
+        di/dt (A/s).
+    """
+    volt = v_max if volt > v_max else (-v_max if volt < -v_max else volt)
+    return ((volt - kv * speed) / ra - current) * slope
+
+
+def _zoh_slope(model: mujoco.MjModel, motor: MotorParams) -> float:
+    h = model.opt.timestep
+    return -np.expm1(-h * motor.ra / motor.la) / h
+
+
+class MotorHook:
+    """The DC-motor `mjcb_act_dyn` for one (model, data), installed by ``with``.
+
+    Built once per run (the callback's data block and the model's dofs are computed
+    here), installed and restored cheaply each time the block is entered: an
+    environment steps its run inside one of these per step, so several runs can take
+    turns in one process. See `python_motor_callbacks`.
+    """
+
+    def __init__(
+        self, model: mujoco.MjModel, data: mujoco.MjData, motor: MotorParams, compiled: bool
+    ) -> None:
+        if model.na != model.nu:
+            raise ValueError("python motor needs one activation (the current) per actuator")
+        dof = [int(model.jnt_dofadr[model.actuator_trnid[k, 0]]) for k in range(model.nu)]
+        slope = _zoh_slope(model, motor)
+        self.compiled = compiled
+        if compiled:
+            self.callback, self.block = _compiled_callback()
+            self.own = np.zeros_like(self.block)
+            _serve(self.own, data, dof, motor, slope)
+        else:
+            self.callback = _interpreted_callback(data, dof, motor, slope)
+        self._stack: list[tuple] = []
+
+    def __enter__(self) -> MotorHook:
+        saved = self.block.copy() if self.compiled else None  # an enclosing run's data
+        if self.compiled:
+            self.block[:] = self.own
+        self._stack.append((mujoco.get_mjcb_act_dyn(), saved))
+        mujoco.set_mjcb_act_dyn(self.callback)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        previous, saved = self._stack.pop()
+        mujoco.set_mjcb_act_dyn(previous)
+        if not self.compiled:
+            return
+        refused = int(self.block[_REFUSED])
+        self.block[:] = saved
+        if refused and exc[0] is None:
+            raise RuntimeError(
+                f"python DC-motor callback called {refused} times for a different MjData "
+                "inside the block; it returned NaN for its current"
+            )
+
+
+def python_motor_callbacks(
+    model: mujoco.MjModel, data: mujoco.MjData, motor: MotorParams, *, compiled: bool = True
+) -> MotorHook:
+    """Install the DC-motor `mjcb_act_dyn` (`current_slope`, eq. 17) for (model, data).
+
+    Use it as ``with python_motor_callbacks(model, data, motor): ...``. Inside the
+    block, mj_step on this pair integrates di/dt = (V − Ra i − Kv ω)/La. The previous
+    callback is restored on exit, whatever happens. The callback refuses any other
+    MjData stepped inside the block: the interpreted one raises RuntimeError from that
+    mj_step; the compiled one cannot raise from C, so it returns NaN for that MjData's
+    di/dt (MuJoCo then warns of a bad acceleration, and resets that MjData unless its
+    model disables autoreset) and the block raises RuntimeError on exit.
 
     Parameters
     ----------
     model : mujoco.MjModel
-        A model built with ``motor="python"``.
+        A model built with ``motor="python"`` (or "python_interpreted").
     data : mujoco.MjData
         The one MjData the callback serves.
     motor : MotorParams
         The motor constants (Ra, La, Kv, V_max are read).
+    compiled : bool
+        The numba-compiled callback (motor="python"); False for the interpreted one.
 
-    Yields
-    ------
-    None
-        The callback is installed while the block runs.
+    Returns
+    -------
+    MotorHook
+        A context manager; it can be entered again and again.
 
     Raises
     ------
     ValueError
         The model has not one activation per actuator.
+    RuntimeError
+        On exit, when the compiled callback refused a foreign MjData inside the block.
     """
-    if model.na != model.nu:
-        raise ValueError("python motor needs one activation (the current) per actuator")
+    return MotorHook(model, data, motor, compiled)
+
+
+def _interpreted_callback(
+    data: mujoco.MjData, dof: list[int], motor: MotorParams, slope: float
+) -> Callable[[mujoco.MjModel, mujoco.MjData, int], float]:
     ctrl, act, qvel = data.ctrl, data.act, data.qvel
-    dof = [int(model.jnt_dofadr[model.actuator_trnid[k, 0]]) for k in range(model.nu)]
     ra, kv, vmax = motor.ra, motor.kv, motor.v_max
-    # MuJoCo advances user activations as i += h·di/dt. Returning the mean slope of the
-    # exact solution of eq. (17) over one step (V and ω held) makes that update exact:
-    # i(t+h) = i_ss + (i − i_ss) e^(−h/τe), τe = La/Ra, i_ss = (V − Kv ω)/Ra. Plain Euler
-    # would err by h/(2τe) ≈ 4 % per step in the electrical transient (h = 0.5 ms).
-    h = model.opt.timestep
-    slope = -np.expm1(-h * motor.ra / motor.la) / h
 
     def act_dyn(m: mujoco.MjModel, d: mujoco.MjData, k: int) -> float:
         if d is not data:
             raise RuntimeError("python DC-motor callback called for a different MjData")
-        volt = ctrl[k]
-        volt = vmax if volt > vmax else (-vmax if volt < -vmax else volt)
-        return ((volt - kv * qvel[dof[k]]) / ra - act[k]) * slope
+        return current_slope(ctrl[k], act[k], qvel[dof[k]], ra, kv, vmax, slope)
 
-    previous = mujoco.get_mjcb_act_dyn()
-    mujoco.set_mjcb_act_dyn(act_dyn)
-    try:
-        yield
-    finally:
-        mujoco.set_mjcb_act_dyn(previous)
+    return act_dyn
+
+
+# The compiled callback's process-global block: int64 slots, the motor constants as
+# float64 in the same memory. The machine code finds it through a linker symbol, not a
+# baked-in address, so that numba can cache it on disk for the next process.
+_BLOCK_SYMBOL = "maryland_mj_motor_block"
+_DATA, _CTRL, _ACT, _QVEL, _REFUSED = range(5)
+_CONSTANTS = 8  # ra, kv, v_max, slope
+_DOF = 12
+_MAX_ACTUATORS = 20
+_SLOTS = _DOF + _MAX_ACTUATORS
+
+
+def _serve(block: np.ndarray, data: mujoco.MjData, dof: list[int], motor, slope: float) -> None:
+    """Point the compiled callback at `data` (its ctrl, act, qvel never move)."""
+    if len(dof) > _MAX_ACTUATORS:
+        raise ValueError(f"the compiled python motor serves at most {_MAX_ACTUATORS} actuators")
+    block[:] = 0
+    block[_DATA] = data._address
+    block[_CTRL], block[_ACT] = data.ctrl.ctypes.data, data.act.ctypes.data
+    block[_QVEL] = data.qvel.ctypes.data
+    block[_DOF : _DOF + len(dof)] = dof
+    block[_CONSTANTS:_DOF].view(np.float64)[:] = motor.ra, motor.kv, motor.v_max, slope
+
+
+def _compiled_act_dyn(m, d, k):
+    """The mjcb_act_dyn that numba compiles: `current_slope` for the served MjData only."""
+    slots = _carray(_served(), _SLOTS)
+    if _address(d) != slots[_DATA]:
+        slots[_REFUSED] += 1
+        return np.nan
+    ctrl, act, qvel = _doubles(slots[_CTRL]), _doubles(slots[_ACT]), _doubles(slots[_QVEL])
+    c = _doubles(_address(_served()) + 8 * _CONSTANTS)
+    return _jit_slope(ctrl[k], act[k], qvel[slots[_DOF + k]], c[0], c[1], c[2], c[3])
+
+
+# numba's pieces of `_compiled_act_dyn`, made by `_compiled_callback` (numba is imported
+# only when the compiled motor is first used). They are module globals, not a closure,
+# because numba keys its disk cache on a closure's pickled contents, which differ
+# between processes; the cache is invalidated whenever this file changes.
+_carray = _served = _address = _doubles = _jit_slope = None
+
+
+@functools.cache
+def _compiled_callback():
+    """(ctypes function pointer of the compiled callback, its block); built once per process."""
+    global _carray, _served, _address, _doubles, _jit_slope
+    from llvmlite import binding, ir
+    from numba import carray, cfunc, njit, types
+    from numba.extending import intrinsic
+
+    block = np.zeros(_SLOTS, dtype=np.int64)
+    binding.add_symbol(_BLOCK_SYMBOL, block.ctypes.data)
+
+    @intrinsic
+    def served(typingctx):
+        def codegen(context, builder, signature, args):
+            found = builder.module.globals.get(_BLOCK_SYMBOL)
+            if found is None:  # a declaration: the linker resolves it to `block`
+                found = ir.GlobalVariable(builder.module, ir.IntType(64), _BLOCK_SYMBOL)
+            return found
+
+        return types.CPointer(types.int64)(), codegen
+
+    @intrinsic
+    def address(typingctx, pointer):
+        def codegen(context, builder, signature, args):
+            return builder.ptrtoint(args[0], ir.IntType(64))
+
+        return types.int64(pointer), codegen
+
+    @intrinsic
+    def doubles(typingctx, addr):
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], ir.DoubleType().as_pointer())
+
+        return types.CPointer(types.float64)(types.int64), codegen
+
+    _carray, _served, _address, _doubles = carray, served, address, doubles
+    _jit_slope = njit(current_slope)
+    signature = types.float64(types.voidptr, types.voidptr, types.intc)  # mjfAct
+    return cfunc(signature, cache=True)(_compiled_act_dyn).ctypes, block
+
+
+def load_compiled_motor() -> None:
+    """Compile (or load from numba's disk cache) the compiled callback in this process now.
+
+    Forked worker processes inherit it: called before a pool forks, it saves each worker
+    the 0.2–0.7 s of loading it again.
+    """
+    _compiled_callback()
 
 
 def rotor_model(motor: MotorParams | None = None, kind: str = "python", timestep: float = 5e-4):

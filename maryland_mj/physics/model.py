@@ -9,13 +9,13 @@ the numbers it was built from.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from ..documents import shipped_file
 from .actuator import MOTORS, add_motors, holding_controls
 from .dynamics import inverse_dynamics
 from .kinematics import LIMB_ANGLES, LimbState, limb_state
@@ -44,24 +44,12 @@ _PLATE_HALF_THICKNESS = 0.005
 def model_file(name: str = "maryland.xml") -> Path:
     """Path of an MJCF file shipped in `models/` (works from a wheel or a checkout).
 
-    `models/` is installed as the data-only package `maryland_mj.models` (a namespace
-    package: its search locations are real folders, in a wheel and in an editable install).
-
     Raises
     ------
     FileNotFoundError
         No such file in any of the places searched.
     """
-    try:
-        spec = importlib.util.find_spec("maryland_mj.models")
-    except ModuleNotFoundError:
-        spec = None
-    folders = [Path(p) for p in (spec.submodule_search_locations or [])] if spec else []
-    folders.append(Path(__file__).resolve().parents[2] / "models")  # an uninstalled checkout
-    for folder in folders:
-        if (folder / name).is_file():
-            return folder / name
-    raise FileNotFoundError(f"model file {name!r} not found in {[str(f) for f in folders]}")
+    return shipped_file("maryland_mj.models", "models", name)
 
 
 def _axisangle(axis: tuple[float, float, float], angle: float) -> list[float]:

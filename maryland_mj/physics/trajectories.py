@@ -217,7 +217,7 @@ def get_trajectory(trajectory: str | Trajectory) -> Trajectory:
         return trajectory
     try:
         return TRAJECTORIES[trajectory]()
-    except KeyError:
+    except (KeyError, TypeError):
         raise ValueError(
             f"unknown trajectory {trajectory!r}; choose one of {sorted(TRAJECTORIES)}"
         ) from None

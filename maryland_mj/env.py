@@ -1,0 +1,327 @@
+"""The tracking task as a Gymnasium environment, for learned controllers.
+
+Importing this module registers ``maryland_mj/MarylandTracking-v0``::
+
+    import gymnasium
+    import maryland_mj.env  # noqa: F401 - registers the environment
+
+    env = gymnasium.make("maryland_mj/MarylandTracking-v0", trajectory="random")
+
+One step is one control period. The physics is the runner's own: the environment steps
+a `simulation.ClosedLoop`, the object `simulate` steps, so a controller driven through
+the environment gives bit for bit the run `simulate` gives (tested), and the plant
+options are `simulate`'s. A trained policy comes back into the benchmark as a
+`controllers.PolicyController`, which reads the same observation vector
+(`controllers.policy.observation_vector`).
+
+- **Action**: the three motor voltages (V), ``Box(−V_max, V_max)``, clipped as the runner
+  clips a controller's voltage (``normalize=True``: in [−1, 1], times V_max).
+- **Observation**: θ, θ̇, θ_d, θ̇_d, θ̈_d and, with ``feedforward=True``, Tm_des and V_ff,
+  a flat ``Box`` (layout and scales in `controllers.policy`); the same as a
+  `controllers.Observation`, exposed as ``env.unwrapped.observation`` so that any
+  `Controller` can drive the environment.
+- **Reward** after the period: −(angle_weight·Σ_i (θ_d − θ)² + torque_weight·Σ_i
+  (Tm_des − Kt·i)²) at the new sample, from the plant's own state (no measurement noise):
+  the per-sample terms of the benchmark's angle and torque SSE. The last step, which
+  applies the voltage of the final sample, observes nothing new and earns 0.
+- **Episode**: one trajectory (``"paper"``, ``"circle"``, ``"helix"``, ``"minjerk"``,
+  ``"hold"``, or ``"random"``: minimum-jerk moves through waypoints drawn from the
+  environment's seeded ``np_random`` inside the workspace); ``terminated`` when the run
+  diverges (the runner's rules), ``truncated`` at the trajectory's end. ``info`` holds the
+  time, the running SSE of the angle and torque errors per motor, and at the end the
+  full metrics (``info["metrics"]``; ``env.unwrapped.result()`` is the whole run).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Any, ClassVar
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from controllers.base import Controller, Observation
+from controllers.policy import observation_scale, observation_size, observation_vector
+
+from .bench.metrics import compute_metrics
+from .physics.params import Params
+from .physics.trajectories import TRAJECTORIES, MinimumJerk, check_reachable, get_trajectory
+from .simulation import ClosedLoop, SimulationDiverged, SimulationResult
+
+__all__ = ["ENV_ID", "TRAJECTORY_CHOICES", "MarylandTrackingEnv", "random_minimum_jerk"]
+
+ENV_ID = "maryland_mj/MarylandTracking-v0"
+"""The registered id (Gymnasium's namespace/name-version convention)."""
+
+TRAJECTORY_CHOICES = (*TRAJECTORIES, "random")
+"""Episode trajectories: the built-in ones, or "random" minimum-jerk waypoints."""
+
+ANGLE_WEIGHT = 1e4
+"""Default weight of Σ (θ_d − θ)² in the reward (1/rad²): 1 mrad on each joint costs 0.03."""
+
+TORQUE_WEIGHT = 1.0
+"""Default weight of Σ (Tm_des − Tm)² in the reward (1/(N·m)²)."""
+
+# The random waypoints lie in a box around home that the default geometry reaches
+# everywhere; each draw is checked against the actual parameters all the same.
+_RANDOM_BOX = ((-0.04, 0.04), (-0.04, 0.04), (0.27, 0.36))
+_RANDOM_WAYPOINTS = 4
+_RANDOM_DRAWS = 100
+
+
+class _Policy(Controller):
+    """Stands in for the agent in the run's record (`result`)."""
+
+    name = "gymnasium_policy"
+
+    def update(self, obs: Observation) -> NDArray[np.float64]:  # pragma: no cover - unused
+        raise NotImplementedError
+
+
+def random_minimum_jerk(rng: np.random.Generator, params: Params) -> MinimumJerk:
+    """Minimum-jerk moves from home through random reachable waypoints, back home.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        The environment's seeded generator.
+    params : Params
+        The geometry the waypoints must be reachable for.
+
+    Returns
+    -------
+    MinimumJerk
+    """
+    lo, hi = np.array(_RANDOM_BOX).T
+    for _ in range(_RANDOM_DRAWS):
+        points = [tuple(float(v) for v in rng.uniform(lo, hi)) for _ in range(_RANDOM_WAYPOINTS)]
+        trajectory = MinimumJerk(waypoints=(params.home, *points, params.home), name="random")
+        try:
+            check_reachable(trajectory, np.linspace(0.0, trajectory.duration, 401), params)
+        except ValueError:
+            continue
+        return trajectory
+    raise ValueError(f"no reachable random waypoints in {_RANDOM_DRAWS} draws for these params")
+
+
+class MarylandTrackingEnv(gymnasium.Env):
+    """The Maryland manipulator's tracking task (see the module docstring).
+
+    Parameters
+    ----------
+    trajectory : str
+        One of `TRAJECTORY_CHOICES`.
+    plant, motor, params, dt, control_period, variant, nominal_params, noise, duration
+        As for `maryland_mj.simulate`.
+    feedforward : bool
+        Observe the desired motor torque and the feed-forward voltage too.
+    normalize : bool
+        Normalised observation and action in [−1, 1] (see `controllers.policy`).
+    angle_weight, torque_weight : float
+        Reward weights (1/rad², 1/(N·m)²), ≥ 0.
+    render_mode : {None, "rgb_array"}
+        "rgb_array" renders the mechanism with MuJoCo's renderer (needs OpenGL).
+    width, height : int
+        Rendered image size (pixels).
+
+    Raises
+    ------
+    ValueError
+        An unknown trajectory, bad plant settings, negative weights, a bad render mode.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        trajectory: str = "paper",
+        *,
+        plant: str = "mujoco",
+        motor: str = "python",
+        params: Params | None = None,
+        dt: float = 0.0005,
+        control_period: float = 0.001,
+        variant: str = "lumped",
+        nominal_params: Params | None = None,
+        noise: dict | None = None,
+        duration: float | None = None,
+        feedforward: bool = True,
+        normalize: bool = False,
+        angle_weight: float = ANGLE_WEIGHT,
+        torque_weight: float = TORQUE_WEIGHT,
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 360,
+    ) -> None:
+        if trajectory not in TRAJECTORY_CHOICES:
+            raise ValueError(
+                f"unknown trajectory {trajectory!r}; choose one of {list(TRAJECTORY_CHOICES)}"
+            )
+        if not (angle_weight >= 0 and torque_weight >= 0):
+            raise ValueError(f"reward weights must be >= 0, got {angle_weight}, {torque_weight}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.trajectory_name = trajectory
+        self.settings = {
+            "plant": plant,
+            "motor": motor,
+            "params": params,
+            "dt": dt,
+            "control_period": control_period,
+            "variant": variant,
+            "nominal_params": nominal_params,
+            "noise": noise,
+            "duration": duration,
+        }
+        self.params = Params() if params is None else params
+        self.feedforward, self.normalize = bool(feedforward), bool(normalize)
+        self.angle_weight, self.torque_weight = float(angle_weight), float(torque_weight)
+        self.render_mode, self.width, self.height = render_mode, int(width), int(height)
+        v_max = self.params.motor.v_max
+        self.v_max = v_max
+        self._scale = observation_scale(self.feedforward, v_max) if self.normalize else None
+        bound = 1.0 if self.normalize else v_max
+        self.action_space = spaces.Box(-bound, bound, shape=(3,), dtype=np.float64)
+        size = observation_size(self.feedforward)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float64)
+        self._loop: ClosedLoop | None = None
+        self._check_settings()
+        self._renderer = None
+
+    def _check_settings(self) -> None:
+        """Build one run now, so that bad settings fail at construction, not at reset."""
+        name = "minjerk" if self.trajectory_name == "random" else self.trajectory_name
+        ClosedLoop(get_trajectory(name), **self.settings)
+
+    # ------------------------------------------------------------------ gymnasium API
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode at rest at the trajectory's start; (observation, info)."""
+        super().reset(seed=seed)
+        if self.trajectory_name == "random":
+            trajectory = random_minimum_jerk(self.np_random, self.params)
+        else:
+            trajectory = get_trajectory(self.trajectory_name)
+        self._loop = ClosedLoop(trajectory, **self.settings)
+        self._sse_angle, self._sse_torque = np.zeros(3), np.zeros(3)
+        self._diverged = None
+        with self._loop.running():
+            self._loop.observe()
+        self._accumulate()
+        return self._vector(), self._info()
+
+    def step(self, action):
+        """One control period with `action`: (observation, reward, terminated, truncated, info).
+
+        Raises
+        ------
+        ValueError
+            The action is not three finite numbers.
+        RuntimeError
+            Stepping an episode that has ended (reset first).
+        """
+        loop = self._loop
+        if loop is None or loop.finished or self._diverged is not None:
+            raise RuntimeError("the episode has ended (or not begun): call reset()")
+        volt = self._voltage(action)
+        reward, terminated = 0.0, False
+        try:
+            with loop.running():
+                loop.apply(volt, "action")
+                if not loop.finished:
+                    loop.observe()
+        except SimulationDiverged as exc:
+            self._diverged = str(exc)
+            terminated = True
+        if not terminated and not loop.finished:
+            reward = self._accumulate()
+        truncated = loop.finished
+        info = self._info()
+        if truncated:
+            info["metrics"] = compute_metrics(self.result())
+        return self._vector(), reward, terminated, truncated, info
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """The mechanism at the current sample (rgb_array), or None without a render mode."""
+        if self.render_mode is None or self._loop is None:
+            return None
+        if self.settings["plant"] != "mujoco":
+            raise ValueError("the decoupled plant has no mechanism to render")
+        renderer, data = self._render_target()
+        data.qpos[:] = self._loop.plant.qpos_log[min(self._loop.k, self._loop.last)]
+        import mujoco
+
+        mujoco.mj_kinematics(renderer.model, data)
+        renderer.update_scene(data, camera="front")
+        return renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            with contextlib.suppress(Exception):
+                self._renderer[0].close()
+            self._renderer = None
+
+    # ---------------------------------------------------------------------- the run
+
+    @property
+    def observation(self) -> Observation:
+        """The `controllers.Observation` at the current sample: what a controller sees."""
+        if self._loop is None:
+            raise RuntimeError("call reset() first")
+        return self._loop.obs
+
+    def result(self) -> SimulationResult:
+        """The finished episode as `simulate` returns it."""
+        if self._loop is None or not self._loop.finished:
+            raise RuntimeError("the episode is not finished")
+        return self._loop.result(_Policy())
+
+    # ---------------------------------------------------------------------- helpers
+
+    def _voltage(self, action) -> NDArray[np.float64]:
+        action = np.asarray(action, dtype=float)
+        if action.shape != (3,):
+            raise ValueError(
+                f"action must have shape (3,) (three motor voltages), got {action.shape}"
+            )
+        if not np.isfinite(action).all():
+            raise ValueError(f"action must be finite, got {action.tolist()}")
+        return action * self.v_max if self.normalize else action
+
+    def _vector(self) -> NDArray[np.float64]:
+        return observation_vector(self._loop.obs, self.feedforward, self._scale)
+
+    def _accumulate(self) -> float:
+        angle, torque = self._loop.errors()
+        angle2, torque2 = angle * angle, torque * torque
+        self._sse_angle += angle2
+        self._sse_torque += torque2
+        return -float(self.angle_weight * angle2.sum() + self.torque_weight * torque2.sum())
+
+    def _info(self) -> dict[str, Any]:
+        loop = self._loop
+        info = {
+            "t": float(loop.obs.t),
+            "samples": min(loop.k + 1, loop.t.size),
+            "sse_angle": self._sse_angle.copy(),
+            "sse_torque": self._sse_torque.copy(),
+        }
+        if self._diverged is not None:
+            info["diverged"] = self._diverged
+        return info
+
+    def _render_target(self):
+        if self._renderer is None:
+            import mujoco
+
+            from .physics.model import load_model
+
+            model = load_model(self.params, variant=self.settings["variant"], scene=True)
+            self._renderer = (mujoco.Renderer(model, self.height, self.width), mujoco.MjData(model))
+        return self._renderer
+
+
+if ENV_ID not in gymnasium.registry:
+    gymnasium.register(id=ENV_ID, entry_point=MarylandTrackingEnv)

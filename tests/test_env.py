@@ -1,0 +1,231 @@
+"""The Gymnasium environment: Gymnasium's own checks, determinism, and the runner's physics
+bit for bit (one code path with `simulate`)."""
+
+import json
+import os
+import subprocess
+import sys
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import maryland_mj.env as menv
+from controllers import PID, PolicyController
+from controllers.policy import observation_vector
+from maryland_mj import cli, simulate
+from maryland_mj.bench.metrics import compute_metrics
+
+STIFF = {"kp": 300.0, "ki": 3000.0, "kd": 10.0, "error": "position"}
+
+
+def drive(env, controller):
+    """Run an episode with `controller` acting on env.unwrapped.observation."""
+    u = env.unwrapped
+    controller.reset(u.settings["control_period"], u.v_max)
+    steps, rewards = 0, []
+    while True:
+        _, reward, terminated, truncated, info = env.step(controller.update(u.observation))
+        steps += 1
+        rewards.append(reward)
+        if terminated or truncated:
+            return steps, rewards, terminated, info
+
+
+def test_gymnasium_env_checker_passes():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # advice on the box's range, not failures
+        check_env(menv.MarylandTrackingEnv("random", duration=0.1))
+        check_env(menv.MarylandTrackingEnv("hold", duration=0.1, normalize=True))
+
+
+def test_make_by_id_after_import():
+    env = gymnasium.make("maryland_mj/MarylandTracking-v0", trajectory="hold", duration=0.05)
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (21,) and info["samples"] == 1
+    assert env.observation_space.contains(obs)
+    assert env.action_space.high.tolist() == [36.0, 36.0, 36.0]
+
+
+@pytest.mark.parametrize("plant", ["mujoco", "decoupled"])
+def test_a_pid_through_the_env_is_simulate_bit_for_bit(plant):
+    env = gymnasium.make(menv.ENV_ID, trajectory="paper", duration=6.0, plant=plant)
+    env.reset(seed=0)
+    steps, rewards, terminated, info = drive(env, PID(**STIFF))
+    ref = simulate(PID(**STIFF), "paper", duration=6.0, plant=plant)
+    got = env.unwrapped.result()
+    assert steps == ref.t.size and not terminated
+    for name in ("theta", "omega", "current", "voltage", "torque", "platform"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
+    assert compute_metrics(got) == compute_metrics(ref) == info["metrics"]
+    # The rewards are the per-sample SSE terms: they add up to the metrics (weights 1e4, 1).
+    m = info["metrics"]
+    total = -(1e4 * sum(m["sse_angle"]) + sum(m["sse_torque"]))
+    e0 = 1e4 * np.sum((ref.theta_des[0] - ref.theta[0]) ** 2)
+    e0 += np.sum((ref.torque_des[0] - ref.torque[0]) ** 2)
+    assert sum(rewards) == pytest.approx(total + e0, rel=1e-12)  # sample 0 earns no reward
+    assert rewards[-1] == 0.0
+    np.testing.assert_allclose(info["sse_angle"], m["sse_angle"], rtol=1e-12)
+
+
+def test_same_seed_same_episode_and_other_seed_another():
+    def episode(seed):
+        env = menv.MarylandTrackingEnv("random", duration=0.3)
+        obs, _ = env.reset(seed=seed)
+        out = [obs]
+        for _ in range(50):
+            out.append(env.step(np.full(3, 5.0))[0])
+        return np.array(out), env._loop.trajectory.waypoints
+
+    a, wa = episode(7)
+    b, wb = episode(7)
+    c, wc = episode(8)
+    assert not np.array_equal(a, c)
+    np.testing.assert_array_equal(a, b)
+    assert wa == wb and wa != wc
+
+
+def test_vector_envs_keep_their_own_motor_callbacks():
+    fns = [
+        lambda: gymnasium.make(menv.ENV_ID, trajectory="helix", duration=0.5),
+        lambda: gymnasium.make(menv.ENV_ID, trajectory="circle", duration=0.5),
+    ]
+    envs = gymnasium.vector.SyncVectorEnv(fns)
+    envs.reset(seed=1)
+    controllers = [PID(**STIFF), PID(**STIFF)]
+    for c in controllers:
+        c.reset(0.001, 36.0)
+    singles = [e.unwrapped for e in envs.envs]
+    for _ in range(501):
+        actions = np.stack(
+            [c.update(u.observation) for c, u in zip(controllers, singles, strict=True)]
+        )
+        _, _, terminated, truncated, _ = envs.step(actions)
+        assert not terminated.any()
+    assert truncated.all()
+    for u, trajectory in zip(singles, ("helix", "circle"), strict=True):
+        ref = simulate(PID(**STIFF), trajectory, duration=0.5)
+        np.testing.assert_array_equal(u._loop.voltage, ref.voltage)
+        np.testing.assert_array_equal(u._loop.plant.current, ref.current)
+
+
+def test_bad_input_is_a_clear_error():
+    with pytest.raises(ValueError, match="unknown trajectory 'moon'"):
+        menv.MarylandTrackingEnv("moon")
+    with pytest.raises(ValueError, match="unknown plant 'steam'"):
+        menv.MarylandTrackingEnv("hold", plant="steam")
+    env = menv.MarylandTrackingEnv("hold", duration=0.05)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action must be finite"):
+        env.step([0.0, np.nan, 0.0])
+    with pytest.raises(ValueError, match=r"action must have shape \(3,\)"):
+        env.step([1.0, 2.0])
+    with pytest.raises(RuntimeError, match="call reset"):
+        menv.MarylandTrackingEnv("hold").step(np.zeros(3))
+
+
+def test_actions_outside_the_box_are_clipped_as_the_runner_clips():
+    env = menv.MarylandTrackingEnv("hold", duration=0.01)
+    env.reset(seed=0)
+    env.step([100.0, -100.0, 3.0])
+    np.testing.assert_array_equal(env._loop.voltage[0], [36.0, -36.0, 3.0])
+    normalized = menv.MarylandTrackingEnv("hold", duration=0.01, normalize=True)
+    normalized.reset(seed=0)
+    normalized.step([2.0, -0.5, 0.0])
+    np.testing.assert_array_equal(normalized._loop.voltage[0], [36.0, -18.0, 0.0])
+
+
+def test_divergence_terminates_the_episode():
+    from maryland_mj import Params
+
+    params = Params().replace(motor={"v_max": 1e7})
+    env = menv.MarylandTrackingEnv("hold", params=params, duration=0.5)
+    env.reset(seed=0)
+    for _ in range(500):
+        *_, terminated, truncated, info = env.step(np.full(3, 1e7))
+        if terminated:
+            break
+    assert terminated and not truncated and "diverged" in info["diverged"]
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(3))
+
+
+def test_policy_controller_reads_the_env_observation():
+    env = menv.MarylandTrackingEnv("helix", duration=0.2, normalize=True)
+    obs, _ = env.reset(seed=0)
+    seen = []
+    policy = PolicyController(lambda x: seen.append(x) or np.zeros(3), normalize=True)
+    policy.reset(0.001, 36.0)
+    policy.update(env.unwrapped.observation)
+    np.testing.assert_array_equal(seen[0], obs)
+    assert observation_vector(env.unwrapped.observation, feedforward=False).shape == (15,)
+
+
+POLICY = """
+import numpy as np
+from controllers import PolicyController
+
+class Policy(PolicyController):
+    '''A position PD with feed-forward, written as a policy on the flat observation.'''
+
+    def __init__(self, kp=300.0, kd=3.0):
+        def act(x):
+            theta, omega, theta_des, omega_des = x[0:3], x[3:6], x[6:9], x[9:12]
+            return kp * (theta_des - theta) + kd * (omega_des - omega) + x[18:21]
+
+        super().__init__(act)
+"""
+
+
+def test_a_policy_is_scored_by_compare(tmp_path):
+    path = tmp_path / "mypolicy.py"
+    path.write_text(POLICY)
+    out = tmp_path / "out"
+    rc = cli.main(
+        [
+            "compare",
+            "--controllers",
+            f"pid,{path}:Policy",
+            "--trajectory",
+            "circle",
+            "--duration",
+            "2",
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-figures",
+        ]
+    )
+    assert rc == 0
+    runs = {r["name"]: r for r in json.loads((out / "metrics.json").read_text())["runs"]}
+    tracked = runs["circle_Policy_mujoco"]["metrics"]
+    assert max(tracked["max_abs_angle_error"]) < 0.05
+
+
+RENDER = """
+import numpy as np
+import maryland_mj.env as menv
+env = menv.MarylandTrackingEnv("hold", duration=0.05, render_mode="rgb_array", width=96, height=64)
+env.reset(seed=0)
+frame = env.render()
+assert frame.shape == (64, 96, 3) and frame.dtype == np.uint8
+assert frame.std() > 5, frame.std()
+print("rendered")
+"""
+
+
+def test_render_rgb_array_where_opengl_is_available():
+    for backend in ("egl", "osmesa"):
+        proc = subprocess.run(
+            [sys.executable, "-c", RENDER],
+            env={**os.environ, "MUJOCO_GL": backend},
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        if proc.returncode == 0:
+            assert "rendered" in proc.stdout
+            return
+    pytest.skip(f"no OpenGL backend (MUJOCO_GL=egl or osmesa) here: {proc.stderr[-200:]}")
