@@ -142,7 +142,7 @@ def breakdown(controller: str) -> dict[str, float]:
     timer.wrap(sim._MujocoPlant, "advance", ADVANCE)
     timer.wrap(sim._MujocoPlant, "check", CHECKS)
     timer.wrap(sim._ControllerView, "observe", "observation: references, noise")
-    timer.wrap(sim, "_clipped_voltage", CLIP)
+    timer.wrap(sim, "clip_voltage", CLIP)
     timer.wrap(ctrl, "update", UPDATE)
     try:
         run = simulate(ctrl, "paper")
@@ -151,7 +151,6 @@ def breakdown(controller: str) -> dict[str, float]:
     us = {phase: ns / 1e3 / PERIODS for phase, ns in timer.ns.items()}
     # Nested calls: report each part once, exclusive of what it calls.
     us[ADVANCE] -= us[PHYSICS] + us[CHECKS]
-    us[CLIP] -= us[UPDATE]
     total = run.wall_time_s * 1e6 / PERIODS
     us["rest: loop, voltage log, set-up, results, timers"] = total - sum(us.values())
     us["total"] = total
