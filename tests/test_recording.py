@@ -76,7 +76,7 @@ def test_blueprint_and_footer(recorded):
     assert len(reader.blueprints()) == 1
     assert len(reader.recordings()) == 1
     assert b"RRF2FOOT" in path.read_bytes()[-32:]  # finalised
-    assert not list(path.parent.glob(".*tmp"))
+    assert not list(path.parent.glob(".*"))  # no temporary file left
 
 
 def _quat_rotate(q_xyzw, v):

@@ -44,19 +44,28 @@ def umask_mode() -> int:
     return 0o666 & ~mask
 
 
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write `data` to a temporary file beside `path`, then rename it into place."""
+def atomic_save(path: Path, write: Callable[[str], None]) -> None:
+    """Have `write(tmp)` fill a temporary file beside `path`, then rename it into place.
+
+    A kill mid-write leaves the old file (or none), never a torn one; the new file gets the
+    mode a plain open() would give it.
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+        write(tmp)
         os.chmod(tmp, umask_mode())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write `data` to a temporary file beside `path`, then rename it into place."""
+    atomic_save(path, lambda tmp: Path(tmp).write_bytes(data))
 
 
 def write_json(path: Path, doc: Any) -> None:

@@ -6,10 +6,8 @@ are thinned to at most `MAX_POINTS` points per line (a plot cannot show more).
 
 from __future__ import annotations
 
-import contextlib
 import os
 import sys
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -23,7 +21,7 @@ import numpy as np
 from ..physics.trajectories import Trajectory
 from ..simulation import SimulationResult
 from .executors import process_pool
-from .outputs import umask_mode
+from .outputs import atomic_save
 
 __all__ = [
     "plot_angle_error",
@@ -57,16 +55,8 @@ def _thin(n: int) -> slice:
 def save_figure(fig, path: Path, dpi: int = DPI) -> Path:
     """Save a figure atomically and close it: a kill mid-write leaves the old file."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=dpi)
-        os.chmod(tmp, umask_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+        atomic_save(path, lambda tmp: fig.savefig(tmp, dpi=dpi))
     finally:
         plt.close(fig)
     return path

@@ -46,7 +46,7 @@ from urllib.parse import quote
 import mujoco
 import numpy as np
 
-from .outputs import umask_mode
+from .outputs import atomic_save
 
 __all__ = [
     "BIND",
@@ -400,9 +400,8 @@ def record_runs(records, path: str | Path, *, spawn: bool = False) -> Path:
         raise ValueError("no successful run to record")
     names = [r.config.name for r in ok]
     mechanisms = [r.config.name for r in ok if r.result.qpos is not None]
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+
+    def write(tmp: str) -> None:
         rec = rr.RecordingStream("maryland_mj", recording_id=f"maryland_mj:{'+'.join(names)}")
         rec.save(tmp, default_blueprint=blueprint(rrb, names, mechanisms))
         models: dict = {}
@@ -410,11 +409,10 @@ def record_runs(records, path: str | Path, *, spawn: bool = False) -> Path:
             _log_run(rr, rec, record, position, models)
         rec.flush()
         rec.disconnect()
-        os.chmod(tmp, umask_mode())
-        os.replace(tmp, path)
+
+    try:
+        atomic_save(path, write)
     except Exception as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
         raise ValueError(f"writing Rerun recording {path} failed: {exc}") from exc
     if spawn:
         view(path, wait=False)
