@@ -46,6 +46,7 @@ from controllers.base import Controller, Observation
 from controllers.policy import observation_scale, observation_size, observation_vector
 
 from .bench.metrics import compute_metrics
+from .physics.model import DEFAULT_INTEGRATOR
 from .physics.params import Params
 from .physics.trajectories import TRAJECTORIES, MinimumJerk, check_reachable, get_trajectory
 from .simulation import ClosedLoop, SimulationDiverged, SimulationResult
@@ -115,6 +116,8 @@ class MarylandTrackingEnv(gymnasium.Env):
         One of `TRAJECTORY_CHOICES`.
     plant, motor, params, dt, control_period, variant, nominal_params, noise, duration
         As for `maryland_mj.simulate`.
+    integrator : str
+        MuJoCo's integrator, as for `maryland_mj.simulate`.
     feedforward : bool
         Observe the desired motor torque and the feed-forward voltage too.
     normalize : bool
@@ -147,6 +150,7 @@ class MarylandTrackingEnv(gymnasium.Env):
         nominal_params: Params | None = None,
         noise: dict | None = None,
         duration: float | None = None,
+        integrator: str = DEFAULT_INTEGRATOR,
         feedforward: bool = True,
         normalize: bool = False,
         angle_weight: float = ANGLE_WEIGHT,
@@ -174,6 +178,7 @@ class MarylandTrackingEnv(gymnasium.Env):
             "nominal_params": nominal_params,
             "noise": noise,
             "duration": duration,
+            "integrator": integrator,
         }
         self.params = Params() if params is None else params
         self.feedforward, self.normalize = bool(feedforward), bool(normalize)

@@ -38,11 +38,12 @@ from .physics.actuator import CALLBACK_MOTORS, python_motor_callbacks
 from .physics.dynamics import inverse_dynamics, lagrangian
 from .physics.kinematics import forward
 from .physics.layout import joint_layout, state_from_platform
-from .physics.model import VARIANTS, load_model
+from .physics.model import DEFAULT_INTEGRATOR, INTEGRATORS, VARIANTS, integrator_option, load_model
 from .physics.params import Params
 from .physics.trajectories import Trajectory, check_reachable, get_trajectory
 
 __all__ = [
+    "INTEGRATORS",
     "MOTORS",
     "NOISE_KEYS",
     "PLANTS",
@@ -59,6 +60,9 @@ PLANTS = {
     "decoupled": "the paper's model: each motor alone, the oracle's desired load torque as input",
 }
 """Plants `simulate` can run."""
+
+EXACT = "exact"
+"""`SimulationResult.integrator` of the decoupled plant (exact zero-order hold, no choice)."""
 
 MOTORS = {name: actuator.MOTORS[name] for name in ("python", "python_interpreted", "native")}
 """Motor realisations of the MuJoCo plant (the decoupled plant has its own exact motor)."""
@@ -175,6 +179,8 @@ class SimulationResult:
     """MuJoCo generalised positions at each sample, (N, nq); None for the decoupled plant."""
     messages: tuple[str, ...] = ()
     """MuJoCo's warnings during the run (none in a healthy run)."""
+    integrator: str = DEFAULT_INTEGRATOR
+    """MuJoCo's integrator (one of `INTEGRATORS`), or `EXACT` for the decoupled plant."""
 
     def config(self) -> dict[str, Any]:
         """Everything needed to reproduce the run (JSON-serialisable)."""
@@ -186,6 +192,7 @@ class SimulationResult:
             "motor": self.motor,
             "variant": self.variant,
             "dt": self.dt,
+            "integrator": self.integrator,
             "control_period": self.control_period,
             "duration": float(self.t[-1]),
             "params": self.params.to_dict(),
@@ -262,6 +269,7 @@ def check_run_settings(
     control_period: float,
     duration: float | None,
     noise: Mapping[str, float] | None = None,
+    integrator: str = DEFAULT_INTEGRATOR,
 ) -> int:
     """Validate the settings of a run before anything is simulated (one place for all).
 
@@ -282,6 +290,7 @@ def check_run_settings(
     ):
         if not isinstance(value, str) or value not in known:
             raise ValueError(f"unknown {what} {value!r}; choose one of {sorted(known)}")
+    check_integrator(integrator, plant=plant, motor=motor)
     if duration is not None:
         _positive_seconds("duration", duration)
     check_noise(noise)
@@ -289,6 +298,22 @@ def check_run_settings(
     if duration is not None:
         check_run_size(duration, control_period, n_sub)
     return n_sub
+
+
+def check_integrator(integrator: str, *, plant: str = "mujoco", motor: str = "python") -> None:
+    """Raise ValueError for an unknown integrator, or one this plant and motor cannot use.
+
+    The decoupled plant is integrated exactly (only the default is accepted there); the
+    native motor refuses RK4 (`actuator.check_integrator`).
+    """
+    option = integrator_option(integrator)
+    if plant == "decoupled" and integrator != DEFAULT_INTEGRATOR:
+        raise ValueError(
+            f"integrator {integrator!r} applies to the MuJoCo plant only; the decoupled "
+            "plant is integrated exactly"
+        )
+    if plant == "mujoco":
+        actuator.check_integrator(motor, option)
 
 
 RUN_MEMORY_ENV = "MARYLAND_MAX_RUN_GIB"
@@ -424,9 +449,23 @@ def _as_slice(index: NDArray) -> slice | NDArray:
 class _MujocoPlant:
     """The coupled mechanism: MuJoCo steps, logs of qpos, qvel, current and closure residual."""
 
-    def __init__(self, prm: Params, ref: _Reference, n_sub: int, dt: float, motor: str, variant):
+    def __init__(
+        self,
+        prm: Params,
+        ref: _Reference,
+        n_sub: int,
+        dt: float,
+        motor: str,
+        variant: str,
+        integrator: str = DEFAULT_INTEGRATOR,
+    ):
         self.prm, self.t, self.n_sub, self.motor = prm, ref.t, n_sub, motor
-        self.model = load_model(prm, variant=variant, motor=motor, timestep=dt)
+        self.model = load_model(
+            prm, variant=variant, motor=motor, timestep=dt, integrator=integrator
+        )
+        # After an RK4 step MuJoCo's efc_pos belongs to the last Runge-Kutta stage, not to
+        # the state reached: the residual is recomputed at the logged state then.
+        self._remeasure = integrator == "RK4"
         # A diverging run must be reported, not silently reset to qpos0 by MuJoCo.
         self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
         self.data = mujoco.MjData(self.model)
@@ -465,6 +504,8 @@ class _MujocoPlant:
         qpos[:] = self._qpos
         qvel[:] = self._qvel
         self.current[k] = self._act
+        if self._remeasure:  # harmless: mj_step recomputes every position stage anyway
+            mujoco.mj_fwdPosition(self.model, self.data)
         # efc arrays live on MuJoCo's arena and move between steps: fetch them each time.
         self.residual[k] = self.data.efc_pos[: self.nres]
         return qpos[self._theta], qvel[self._omega]
@@ -641,6 +682,8 @@ class ClosedLoop:
     ----------
     trajectory, plant, motor, duration, params, dt, control_period, variant, nominal_params, noise
         As for `simulate` (which has a controller besides).
+    integrator : str
+        As for `simulate`.
 
     Raises
     ------
@@ -661,6 +704,7 @@ class ClosedLoop:
         variant: str = "lumped",
         nominal_params: Params | None = None,
         noise: Mapping[str, float] | None = None,
+        integrator: str = DEFAULT_INTEGRATOR,
     ) -> None:
         if params is not None and not isinstance(params, Params):
             raise TypeError(f"params must be maryland_mj.Params, got {type(params).__name__}")
@@ -676,8 +720,10 @@ class ClosedLoop:
             control_period=control_period,
             duration=duration,
             noise=noise,
+            integrator=integrator,
         )
         self.duration, self.dt, self.control_period = float(duration), dt, control_period
+        self.integrator = integrator if plant == "mujoco" else EXACT
         self.plant_name, self.motor, self.variant = plant, motor, variant
         self.t = sample_times(self.duration, control_period)
         check_reachable(traj, physics_times(self.t.size, self.n_sub, dt), prm)
@@ -687,7 +733,7 @@ class ClosedLoop:
         self.v_max = prm.motor.v_max
         self.started = time.perf_counter()
         self.plant = (
-            _MujocoPlant(prm, self.ref, self.n_sub, dt, motor, variant)
+            _MujocoPlant(prm, self.ref, self.n_sub, dt, motor, variant, integrator)
             if plant == "mujoco"
             else _DecoupledPlant(prm, self.ref, traj, self.n_sub, dt)
         )
@@ -774,6 +820,7 @@ class ClosedLoop:
             **self.plant.series(),
             messages=tuple(self.messages),
             wall_time_s=time.perf_counter() - self.started,
+            integrator=self.integrator,
         )
 
 
@@ -793,6 +840,7 @@ def simulate(
     variant: str = "lumped",
     nominal_params: Params | None = None,
     noise: Mapping[str, float] | None = None,
+    integrator: str = DEFAULT_INTEGRATOR,
 ) -> SimulationResult:
     """Run a controller on a trajectory in a plant (see the module docstring).
 
@@ -823,6 +871,11 @@ def simulate(
     noise : mapping, optional
         Seeded Gaussian measurement noise on what the controller sees, keys
         `NOISE_KEYS`: {"theta": σ (rad), "omega": σ (rad/s), "seed": int}.
+    integrator : str
+        MuJoCo's integrator, one of `INTEGRATORS` (MuJoCo plant only). "RK4" integrates
+        positions, velocities and motor currents to 4th order and holds the loop
+        closures two orders of magnitude tighter than the default, at about 2–3× the
+        cost (README, "Accuracy of the default numbers"); not with the native motor.
 
     Returns
     -------
@@ -854,6 +907,7 @@ def simulate(
         variant=variant,
         nominal_params=nominal_params,
         noise=noise,
+        integrator=integrator,
     )
     controller.reset(control_period, loop.v_max)
     who = f"controller {controller.name!r}"

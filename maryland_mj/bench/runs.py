@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ..physics.model import DEFAULT_INTEGRATOR
 from ..physics.params import Params
 from ..physics.trajectories import check_reachable, get_trajectory
 from ..simulation import (
@@ -55,6 +56,8 @@ class RunConfig:
     """What the controller's feed-forward believes (None: the plant's `params`)."""
     noise: dict[str, float] | None = None
     """Measurement noise: {"theta": rad, "omega": rad/s, "seed": int} (None: none)."""
+    integrator: str = DEFAULT_INTEGRATOR
+    """MuJoCo's integrator, one of `simulation.INTEGRATORS` (MuJoCo plant only)."""
 
     def __post_init__(self) -> None:
         if not self.name:
@@ -86,6 +89,7 @@ class RunConfig:
             control_period=self.control_period,
             duration=duration,
             noise=self.noise,
+            integrator=self.integrator,
         )
         params = self.make_params()
         self.make_nominal_params()
@@ -160,6 +164,7 @@ def execute(config: RunConfig) -> RunRecord:
             variant=config.variant,
             nominal_params=config.make_nominal_params(),
             noise=config.noise,
+            integrator=config.integrator,
         )
     except SimulationDiverged as exc:
         wall = time.perf_counter() - start

@@ -12,8 +12,8 @@ import time
 from pathlib import Path
 
 from ..bench.registry import BUILTIN
-from ..physics.model import VARIANTS
-from ..simulation import MOTORS, PLANTS
+from ..physics.model import DEFAULT_INTEGRATOR, VARIANTS
+from ..simulation import INTEGRATORS, MOTORS, PLANTS
 
 FORMATTER = argparse.ArgumentDefaultsHelpFormatter
 
@@ -90,11 +90,17 @@ def add_output_options(p: argparse.ArgumentParser) -> None:
 
 
 def add_plant_options(p: argparse.ArgumentParser) -> None:
-    """--motor, --variant, --duration, --dt, --control-period, --params."""
+    """--motor, --variant, --duration, --dt, --integrator, --control-period, --params."""
     p.add_argument("--motor", default="python", choices=list(MOTORS))
     p.add_argument("--variant", default="lumped", choices=list(VARIANTS))
     p.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
     p.add_argument("--dt", type=float, default=0.0005, help="physics step (s)")
+    p.add_argument(
+        "--integrator",
+        default=DEFAULT_INTEGRATOR,
+        choices=list(INTEGRATORS),
+        help="MuJoCo's integrator (RK4: tight loop closure, about 2-3x the cost)",
+    )
     p.add_argument("--control-period", type=float, default=0.001, help="controller period (s)")
     p.add_argument("--params", default=None, help="TOML/JSON parameter file")
 

@@ -73,6 +73,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             dt=args.dt,
             control_period=args.control_period,
             params=params,
+            integrator=args.integrator,
         )
         for plant in _plants(args.plant)
         for c in split_specs(args.controllers)

@@ -22,6 +22,7 @@ A TOML file describes a user's own grid (`maryland-bench sweep FILE`):
     [grid]                          # Cartesian product of these axes
     "params.m_p" = [0.2, 0.4]       # any Params field; "params.motor.ra" for the motor
     control_period = [0.001, 0.002] # any RunConfig field
+    integrator = ["implicitfast", "RK4"]  # MuJoCo's integrator
     "noise.theta" = [0.0, 1e-3]     # measurement noise: theta, omega, seed
 """
 
@@ -168,7 +169,16 @@ STUDIES: dict[str, Callable[..., Study]] = {
     "sampling": sampling_study,
 }
 
-_RUN_SETTINGS = ("trajectory", "plant", "duration", "motor", "variant", "dt", "control_period")
+_RUN_SETTINGS = (
+    "trajectory",
+    "plant",
+    "duration",
+    "motor",
+    "variant",
+    "dt",
+    "control_period",
+    "integrator",
+)
 """RunConfig fields a sweep file may set for all its cases."""
 _SWEEPABLE = (*_RUN_SETTINGS, "params", "noise")
 """What a [grid] axis may vary (dotted keys reach into params and noise)."""

@@ -17,6 +17,14 @@ Three realisations of the same equations
 - motor="native": MuJoCo's own `<dcmotor>` with the same R, K, L and ctrlrange, an
   independent implementation to cross-check the Python one.
 
+Under MuJoCo's RK4 integrator the activation is one more state of the Runge-Kutta
+stages (mj_RungeKutta evaluates act_dot at each stage and advances act by h·Σ b_j
+act_dot_j): the python motor then returns the true di/dt (slope Ra/La, `motor_slope`)
+and computes its torque from the stage's own current (actearly off), so (q, q̇, i) are
+integrated together to 4th order. The native ``<dcmotor>`` applies its exact-filter
+update to the RK4 slope, which is first order under RK4 (and less accurate than under
+implicitfast): `check_integrator` refuses that pair.
+
 MuJoCo callbacks are process-global: `python_motor_callbacks` installs the callback
 for one (model, data) pair and restores whatever was there before on exit, also
 when the body raises. The compiled callback is built once per process, on its first
@@ -41,10 +49,12 @@ __all__ = [
     "MOTORS",
     "MotorHook",
     "add_motors",
+    "check_integrator",
     "current_slope",
     "holding_controls",
     "load_compiled_motor",
     "motor_kind",
+    "motor_slope",
     "python_motor_callbacks",
     "rotor_model",
 ]
@@ -64,14 +74,36 @@ def add_motors(spec: mujoco.MjSpec, motor: MotorParams, kind: str) -> None:
     """Make the spec's actuators (one per input joint) motors of `kind` with `motor`'s constants.
 
     "torque" keeps a torque actuator, limited to the stall torque Kt·V_max/Ra (N·m).
+    The python motors follow the spec's integrator (``spec.option.integrator``, set it
+    first): actearly with Euler-type integrators, not with RK4 (module docstring).
+
+    Raises
+    ------
+    ValueError
+        Unknown `kind`, or one that `check_integrator` refuses.
     """
     if kind not in MOTORS:
         raise ValueError(f"unknown motor {kind!r}; choose one of {sorted(MOTORS)}")
+    check_integrator(kind, spec.option.integrator)
+    rk4 = spec.option.integrator == mujoco.mjtIntegrator.mjINT_RK4
     for act in spec.actuators:
-        _configure(act, motor, kind)
+        _configure(act, motor, kind, rk4)
 
 
-def _configure(act: mujoco.MjsActuator, motor: MotorParams, kind: str) -> None:
+def check_integrator(kind: str, integrator: mujoco.mjtIntegrator) -> None:
+    """Raise ValueError for a motor that cannot be integrated consistently by `integrator`.
+
+    MuJoCo's ``<dcmotor>`` (kind "native") under RK4: its exact-filter current update
+    multiplies RK4's slope by τe(1 − e^(−h/τe))/h, a first-order error (module docstring).
+    """
+    if kind == "native" and integrator == mujoco.mjtIntegrator.mjINT_RK4:
+        raise ValueError(
+            "motor 'native' (MuJoCo's <dcmotor>) is not integrated consistently by RK4 "
+            "(its exact-filter current update is first order there); use motor 'python'"
+        )
+
+
+def _configure(act: mujoco.MjsActuator, motor: MotorParams, kind: str, rk4: bool) -> None:
     if kind == "torque":
         act.ctrllimited = True
         act.ctrlrange = [-motor.stall_torque, motor.stall_torque]
@@ -85,8 +117,9 @@ def _configure(act: mujoco.MjsActuator, motor: MotorParams, kind: str) -> None:
         act.dynprm = [0.0] * 10
         act.actdim = 1
         # Torque from the current at the end of the step, as MuJoCo's <dcmotor> does:
-        # the same time discretisation, so the two realisations can be compared.
-        act.actearly = True
+        # the same time discretisation, so the two realisations can be compared. Not
+        # under RK4: there each stage's torque is Kt times that stage's own current.
+        act.actearly = not rk4
     else:
         act.set_to_dcmotor(
             motorconst=[motor.kt, motor.kv], resistance=motor.ra, inductance=[motor.la, 0.0]
@@ -140,12 +173,14 @@ def motor_kind(model: mujoco.MjModel) -> str:
 def current_slope(
     volt: float, current: float, speed: float, ra: float, kv: float, v_max: float, slope: float
 ) -> float:
-    """di/dt that MuJoCo's Euler update of the activation turns into the exact current.
+    """di/dt of eq. (17) as MuJoCo's activation update needs it: slope·(i_ss − i).
 
-    MuJoCo advances user activations as i += h·di/dt. Returning the mean slope of the
-    exact solution of eq. (17) over one step (V and ω held) makes that update exact:
-    i(t+h) = i_ss + (i − i_ss) e^(−h/τe), τe = La/Ra, i_ss = (V − Kv ω)/Ra. Plain Euler
-    would err by h/(2τe) ≈ 4 % per step in the electrical transient (h = 0.5 ms).
+    With Euler-type integrators MuJoCo advances user activations as i += h·di/dt.
+    Returning the mean slope of the exact solution of eq. (17) over one step (V and ω
+    held) makes that update exact: i(t+h) = i_ss + (i − i_ss) e^(−h/τe), τe = La/Ra,
+    i_ss = (V − Kv ω)/Ra. Plain Euler would err by h/(2τe) ≈ 4 % per step in the
+    electrical transient (h = 0.5 ms). Under RK4 the slope is Ra/La: the true
+    derivative, evaluated at every stage (`motor_slope`).
 
     Parameters
     ----------
@@ -158,7 +193,7 @@ def current_slope(
     ra, kv, v_max : float
         Resistance (Ω), back-EMF constant (V·s/rad), supply limit (V).
     slope : float
-        (1 − e^(−h Ra/La))/h (1/s), from `_zoh_slope`.
+        (1 − e^(−h Ra/La))/h, or Ra/La under RK4 (1/s), from `motor_slope`.
 
     Returns
     -------
@@ -169,7 +204,26 @@ def current_slope(
     return ((volt - kv * speed) / ra - current) * slope
 
 
-def _zoh_slope(model: mujoco.MjModel, motor: MotorParams) -> float:
+def motor_slope(model: mujoco.MjModel, motor: MotorParams) -> float:
+    """The `slope` of `current_slope` for `model`'s integrator and timestep (1/s).
+
+    (1 − e^(−h Ra/La))/h for Euler, implicit and implicitfast (one activation update
+    per step, made exact); Ra/La for RK4 (the derivative itself, at every stage).
+
+    Raises
+    ------
+    ValueError
+        RK4 with actearly actuators: each stage's torque would use a current predicted
+        one whole step ahead, a first-order error (build the model with RK4 set before
+        `add_motors`).
+    """
+    if model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
+        if model.actuator_actearly.any():
+            raise ValueError(
+                "python motor under RK4 needs actearly off (set the integrator before "
+                "add_motors, as load_model(integrator='RK4') does)"
+            )
+        return motor.ra / motor.la
     h = model.opt.timestep
     return -np.expm1(-h * motor.ra / motor.la) / h
 
@@ -189,7 +243,7 @@ class MotorHook:
         if model.na != model.nu:
             raise ValueError("python motor needs one activation (the current) per actuator")
         dof = [int(model.jnt_dofadr[model.actuator_trnid[k, 0]]) for k in range(model.nu)]
-        slope = _zoh_slope(model, motor)
+        slope = motor_slope(model, motor)
         self.compiled = compiled
         if compiled:
             self.callback, self.block = _compiled_callback()
@@ -365,7 +419,12 @@ def load_compiled_motor() -> None:
     _compiled_callback()
 
 
-def rotor_model(motor: MotorParams | None = None, kind: str = "python", timestep: float = 5e-4):
+def rotor_model(
+    motor: MotorParams | None = None,
+    kind: str = "python",
+    timestep: float = 5e-4,
+    integrator: mujoco.mjtIntegrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+):
     """A single free rotor (inertia Jm, damping Bm, no load) driven by one motor.
 
     For testing the motor against closed forms and eq. (22) without the mechanism.
@@ -378,15 +437,23 @@ def rotor_model(motor: MotorParams | None = None, kind: str = "python", timestep
         One of `MOTORS`.
     timestep : float
         Physics step (s).
+    integrator : mujoco.mjtIntegrator
+        MuJoCo's integrator (default implicitfast, as the manipulator's).
 
     Returns
     -------
     mujoco.MjModel
+
+    Raises
+    ------
+    ValueError
+        A motor that `check_integrator` refuses.
     """
     motor = MotorParams() if motor is None else motor
+    check_integrator(kind, integrator)
     spec = mujoco.MjSpec()
     spec.option.timestep = timestep
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.integrator = integrator
     spec.option.gravity = [0.0, 0.0, 0.0]
     body = spec.worldbody.add_body(name="rotor")
     body.mass, body.inertia = 1e-9, [1e-12, 1e-12, 1e-12]
@@ -394,5 +461,5 @@ def rotor_model(motor: MotorParams | None = None, kind: str = "python", timestep
     joint.armature = motor.jm
     joint.damping = [motor.bm, 0.0, 0.0]
     act = spec.add_actuator(name="motor", target="rotor", trntype=mujoco.mjtTrn.mjTRN_JOINT)
-    _configure(act, motor, kind)
+    _configure(act, motor, kind, integrator == mujoco.mjtIntegrator.mjINT_RK4)
     return spec.compile()

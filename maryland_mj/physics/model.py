@@ -22,7 +22,15 @@ from .kinematics import LIMB_ANGLES, LimbState, limb_state
 from .layout import LIMBS, PARAMS_TEXT, PLATFORM_BODY, body_name, joint_name
 from .params import Params
 
-__all__ = ["VARIANTS", "load_mjspec", "load_model", "model_file"]
+__all__ = [
+    "DEFAULT_INTEGRATOR",
+    "INTEGRATORS",
+    "VARIANTS",
+    "integrator_option",
+    "load_mjspec",
+    "load_model",
+    "model_file",
+]
 
 VARIANTS = {
     "lumped": "rod mass split to the ends, massless bars: the oracle's model (docs/model.md §4)",
@@ -30,6 +38,17 @@ VARIANTS = {
     "massive_bars": "uniform rods and parallelogram bars of mass Params.bar_mass each",
 }
 """Mass distributions offered by `load_model(variant=...)`."""
+
+INTEGRATORS = {
+    "implicitfast": "semi-implicit Euler, damping and actuator derivatives implicit (default)",
+    "Euler": "semi-implicit Euler, joint damping implicit",
+    "implicit": "implicitfast plus the Coriolis derivatives (dense, asymmetric)",
+    "RK4": "explicit 4th-order Runge-Kutta of positions, velocities and motor currents",
+}
+"""MuJoCo's integrators, by their MJCF names, offered by `load_model(integrator=...)`."""
+
+DEFAULT_INTEGRATOR = "implicitfast"
+"""The integrator models/maryland.xml is written with (the default of every run)."""
 
 # Axial inertia of slender parts and the near-zero mass of the bars: MuJoCo needs
 # positive values; these are 1e-5..1e-9 of the real inertias, far below test tolerances.
@@ -39,6 +58,19 @@ _GHOST_INERTIA = 1e-12
 # Visual sizes that follow the geometry: the base plate reaches 4 cm beyond the hinges.
 _BASE_MARGIN = 0.04
 _PLATE_HALF_THICKNESS = 0.005
+
+
+def integrator_option(name: str) -> mujoco.mjtIntegrator:
+    """MuJoCo's enum of an integrator named as in `INTEGRATORS` (MJCF spelling).
+
+    Raises
+    ------
+    ValueError
+        Not one of `INTEGRATORS` (named, with the choices).
+    """
+    if not isinstance(name, str) or name not in INTEGRATORS:
+        raise ValueError(f"unknown integrator {name!r}; choose one of {list(INTEGRATORS)}")
+    return getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}")
 
 
 def model_file(name: str = "maryland.xml") -> Path:
@@ -134,6 +166,7 @@ def load_mjspec(
     scene: bool = False,
     timestep: float | None = None,
     motor: str = "torque",
+    integrator: str | None = None,
 ) -> mujoco.MjSpec:
     """The model as an editable `mujoco.MjSpec`, with `params` written in.
 
@@ -146,11 +179,15 @@ def load_mjspec(
         raise ValueError(f"unknown motor {motor!r}; choose one of {sorted(MOTORS)}")
     if variant not in VARIANTS:
         raise ValueError(f"unknown model variant {variant!r}; choose one of {sorted(VARIANTS)}")
+    option = None if integrator is None else integrator_option(integrator)
     spec = mujoco.MjSpec.from_file(str(model_file("scene.xml" if scene else "maryland.xml")))
     if timestep is not None:
         if not timestep > 0:
             raise ValueError(f"timestep must be > 0 s, got {timestep!r}")
         spec.option.timestep = float(timestep)
+    if option is not None:
+        # Before the motors: how they integrate their current depends on it.
+        spec.option.integrator = option
     spec.option.gravity = [0.0, 0.0, -prm.g]
     home = limb_state(np.array(prm.home), params=prm)
     for i, limb in enumerate(LIMBS):
@@ -169,6 +206,7 @@ def load_model(
     scene: bool = False,
     timestep: float | None = None,
     motor: str = "torque",
+    integrator: str | None = None,
 ) -> mujoco.MjModel:
     """Compile the manipulator for a parameter set.
 
@@ -190,6 +228,10 @@ def load_model(
         MJCF file is written), "python" (DC motor through a Python callback) or "native"
         (MuJoCo's ``<dcmotor>``). For the DC motors ctrl is the voltage (V) and the
         activation the current (A).
+    integrator : str, optional
+        One of `INTEGRATORS`; default the file's, `DEFAULT_INTEGRATOR`. "RK4" also
+        integrates the python motor's current by RK4 (`actuator.add_motors`); the
+        native motor refuses it.
 
     Returns
     -------
@@ -200,7 +242,10 @@ def load_model(
     TypeError
         `params` is not a `Params`.
     ValueError
-        Unknown variant or motor, or a non-positive timestep.
+        Unknown variant, motor or integrator, a non-positive timestep, or the native
+        motor with RK4.
     """
-    spec = load_mjspec(params, variant=variant, scene=scene, timestep=timestep, motor=motor)
+    spec = load_mjspec(
+        params, variant=variant, scene=scene, timestep=timestep, motor=motor, integrator=integrator
+    )
     return spec.compile()
