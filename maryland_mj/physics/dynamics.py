@@ -18,6 +18,7 @@ from .params import Params
 __all__ = [
     "InverseDynamics",
     "closure_jacobian",
+    "forward_dynamics",
     "inverse_dynamics",
     "lagrangian",
     "mujoco_inverse_dynamics",
@@ -119,6 +120,52 @@ def inverse_dynamics(
         included.
     """
     return lagrangian(p, v, a, params).torque
+
+
+def forward_dynamics(
+    p: ArrayLike, v: ArrayLike, motor_torque: ArrayLike, params: Params | None = None
+) -> NDArray[np.float64]:
+    """The oracle solved for the platform acceleration under given motor torques.
+
+    The torque at motor shaft i that a platform motion needs, τ_i(p, ṗ, p̈) + Jm θ̈_i +
+    Bm θ̇_i (`lagrangian` plus the rotor, as the runner's desired torque), is affine in
+    p̈: evaluated at p̈ = 0 and at the three unit accelerations it gives T = T₀ + A p̈,
+    solved here for p̈. An independent forward-dynamics model of the lumped plant: with
+    the motor's La di/dt = V − Ra i − Kv θ̇ and Kt i as `motor_torque` it is an ODE for
+    (p, ṗ, i) that a general-purpose integrator can solve to any accuracy.
+
+    Parameters
+    ----------
+    p, v : array_like, shape (..., 3)
+        Platform position (m) and velocity (m/s).
+    motor_torque : array_like, shape (..., 3)
+        Torque of each motor on its input axis (N·m), limbs 1, 2, 3.
+    params : Params, optional
+        Geometry, masses and rotor (default: `Params()`).
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        Platform acceleration p̈ (m/s²).
+    """
+    prm = Params() if params is None else params
+    p = np.asarray(p, dtype=float)
+    v = np.broadcast_to(np.asarray(v, dtype=float), p.shape)
+    torque = np.broadcast_to(np.asarray(motor_torque, dtype=float), p.shape)
+    probes = np.concatenate([np.zeros((1, 3)), np.eye(3)])  # p̈ = 0, e_x, e_y, e_z
+    shape = (*p.shape[:-1], 4, 3)
+    oracle = lagrangian(
+        np.broadcast_to(p[..., None, :], shape),
+        np.broadcast_to(v[..., None, :], shape),
+        np.broadcast_to(probes, shape),
+        prm,
+    )
+    motor = prm.motor
+    total = oracle.torque + motor.jm * oracle.theta_ddot + motor.bm * oracle.theta_dot
+    bias = total[..., 0, :]
+    # Row j of `gain` is the torque's response to a unit acceleration along axis j.
+    gain = total[..., 1:, :] - bias[..., None, :]
+    return np.linalg.solve(np.swapaxes(gain, -1, -2), (torque - bias)[..., None])[..., 0]
 
 
 def closure_jacobian(model: mujoco.MjModel, data: mujoco.MjData) -> NDArray[np.float64]:
