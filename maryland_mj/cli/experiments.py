@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import sys
 import time
 from pathlib import Path
@@ -117,7 +118,9 @@ def _run_cases(study: Study, store: Path, args: argparse.Namespace) -> list[dict
     )
 
 
-def _write_summary(study: Study, folder: Path, entries: list[dict], rows: list[dict]) -> None:
+def _write_summary(
+    study: Study, folder: Path, entries: list[dict], rows: list[dict], findings: dict
+) -> None:
     from ..bench.outputs import atomic_write, csv_text, write_json
     from ..bench.provenance import versions
 
@@ -128,6 +131,8 @@ def _write_summary(study: Study, folder: Path, entries: list[dict], rows: list[d
         "cases": entries,
         "summary": rows,
     }
+    if findings:
+        doc["findings"] = findings
     write_json(folder / "summary.json", doc)
     header = list(rows[0])
     table = csv_text(header, ([r.get(k) for k in header] for r in rows))
@@ -137,7 +142,6 @@ def _write_summary(study: Study, folder: Path, entries: list[dict], rows: list[d
 def run_study(study: Study, args: argparse.Namespace) -> int:
     """Run (or resume) a study's cases, print its table, write its summary and plot."""
     from ..bench.outputs import check_output_folder
-    from ..experiments.studies import plot_study, summary_rows, summary_table
     from ..experiments.sweep import validate_cases
 
     timer = Timer()
@@ -150,14 +154,13 @@ def run_study(study: Study, args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     entries = _run_cases(study, store, args)
     timer.add("cases", time.perf_counter() - t0)
-    rows = summary_rows(entries)
+    rows = study.rows(entries)
     print(f"study '{study.name}': {study.description}")
-    print(summary_table(rows, list(study.cases[0].labels)))
-    _write_summary(study, folder, entries, rows)
+    print(study.table(rows))
+    _write_summary(study, folder, entries, rows, study.findings(rows))
     if not args.no_figures:
         t0 = time.perf_counter()
-        title = f"{study.name}: {study.description}"
-        plot_study(rows, study.factor, title, folder / f"{study.name}.png")
+        study.plot(rows, folder / f"{study.name}.png")
         timer.add("figure", time.perf_counter() - t0)
     figure = "" if args.no_figures else f", {study.name}.png"
     print(f"wrote {folder}/ (cases.jsonl, summary.json, summary.csv{figure})")
@@ -170,7 +173,17 @@ def run_study(study: Study, args: argparse.Namespace) -> int:
 
 def cmd_study(args: argparse.Namespace) -> int:
     """A built-in robustness study."""
-    return run_study(STUDIES[args.name](duration=args.duration), args)
+    make = STUDIES[args.name]
+    options = {"duration": args.duration}
+    if args.controllers is not None:
+        if "controllers" not in inspect.signature(make).parameters:
+            raise ValueError(f"--controllers: study {args.name!r} has a fixed set of controllers")
+        from ..bench.registry import split_specs
+
+        options["controllers"] = split_specs(args.controllers)
+        if not options["controllers"]:
+            raise ValueError("--controllers names no controller")
+    return run_study(make(**options), args)
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -241,6 +254,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("name", choices=list(STUDIES))
     p.add_argument("--duration", type=float, default=None, help="s (default: 15, the paper's)")
+    p.add_argument(
+        "--controllers",
+        default=None,
+        help="controller specs, comma-separated, for the studies that take them (convergence: "
+        "default the paper's and the tuned ones)",
+    )
     _add_sweep_options(p)
     p.set_defaults(func=cmd_study)
 

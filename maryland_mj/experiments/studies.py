@@ -11,6 +11,9 @@ coupled MuJoCo plant:
   the feed-forward of the model-based reference) keep the nominal design.
 - sampling: controller period 0.5…5 ms, and the fractional approximation (Oustaloup order
   and band, refined Oustaloup, Grünwald–Letnikov memory) — effect on metrics and run time.
+- convergence: physics step 1, 0.5, 0.25, 0.125 ms with each of MuJoCo's integrators,
+  the paper's and the tuned controllers: each metric's relative difference to the
+  converged run (finest step, RK4), and the wall-clock cost of each setting.
 
 A TOML file describes a user's own grid (`maryland-bench sweep FILE`):
 
@@ -39,12 +42,20 @@ from typing import Any
 import numpy as np
 
 from ..bench.registry import format_spec, spec_label
-from ..bench.runs import RunConfig
+from ..bench.runs import PAPER_CONTROLLERS, RunConfig
 from ..documents import read_document
+from ..physics.model import DEFAULT_INTEGRATOR, INTEGRATORS
 from ..physics.params import Params
 from .sweep import Case, grid
 
-__all__ = ["STUDIES", "Study", "load_sweep_file", "summary_rows", "summary_table"]
+__all__ = [
+    "STUDIES",
+    "ConvergenceStudy",
+    "Study",
+    "load_sweep_file",
+    "summary_rows",
+    "summary_table",
+]
 
 
 @dataclass(frozen=True)
@@ -55,6 +66,22 @@ class Study:
     description: str
     cases: list[Case]
     factor: str
+
+    def rows(self, entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """The summary rows of the finished cases (`summary_rows`)."""
+        return summary_rows(entries)
+
+    def table(self, rows: list[dict[str, Any]]) -> str:
+        """The rows as the printed table (`summary_table`)."""
+        return summary_table(rows, list(self.cases[0].labels))
+
+    def findings(self, rows: list[dict[str, Any]]) -> dict[str, Any]:
+        """What the study concludes beyond its rows, for summary.json (none by default)."""
+        return {}
+
+    def plot(self, rows: list[dict[str, Any]], path: Path) -> Path:
+        """The study's figure (`plot_study`)."""
+        return plot_study(rows, self.factor, f"{self.name}: {self.description}", path)
 
 
 def payload_study(duration: float | None = None) -> Study:
@@ -162,11 +189,208 @@ def sampling_study(duration: float | None = None) -> Study:
     return Study("sampling", "controller period and fractional approximation", cases, "variant")
 
 
+CONVERGENCE_STEPS = (0.001, 0.0005, 0.00025, 0.000125)
+"""Physics steps of the convergence study (s), coarse to fine; each divides the 1 ms period."""
+
+CONVERGENCE_CONTROLLERS = (
+    *PAPER_CONTROLLERS,
+    "tuned_pid_speed",
+    "tuned_fopid_speed",
+    "tuned_pid_position",
+    "tuned_fopid_position",
+)
+"""The convergence study's default controllers: the paper's and the committed tunings."""
+
+_BOOKKEEPING = {"name", "status", "reason", "wall_time_s"}
+
+
+@dataclass(frozen=True)
+class ConvergenceStudy(Study):
+    """Metrics against the physics step and the integrator (`convergence_study`).
+
+    Each row gets, per metric of `summary_rows`, its relative difference to the same
+    controller's `reference` run (``rel_<metric>`` = |x − x_ref|/|x_ref|), the largest
+    loop-closure violation, and its wall time relative to the `default` setting's.
+    """
+
+    reference: tuple[float, str] = (CONVERGENCE_STEPS[-1], "RK4")
+    """(dt in s, integrator) of the converged run."""
+    default: tuple[float, str] = (0.0005, DEFAULT_INTEGRATOR)
+    """(dt in s, integrator) of every other run of the benchmark."""
+
+    def rows(self, entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        rows = summary_rows(entries)
+        for row, entry in zip(rows, entries, strict=True):
+            closure = (entry.get("metrics") or {}).get("max_closure_violation_m")
+            row["max_closure_m"] = closure if row["status"] == "ok" else None
+        metrics = [
+            k
+            for k, v in rows[0].items()
+            if k not in _BOOKKEEPING and k not in self.cases[0].labels and k != "max_closure_m"
+        ]
+        by_setting = {(r["controller"], r["dt_ms"], r["integrator"]): r for r in rows}
+        for row in rows:
+            ref = by_setting.get((row["controller"], *self._key(self.reference)))
+            base = by_setting.get((row["controller"], *self._key(self.default)))
+            for metric in metrics:
+                row[f"rel_{metric}"] = _relative(row.get(metric), ref and ref.get(metric))
+            ok = row["status"] == "ok" and base is not None and base["status"] == "ok"
+            row["cost_vs_default"] = row["wall_time_s"] / base["wall_time_s"] if ok else None
+        return rows
+
+    @staticmethod
+    def _key(setting: tuple[float, str]) -> tuple[float, str]:
+        return (setting[0] * 1e3, setting[1])
+
+    def table(self, rows: list[dict[str, Any]]) -> str:
+        shown = ["controller", "dt_ms", "integrator"]
+        shown += [k for k in rows[0] if k.startswith("rel_") and not k.startswith("rel_mse_")]
+        shown += ["max_closure_m", "wall_time_s", "cost_vs_default"]
+
+        def fmt(v: Any) -> str:
+            if v is None:
+                return "—"
+            return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+        cells = [[fmt(r.get(c)) for c in shown] for r in rows]
+        widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(shown)]
+        lines = ["  ".join(c.rjust(w) for c, w in zip(shown, widths, strict=True))]
+        lines.append("  ".join("-" * w for w in widths))
+        for row, r in zip(cells, rows, strict=True):
+            line = "  ".join(v.rjust(w) for v, w in zip(row, widths, strict=True))
+            lines.append(line + (f"  ({r['reason']})" if r["status"] != "ok" else ""))
+        findings = self.findings(rows)
+        lines.append("")
+        lines += findings["lines"]
+        return "\n".join(lines)
+
+    def findings(self, rows: list[dict[str, Any]]) -> dict[str, Any]:
+        """The default setting's worst relative difference per metric (over controllers),
+        each integrator's wall time relative to the default one at each step (median over
+        controllers), and the worst loop-closure violation of each setting."""
+        ok = [r for r in rows if r["status"] == "ok"]
+        dt_ms, integrator = self._key(self.default)
+        worst: dict[str, dict[str, Any]] = {}
+        for r in ok:
+            if (r["dt_ms"], r["integrator"]) != (dt_ms, integrator):
+                continue
+            for key, value in r.items():
+                metric = key[4:]
+                if key.startswith("rel_") and value is not None:
+                    if metric not in worst or value > worst[metric]["relative_difference"]:
+                        worst[metric] = {
+                            "relative_difference": value,
+                            "controller": r["controller"],
+                        }
+        cost: dict[str, dict[str, float]] = {}
+        closure: dict[str, dict[str, float]] = {}
+        for step in sorted({r["dt_ms"] for r in ok}, reverse=True):
+            wall = {
+                (r["controller"], r["integrator"]): r["wall_time_s"]
+                for r in ok
+                if r["dt_ms"] == step
+            }
+            ratios = {}
+            for other in INTEGRATORS:
+                pairs = [
+                    wall[(c, other)] / wall[(c, i)]
+                    for c, i in wall
+                    if i == integrator and (c, other) in wall and other != integrator
+                ]
+                if pairs:
+                    ratios[other] = float(np.median(pairs))
+            cost[f"{step:g}"] = ratios
+            closure[f"{step:g}"] = {
+                i: max(
+                    r["max_closure_m"] for r in ok if r["dt_ms"] == step and r["integrator"] == i
+                )
+                for i in dict.fromkeys(r["integrator"] for r in ok if r["dt_ms"] == step)
+            }
+        ref_ms, ref_integrator = self._key(self.reference)
+        lines = [
+            f"default setting ({dt_ms:g} ms, {integrator}) vs the converged run "
+            f"({ref_ms:g} ms, {ref_integrator}), relative difference, worst controller:"
+        ]
+        lines += [
+            f"  {metric}: {w['relative_difference']:.2e} ({w['controller']})"
+            for metric, w in worst.items()
+            if not metric.startswith("mse_")
+        ]
+        lines.append(
+            f"wall time relative to {integrator} at the same step (median over controllers):"
+        )
+        lines += [
+            f"  {step} ms: " + ", ".join(f"{k} {v:.2f}x" for k, v in ratios.items())
+            for step, ratios in cost.items()
+        ]
+        lines.append("largest loop-closure violation (m, over controllers):")
+        lines += [
+            f"  {step} ms: " + ", ".join(f"{k} {v:.2g}" for k, v in worst_closure.items())
+            for step, worst_closure in closure.items()
+        ]
+        return {
+            "default": {"dt_s": self.default[0], "integrator": self.default[1]},
+            "reference": {"dt_s": self.reference[0], "integrator": self.reference[1]},
+            "default_relative_difference": worst,
+            "wall_time_vs_default_integrator": cost,
+            "max_closure_m": closure,
+            "lines": lines,
+        }
+
+    def plot(self, rows: list[dict[str, Any]], path: Path) -> Path:
+        return plot_convergence_study(rows, f"{self.name}: {self.description}", path)
+
+
+def _relative(value: Any, reference: Any) -> float | None:
+    """|value − reference|/|reference|; 0 when both are 0; None when either is missing."""
+    if value is None or reference is None:
+        return None
+    if reference == 0:
+        return 0.0 if value == 0 else None
+    return abs(value - reference) / abs(reference)
+
+
+def convergence_study(
+    duration: float | None = None, controllers: list[str] | tuple[str, ...] | None = None
+) -> ConvergenceStudy:
+    """Each controller at every step of `CONVERGENCE_STEPS` with every integrator.
+
+    Parameters
+    ----------
+    duration : float, optional
+        Run length (s); default the paper trajectory's 15 s.
+    controllers : sequence of str, optional
+        Controller specs; default `CONVERGENCE_CONTROLLERS`.
+    """
+    controllers = list(CONVERGENCE_CONTROLLERS if controllers is None else controllers)
+    cases = []
+    for ctrl in controllers:
+        label = spec_label(ctrl)
+        for dt in CONVERGENCE_STEPS:
+            for integrator in INTEGRATORS:
+                config = RunConfig(
+                    ctrl,
+                    duration=duration,
+                    dt=dt,
+                    integrator=integrator,
+                    name=f"convergence_{label}_dt{dt * 1e3:g}ms_{integrator}",
+                )
+                labels = {"controller": ctrl, "dt_ms": dt * 1e3, "integrator": integrator}
+                cases.append(Case(config, labels))
+    return ConvergenceStudy(
+        "convergence",
+        "physics step and integrator vs the converged run (0.125 ms, RK4)",
+        cases,
+        "dt_ms",
+    )
+
+
 STUDIES: dict[str, Callable[..., Study]] = {
     "payload": payload_study,
     "noise": noise_study,
     "mismatch": mismatch_study,
     "sampling": sampling_study,
+    "convergence": convergence_study,
 }
 
 _RUN_SETTINGS = (
@@ -347,6 +571,67 @@ def summary_table(rows: list[dict[str, Any]], label_keys: list[str]) -> str:
             line += f"  ({r['reason']})"
         lines.append(line)
     return "\n".join(lines)
+
+
+def plot_convergence_study(rows: list[dict[str, Any]], title: str, path: Path) -> Path:
+    """Relative difference to the converged run against the step, per metric (worst
+    controller), one line per integrator; and the wall time per run."""
+    from ..bench.plots import plt, save_figure
+
+    metrics = [
+        ("rel_sse_torque", "torque SSE"),
+        ("rel_sse_angle", "angle SSE"),
+        ("rel_max_overshoot_deg", "max overshoot"),
+        ("rel_platform_rms_mm", "platform RMS error"),
+    ]
+    steps = sorted({r["dt_ms"] for r in rows})
+    integrators = list(dict.fromkeys(r["integrator"] for r in rows))
+    fig, axes = plt.subplots(1, len(metrics) + 1, figsize=(19, 4.4))
+    fig.subplots_adjust(left=0.05, right=0.99, top=0.86, bottom=0.14, wspace=0.3)
+    for ax, (key, label) in zip(axes, metrics, strict=False):
+        shown: list[float] = []
+        for integrator in integrators:
+            worst = [
+                max(
+                    (
+                        r[key]
+                        for r in rows
+                        if r["dt_ms"] == dt and r["integrator"] == integrator and r.get(key)
+                    ),
+                    default=np.nan,
+                )
+                for dt in steps
+            ]
+            ax.plot(steps, worst, "o-", label=integrator)
+            shown = [*shown, *worst]
+        ax.set_xscale("log")
+        if np.nanmax(np.asarray(shown, dtype=float), initial=0.0) > 0:  # else all agree
+            ax.set_yscale("log")
+        ax.set_xlabel("physics step (ms)")
+        ax.set_ylabel(f"{label}: relative difference (worst controller)")
+        ax.grid(alpha=0.3, which="both")
+    cost = axes[-1]
+    for integrator in integrators:
+        wall = [
+            np.median(
+                [
+                    r["wall_time_s"]
+                    for r in rows
+                    if r["dt_ms"] == dt and r["integrator"] == integrator and r["status"] == "ok"
+                ]
+                or [np.nan]
+            )
+            for dt in steps
+        ]
+        cost.plot(steps, wall, "o-", label=integrator)
+    cost.set_xscale("log")
+    cost.set_yscale("log")
+    cost.set_xlabel("physics step (ms)")
+    cost.set_ylabel("wall time per run (s, median over controllers)")
+    cost.grid(alpha=0.3, which="both")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title)
+    return save_figure(fig, path)
 
 
 def plot_study(rows: list[dict[str, Any]], factor: str, title: str, path: Path) -> Path:
