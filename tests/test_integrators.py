@@ -1,6 +1,8 @@
 """MuJoCo's integrators, RK4 above all: the motor's current and the mechanism integrated
 together to 4th order, checked against references that share no code with MuJoCo."""
 
+import json
+
 import mujoco
 import numpy as np
 import pytest
@@ -225,3 +227,57 @@ def test_unknown_integrator_on_the_command_line_and_in_a_sweep_is_one_line(tmp_p
     bad_input(capsys, ["sweep", str(path), "--out", str(out), "--quiet"], "'Verlet'", out)
     path.write_text('controllers = ["pid"]\nintegrator = 4\n')
     bad_input(capsys, ["sweep", str(path), "--out", str(out), "--quiet"], "integrator", out)
+
+
+def test_convergence_study_measures_each_setting_against_the_converged_run(tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = ["study", "convergence", "--controllers", "stiff_pid", "--duration", "0.2"]
+    assert cli.main([*argv, "--out", str(out), "--quiet", "--jobs", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "default setting (0.5 ms, implicitfast) vs the converged run (0.125 ms, RK4)" in printed
+    folder = out / "convergence"
+    assert (folder / "convergence.png").stat().st_size > 0
+    doc = json.loads((folder / "summary.json").read_text())
+    rows = {(r["dt_ms"], r["integrator"]): r for r in doc["summary"]}
+    assert len(rows) == 4 * len(INTEGRATORS)
+    cases = {c["name"]: c for c in doc["cases"]}
+    reference = sum(cases[rows[(0.125, "RK4")]["name"]]["metrics"]["sse_torque"])
+    for r in rows.values():
+        sse = sum(cases[r["name"]]["metrics"]["sse_torque"])
+        assert r["rel_sse_torque"] == pytest.approx(abs(sse - reference) / reference, rel=1e-12)
+    assert rows[(0.125, "RK4")]["rel_sse_torque"] == 0.0
+    assert rows[(0.5, DEFAULT_INTEGRATOR)]["cost_vs_default"] == 1.0
+    # First order: the default integrator's difference halves with the step; RK4's at
+    # the default step is far below the default integrator's at the finest.
+    default = [rows[(dt, DEFAULT_INTEGRATOR)]["rel_sse_torque"] for dt in (1.0, 0.5, 0.25)]
+    assert default[0] / default[1] == pytest.approx(2.0, rel=0.2)
+    assert default[1] / default[2] == pytest.approx(2.0, rel=0.2)
+    assert (
+        rows[(0.5, "RK4")]["rel_sse_torque"]
+        < 1e-3 * rows[(0.125, DEFAULT_INTEGRATOR)]["rel_sse_torque"]
+    )
+    findings = doc["findings"]
+    assert (
+        findings["default_relative_difference"]["sse_torque"]["relative_difference"]
+        == (rows[(0.5, DEFAULT_INTEGRATOR)]["rel_sse_torque"])
+    )
+    assert set(findings["wall_time_vs_default_integrator"]["0.5"]) == set(INTEGRATORS) - {
+        DEFAULT_INTEGRATOR
+    }
+    assert findings["max_closure_m"]["0.5"]["RK4"] == rows[(0.5, "RK4")]["max_closure_m"]
+
+
+def test_study_options_are_checked_before_anything_runs(tmp_path, capsys):
+    out = tmp_path / "out"
+    bad_input(
+        capsys,
+        ["study", "payload", "--controllers", "pid", "--out", str(out), "--quiet"],
+        "study 'payload' has a fixed set of controllers",
+        out,
+    )
+    bad_input(
+        capsys,
+        ["study", "convergence", "--controllers", "nosuch", "--out", str(out), "--quiet"],
+        "nosuch",
+        out,
+    )
