@@ -604,11 +604,9 @@ def plot_convergence_study(rows: list[dict[str, Any]], title: str, path: Path) -
             ]
             ax.plot(steps, worst, "o-", label=integrator)
             shown = [*shown, *worst]
-        ax.set_xscale("log")
         if np.nanmax(np.asarray(shown, dtype=float), initial=0.0) > 0:  # else all agree
             ax.set_yscale("log")
-        ax.set_xlabel("physics step (ms)")
-        ax.set_ylabel(f"{label}: relative difference (worst controller)")
+        ax.set_title(label)
         ax.grid(alpha=0.3, which="both")
     cost = axes[-1]
     for integrator in integrators:
@@ -624,11 +622,15 @@ def plot_convergence_study(rows: list[dict[str, Any]], title: str, path: Path) -
             for dt in steps
         ]
         cost.plot(steps, wall, "o-", label=integrator)
-    cost.set_xscale("log")
     cost.set_yscale("log")
-    cost.set_xlabel("physics step (ms)")
-    cost.set_ylabel("wall time per run (s, median over controllers)")
+    cost.set_title("wall time per run (s, median)")
     cost.grid(alpha=0.3, which="both")
+    for ax in axes:
+        ax.set_xscale("log")
+        ax.set_xticks(steps, [f"{dt:g}" for dt in steps])
+        ax.xaxis.set_minor_locator(plt.NullLocator())
+        ax.set_xlabel("physics step (ms)")
+    axes[0].set_ylabel("relative difference to the converged run (worst controller)")
     axes[0].legend(fontsize=8)
     fig.suptitle(title)
     return save_figure(fig, path)
