@@ -161,7 +161,7 @@ def test_sweep_file_and_cli(tmp_path):
 
 def test_builtin_studies_are_well_formed():
     sizes = {name: len(build().cases) for name, build in STUDIES.items()}
-    assert sizes == {"payload": 30, "noise": 16, "mismatch": 27, "sampling": 18}
+    assert sizes == {"payload": 30, "noise": 16, "mismatch": 27, "sampling": 18, "convergence": 96}
     mismatch = STUDIES["mismatch"]()
     case = next(c for c in mismatch.cases if c.labels["plant"] == "Kt +20%")
     assert case.config.params["motor"]["kt"] == pytest.approx(0.114)
