@@ -225,7 +225,7 @@ class ConvergenceStudy(Study):
             row["max_closure_m"] = closure if row["status"] == "ok" else None
         metrics = [
             k
-            for k, v in rows[0].items()
+            for k in rows[0]
             if k not in _BOOKKEEPING and k not in self.cases[0].labels and k != "max_closure_m"
         ]
         by_setting = {(r["controller"], r["dt_ms"], r["integrator"]): r for r in rows}
