@@ -14,6 +14,10 @@ Plants (`PLANTS`):
 
 Both plants run in the same loop (`_run_loop`); they differ only in how they measure,
 advance, log and diagnose.
+
+A real rig's imperfections are options, all off by default: disturbances (load torques,
+pushes on the platform, payload steps; `physics.disturbances`) and sensors (encoder,
+measurement delay, PWM levels; `physics.sensors`). Coulomb friction comes with `Params`.
 """
 
 from __future__ import annotations
@@ -35,11 +39,13 @@ from controllers.base import Controller, Observation
 
 from .physics import actuator
 from .physics.actuator import CALLBACK_MOTORS, python_motor_callbacks
+from .physics.disturbances import DisturbanceSchedule, check_disturbances, schedule
 from .physics.dynamics import inverse_dynamics, lagrangian
 from .physics.kinematics import forward
 from .physics.layout import joint_layout, state_from_platform
 from .physics.model import VARIANTS, load_model
 from .physics.params import Params
+from .physics.sensors import check_sensors, quantise_angle, voltage_step
 from .physics.trajectories import Trajectory, check_reachable, get_trajectory
 
 __all__ = [
@@ -49,6 +55,7 @@ __all__ = [
     "SimulationDiverged",
     "SimulationResult",
     "check_noise",
+    "check_plant_friction",
     "check_run_settings",
     "simulate",
     "steps_per_period",
@@ -175,6 +182,12 @@ class SimulationResult:
     """MuJoCo generalised positions at each sample, (N, nq); None for the decoupled plant."""
     messages: tuple[str, ...] = ()
     """MuJoCo's warnings during the run (none in a healthy run)."""
+    disturbances: tuple[dict[str, Any], ...] = ()
+    """The run's disturbances, checked (`physics.disturbances`); empty: none."""
+    disturbance_starts: tuple[int, ...] = ()
+    """Per disturbance, the sample index where it starts acting."""
+    sensors: dict[str, Any] = field(default_factory=dict)
+    """The run's sensor setting, checked (`physics.sensors`); empty: the ideal rig."""
 
     def config(self) -> dict[str, Any]:
         """Everything needed to reproduce the run (JSON-serialisable)."""
@@ -189,6 +202,8 @@ class SimulationResult:
             "control_period": self.control_period,
             "duration": float(self.t[-1]),
             "params": self.params.to_dict(),
+            **({"disturbances": list(self.disturbances)} if self.disturbances else {}),
+            **({"sensors": self.sensors} if self.sensors else {}),
         }
 
 
@@ -262,8 +277,13 @@ def check_run_settings(
     control_period: float,
     duration: float | None,
     noise: Mapping[str, float] | None = None,
+    disturbances: list[Mapping[str, Any]] | None = None,
+    sensors: Mapping[str, Any] | None = None,
 ) -> int:
     """Validate the settings of a run before anything is simulated (one place for all).
+
+    `disturbances` and `sensors` are checked against the run (times inside it, a delay
+    of whole control periods) when `duration` is given.
 
     Returns
     -------
@@ -288,7 +308,24 @@ def check_run_settings(
     n_sub = steps_per_period(dt, control_period)
     if duration is not None:
         check_run_size(duration, control_period, n_sub)
+    check_disturbances(disturbances, duration, plant=plant, control_period=control_period)
+    check_sensors(sensors, control_period)
     return n_sub
+
+
+def check_plant_friction(plant: str, params: Params) -> None:
+    """Refuse Coulomb friction on the decoupled plant, whose exact ZOH motor has none.
+
+    Raises
+    ------
+    ValueError
+        `plant` is "decoupled" and `params` has motor or passive-joint friction.
+    """
+    if plant == "decoupled" and (params.motor.friction > 0 or params.passive_friction > 0):
+        raise ValueError(
+            "the decoupled plant has no Coulomb friction (its motor model is linear): set "
+            "motor.friction and passive_friction to 0 or use plant 'mujoco'"
+        )
 
 
 RUN_MEMORY_ENV = "MARYLAND_MAX_RUN_GIB"
@@ -352,11 +389,19 @@ class _ControllerView:
     """What the controller is shown per sample, as lists of rows (lists index faster).
 
     The desired motion comes from the true trajectory; the torque and feed-forward
-    voltage from the controller's own (nominal) model; measurement noise is added to
-    the plant's θ and θ̇ here, and only here.
+    voltage from the controller's own (nominal) model; measurement noise, the encoder,
+    the speed measurement and the delay (`physics.sensors`) act on the plant's θ and θ̇
+    here, and only here.
     """
 
-    def __init__(self, ref: _Reference, nominal: _Reference, noise: Mapping | None) -> None:
+    def __init__(
+        self,
+        ref: _Reference,
+        nominal: _Reference,
+        noise: Mapping | None,
+        sensors: Mapping[str, Any] | None = None,
+        control_period: float = 0.0,
+    ) -> None:
         self.t = ref.t.tolist()
         self.theta, self.omega, self.alpha = list(ref.theta), list(ref.omega), list(ref.alpha)
         self.torque, self.voltage = list(nominal.torque_des), list(nominal.voltage_ff)
@@ -367,14 +412,34 @@ class _ControllerView:
             sd_theta, sd_omega = float(noise.get("theta", 0.0)), float(noise.get("omega", 0.0))
             self.noise_theta = list(sd_theta * rng.standard_normal((n, 3)))
             self.noise_omega = list(sd_omega * rng.standard_normal((n, 3)))
+        sensors = sensors or {}
+        self.counts = sensors.get("encoder_counts")
+        self.difference = sensors.get("velocity") == "difference"
+        self.delay = sensors.get("delay_periods", 0)
+        self.rig = bool(self.counts or self.difference or self.delay)
+        self.control_period = control_period
+        self.measured: list[tuple[NDArray, NDArray]] = []  # what the sensors gave, per sample
+
+    def _measure(self, k: int, theta: NDArray, omega: NDArray) -> tuple[NDArray, NDArray]:
+        """The rig's sensors on sample k; returns the measurement of sample k − delay."""
+        if self.counts:
+            theta = quantise_angle(theta, self.counts)
+        if self.difference:
+            # Backward difference of what the encoder gave; the rig starts at rest.
+            previous = self.measured[k - 1][0] if k else theta
+            omega = (theta - previous) / self.control_period
+        self.measured.append((theta, omega))
+        return self.measured[max(k - self.delay, 0)]
 
     def observe(self, obs: Observation, k: int, theta: NDArray, omega: NDArray) -> None:
-        """Fill `obs` in place with sample k: measured θ, θ̇ (noisy if set) and references."""
-        if self.noise_theta is None:
-            obs.theta, obs.omega = theta, omega
-        else:
-            obs.theta = theta + self.noise_theta[k]
-            obs.omega = omega + self.noise_omega[k]
+        """Fill `obs` in place with sample k: measured θ, θ̇ (noisy, quantised, delayed as
+        set) and the references."""
+        if self.noise_theta is not None:
+            theta = theta + self.noise_theta[k]
+            omega = omega + self.noise_omega[k]
+        if self.rig:
+            theta, omega = self._measure(k, theta, omega)
+        obs.theta, obs.omega = theta, omega
         obs.t = self.t[k]
         obs.theta_des = self.theta[k]
         obs.omega_des = self.omega[k]
@@ -424,9 +489,30 @@ def _as_slice(index: NDArray) -> slice | NDArray:
 class _MujocoPlant:
     """The coupled mechanism: MuJoCo steps, logs of qpos, qvel, current and closure residual."""
 
-    def __init__(self, prm: Params, ref: _Reference, n_sub: int, dt: float, motor: str, variant):
+    def __init__(
+        self,
+        prm: Params,
+        ref: _Reference,
+        n_sub: int,
+        dt: float,
+        motor: str,
+        variant,
+        disturbances: DisturbanceSchedule | None = None,
+    ):
         self.prm, self.t, self.n_sub, self.motor = prm, ref.t, n_sub, motor
         self.model = load_model(prm, variant=variant, motor=motor, timestep=dt)
+        self.disturbances = disturbances
+        self._pushed = False  # a disturbance force was applied in the last period
+        if disturbances is not None:
+            self._platform = joint_layout(self.model).platform_body
+            self._mass0 = float(self.model.body_mass[self._platform])
+            self._inertia0 = self.model.body_inertia[self._platform].copy()
+            for added in disturbances.payload.values():
+                if self._mass0 + added <= 0:
+                    raise ValueError(
+                        f"payload {added:g} kg leaves the platform ({self._mass0:g} kg) "
+                        "without a positive mass"
+                    )
         # A diverging run must be reported, not silently reset to qpos0 by MuJoCo.
         self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
         self.data = mujoco.MjData(self.model)
@@ -476,9 +562,27 @@ class _MujocoPlant:
     def advance(self, k: int, volt: NDArray) -> None:
         """Hold `volt` for one control period; check for divergence every CHECK_EVERY."""
         self._ctrl[:] = volt
+        if self.disturbances is not None:
+            self._disturb(k)
         mujoco.mj_step(self.model, self.data, self.n_sub)
         if k % CHECK_EVERY == 0:
             self.check(k)
+
+    def _disturb(self, k: int) -> None:
+        """Set the disturbances of period k: motor load torques, platform force, payload."""
+        d, data, model = self.disturbances, self.data, self.model
+        added = d.payload.get(k)
+        if added is not None:
+            # Mass and inertia are read by every step (MuJoCo's composite inertia), so a
+            # change acts from this period on; the disk's inertia scales with its mass.
+            mass = self._mass0 + added
+            model.body_mass[self._platform] = mass
+            model.body_inertia[self._platform] = self._inertia0 * (mass / self._mass0)
+        torque, force = d.motor_torque[k], d.platform_force[k]
+        if self._pushed or torque.any() or force.any():
+            data.qfrc_applied[self._omega] = torque
+            data.xfrc_applied[self._platform, :3] = force
+            self._pushed = bool(torque.any() or force.any())
 
     def check(self, k: int) -> None:
         """Raise SimulationDiverged at the first bad sample up to k (earlier ones passed)."""
@@ -539,7 +643,15 @@ def _motor_discretisation(prm: Params, dt: float) -> tuple[NDArray, NDArray]:
 class _DecoupledPlant:
     """Each motor alone, driven by the oracle's load along the desired motion (exact ZOH)."""
 
-    def __init__(self, prm: Params, ref: _Reference, traj: Trajectory, n_sub: int, dt: float):
+    def __init__(
+        self,
+        prm: Params,
+        ref: _Reference,
+        traj: Trajectory,
+        n_sub: int,
+        dt: float,
+        disturbances: DisturbanceSchedule | None = None,
+    ):
         self.prm = prm
         ad, bd = _motor_discretisation(prm, dt)
         n = ref.t.size
@@ -555,6 +667,8 @@ class _DecoupledPlant:
         p, v, a = traj(fine)
         load = inverse_dynamics(p, v, a, prm)[:-1].reshape(n - 1, n_sub, 3)
         self.w = np.einsum("kjl,js->kls", load, gamma_tau)  # (period, joint, state)
+        if disturbances is not None:  # a load torque on the shaft: minus the load, held
+            self.w -= np.einsum("kl,s->kls", disturbances.motor_torque, gamma_tau.sum(axis=0))
         self.x = np.zeros((3, 3))  # rows: joints; columns: i, ω, θ
         self.x[:, 2] = ref.theta[0]
         self._spare, self._drive = np.empty((3, 3)), np.empty((3, 3))  # no allocation per step
@@ -641,6 +755,8 @@ class ClosedLoop:
     ----------
     trajectory, plant, motor, duration, params, dt, control_period, variant, nominal_params, noise
         As for `simulate` (which has a controller besides).
+    disturbances, sensors
+        As for `simulate`.
 
     Raises
     ------
@@ -661,6 +777,8 @@ class ClosedLoop:
         variant: str = "lumped",
         nominal_params: Params | None = None,
         noise: Mapping[str, float] | None = None,
+        disturbances: list[Mapping[str, Any]] | None = None,
+        sensors: Mapping[str, Any] | None = None,
     ) -> None:
         if params is not None and not isinstance(params, Params):
             raise TypeError(f"params must be maryland_mj.Params, got {type(params).__name__}")
@@ -676,20 +794,31 @@ class ClosedLoop:
             control_period=control_period,
             duration=duration,
             noise=noise,
+            disturbances=disturbances,
+            sensors=sensors,
         )
+        check_plant_friction(plant, prm)
+        self.disturbances = check_disturbances(
+            disturbances, duration, plant=plant, control_period=control_period
+        )
+        self.sensors = check_sensors(sensors, control_period)
         self.duration, self.dt, self.control_period = float(duration), dt, control_period
         self.plant_name, self.motor, self.variant = plant, motor, variant
         self.t = sample_times(self.duration, control_period)
         check_reachable(traj, physics_times(self.t.size, self.n_sub, dt), prm)
         self.ref = _reference(traj, self.t, prm)
         nominal = self.ref if nominal_params is None else _reference(traj, self.t, nominal_params)
-        self.view = _ControllerView(self.ref, nominal, noise)
+        self.view = _ControllerView(self.ref, nominal, noise, self.sensors, control_period)
         self.v_max = prm.motor.v_max
+        bits = self.sensors.get("pwm_bits")
+        self.pwm_step = voltage_step(self.v_max, bits) if bits else None
+        pushes = schedule(self.disturbances, self.t, control_period) if self.disturbances else None
+        self.disturbance_starts = pushes.start if pushes is not None else ()
         self.started = time.perf_counter()
         self.plant = (
-            _MujocoPlant(prm, self.ref, self.n_sub, dt, motor, variant)
+            _MujocoPlant(prm, self.ref, self.n_sub, dt, motor, variant, pushes)
             if plant == "mujoco"
-            else _DecoupledPlant(prm, self.ref, traj, self.n_sub, dt)
+            else _DecoupledPlant(prm, self.ref, traj, self.n_sub, dt, pushes)
         )
         self.voltage = np.empty((self.t.size, 3))
         self.messages: list[str] = []
@@ -732,6 +861,8 @@ class ClosedLoop:
         except SimulationDiverged:
             self.plant.check(self.k)  # names the cause when the plant can
             raise
+        if self.pwm_step is not None:  # the amplifier's levels; ±V_max is one of them
+            volt = np.round(volt / self.pwm_step) * self.pwm_step
         k = self.k
         self.voltage[k] = volt
         if k == self.last:
@@ -774,6 +905,9 @@ class ClosedLoop:
             **self.plant.series(),
             messages=tuple(self.messages),
             wall_time_s=time.perf_counter() - self.started,
+            disturbances=self.disturbances,
+            disturbance_starts=self.disturbance_starts,
+            sensors=self.sensors,
         )
 
 
@@ -793,6 +927,8 @@ def simulate(
     variant: str = "lumped",
     nominal_params: Params | None = None,
     noise: Mapping[str, float] | None = None,
+    disturbances: list[Mapping[str, Any]] | None = None,
+    sensors: Mapping[str, Any] | None = None,
 ) -> SimulationResult:
     """Run a controller on a trajectory in a plant (see the module docstring).
 
@@ -823,6 +959,13 @@ def simulate(
     noise : mapping, optional
         Seeded Gaussian measurement noise on what the controller sees, keys
         `NOISE_KEYS`: {"theta": σ (rad), "omega": σ (rad/s), "seed": int}.
+    disturbances : list of mappings, optional
+        Load torques on the motors, forces on the platform, payload steps, each a table
+        {"kind", "shape", "time", "value", ...} (`physics.disturbances`; N·m, N or N·s
+        in the world frame, kg); the decoupled plant takes only "motor_torque".
+    sensors : mapping, optional
+        The rig's encoder, speed measurement, delay and PWM amplifier, keys
+        `physics.sensors.SENSOR_KEYS` (default: ideal sensors and amplifier).
 
     Returns
     -------
@@ -854,6 +997,8 @@ def simulate(
         variant=variant,
         nominal_params=nominal_params,
         noise=noise,
+        disturbances=disturbances,
+        sensors=sensors,
     )
     controller.reset(control_period, loop.v_max)
     who = f"controller {controller.name!r}"

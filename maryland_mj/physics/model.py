@@ -74,6 +74,8 @@ def _write_limb(spec: mujoco.MjSpec, i: int, limb: int, prm: Params, home: LimbS
     # Rotor inertia Jm (plus any extra I_m) and motor damping Bm on the input axis.
     joint.armature = prm.motor.jm + prm.i_m
     joint.damping = [prm.motor.bm, 0.0, 0.0]
+    # Coulomb friction at the shaft; MuJoCo adds a friction-loss constraint only when > 0.
+    joint.frictionloss = prm.motor.friction
     spec.geom(f"limb{limb}_input_visual").fromto = [0, 0, 0, a, 0, 0]
     spec.site(f"limb{limb}_knee_site").pos = [a, 0.0, 0.0]
 
@@ -81,6 +83,7 @@ def _write_limb(spec: mujoco.MjSpec, i: int, limb: int, prm: Params, home: LimbS
     bar.pos = [a, 0.0, 0.0]
     bar.alt.axisangle = _axisangle((0, -1, 0), home.bar[i])
     spec.joint(joint_name(limb, "bar")).ref = float(home.bar[i])
+    spec.joint(joint_name(limb, "bar")).frictionloss = prm.passive_friction
     spec.geom(f"limb{limb}_bar_visual").fromto = [0, -w, 0, 0, w, 0]
     if variant == "massive_bars":
         bar.mass = prm.bar_mass
@@ -95,6 +98,7 @@ def _write_limb(spec: mujoco.MjSpec, i: int, limb: int, prm: Params, home: LimbS
         rod.pos = [0.0, sign * w, 0.0]
         rod.alt.axisangle = _axisangle((0, 0, 1), home.rod[i])
         spec.joint(joint_name(limb, f"rod_{side}")).ref = float(home.rod[i])
+        spec.joint(joint_name(limb, f"rod_{side}")).frictionloss = prm.passive_friction
         rod.mass, rod.ipos = prm.m_b, [b / 2.0, 0.0, 0.0]
         rod.inertia = [_AXIAL_INERTIA, rod_transverse, rod_transverse]
         spec.geom(f"limb{limb}_rod_{side}_visual").fromto = [0, 0, 0, b, 0, 0]

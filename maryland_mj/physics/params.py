@@ -62,6 +62,9 @@ class MotorParams:
         Rotor inertia (kg·m²) and viscous damping (N·m·s/rad).
     v_max : float
         Supply limit (V): the applied voltage is clipped to ±v_max.
+    friction : float
+        Coulomb friction torque at the motor shaft (N·m), MuJoCo's ``frictionloss`` on the
+        input joint; 0: none.
 
     Raises
     ------
@@ -83,10 +86,14 @@ class MotorParams:
     """Viscous damping Bm (N·m·s/rad)."""
     v_max: float = 36.0
     """Supply voltage limit: the control is clipped to ±v_max (V)."""
+    friction: float = 0.0
+    """Coulomb friction torque at the motor shaft (N·m); 0: none."""
 
     def __post_init__(self) -> None:
         _validate_fields(
-            self, positive=("ra", "la", "kt", "kv", "jm", "v_max"), nonnegative=("bm",)
+            self,
+            positive=("ra", "la", "kt", "kv", "jm", "v_max"),
+            nonnegative=("bm", "friction"),
         )
 
     @property
@@ -133,6 +140,8 @@ class Params:
         Mass of each parallelogram bar (kg), used only by the "massive_bars" model variant.
     home_height : float
         Height of the home pose p = (0, 0, home_height) (m).
+    passive_friction : float
+        Coulomb friction torque at every passive hinge (knee, rods; N·m); 0: none.
     motor : MotorParams
         The three identical motors.
 
@@ -167,13 +176,15 @@ class Params:
     """Mass of each parallelogram bar (kg); used only by the 'massive_bars' model variant."""
     home_height: float = 0.35
     """Platform height of the home pose p = (0, 0, home_height) (m)."""
+    passive_friction: float = 0.0
+    """Coulomb friction torque at every passive hinge (N·m); 0: none."""
     motor: MotorParams = field(default_factory=MotorParams)
 
     def __post_init__(self) -> None:
         _validate_fields(
             self,
             positive=("a", "b", "h", "r", "w", "m_a", "m_b", "m_p", "home_height"),
-            nonnegative=("i_m", "g", "bar_mass"),
+            nonnegative=("i_m", "g", "bar_mass", "passive_friction"),
         )
         if not isinstance(self.motor, MotorParams):
             raise ValueError(f"Params.motor: expected MotorParams, got {self.motor!r}")
