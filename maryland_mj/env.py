@@ -115,6 +115,9 @@ class MarylandTrackingEnv(gymnasium.Env):
         One of `TRAJECTORY_CHOICES`.
     plant, motor, params, dt, control_period, variant, nominal_params, noise, duration
         As for `maryland_mj.simulate`.
+    disturbances, sensors
+        As for `maryland_mj.simulate`: disturbances, and the rig's encoder, delay and PWM
+        amplifier (times must lie inside every episode).
     feedforward : bool
         Observe the desired motor torque and the feed-forward voltage too.
     normalize : bool
@@ -147,6 +150,8 @@ class MarylandTrackingEnv(gymnasium.Env):
         nominal_params: Params | None = None,
         noise: dict | None = None,
         duration: float | None = None,
+        disturbances: list[dict] | None = None,
+        sensors: dict | None = None,
         feedforward: bool = True,
         normalize: bool = False,
         angle_weight: float = ANGLE_WEIGHT,
@@ -174,6 +179,8 @@ class MarylandTrackingEnv(gymnasium.Env):
             "nominal_params": nominal_params,
             "noise": noise,
             "duration": duration,
+            "disturbances": disturbances,
+            "sensors": sensors,
         }
         self.params = Params() if params is None else params
         self.feedforward, self.normalize = bool(feedforward), bool(normalize)

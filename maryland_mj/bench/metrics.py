@@ -19,6 +19,13 @@ lists of three numbers in limb order.
 - electrical energy: Σ_k V_k i_k Tc (J), the energy drawn from the supply (regenerated
   energy counts negative); also Σ |V_k i_k| Tc.
 - max loop-closure violation (m) and max platform tilt (rad) over the run.
+- IAE = Σ_k |e_θ,k| Tc (rad·s) and ITAE = Σ_k t_k |e_θ,k| Tc (rad·s²) of the angle error;
+  peak current max_k |i_k| (A).
+- per disturbance (in the order given), over its window from its first sample s to the
+  next disturbance's first sample (or the end): the deviation d_k = |e_θ,k − e_θ,s| from
+  the error it found; its peak (rad), and the recovery time (s): from t_s to the first
+  sample after which d stays within max(`RECOVERY_FRACTION` × peak, `RECOVERY_FLOOR_RAD`)
+  to the window's end (None: not back within the tolerance by then).
 """
 
 from __future__ import annotations
@@ -30,7 +37,21 @@ from numpy.typing import NDArray
 
 from ..simulation import SimulationResult
 
-__all__ = ["CSV_METRICS", "METRIC_UNITS", "compute_metrics", "overshoot"]
+__all__ = [
+    "CSV_METRICS",
+    "METRIC_UNITS",
+    "RECOVERY_FLOOR_RAD",
+    "RECOVERY_FRACTION",
+    "compute_metrics",
+    "disturbance_response",
+    "overshoot",
+]
+
+RECOVERY_FRACTION = 0.05
+"""A disturbance is recovered once the deviation stays within this share of its peak..."""
+RECOVERY_FLOOR_RAD = 1e-4
+"""...or within this many radians, whichever is larger (encoder-level deviations count as
+recovered)."""
 
 METRIC_UNITS = {
     "sse_torque": "N²·m²",
@@ -49,6 +70,11 @@ METRIC_UNITS = {
     "electrical_energy_abs_j": "J",
     "max_closure_violation_m": "m",
     "max_tilt_rad": "rad",
+    "iae_angle": "rad·s",
+    "itae_angle": "rad·s²",
+    "peak_current_a": "A",
+    "disturbance_peak_deviation_rad": "rad",
+    "disturbance_recovery_s": "s",
 }
 """Units of every metric `compute_metrics` returns."""
 
@@ -61,6 +87,9 @@ CSV_METRICS = (
     "max_abs_angle_error",
     "saturation_fraction",
     "electrical_energy_j",
+    "iae_angle",
+    "itae_angle",
+    "peak_current_a",
 )
 """The per-motor metrics written to metrics.csv, in column order."""
 
@@ -90,6 +119,51 @@ def overshoot(
     return rad, pct
 
 
+def disturbance_response(
+    t: NDArray, error: NDArray, starts: tuple[int, ...]
+) -> tuple[list[list[float]], list[list[float | None]]]:
+    """Peak deviation (rad) and recovery time (s) per disturbance and joint (module docstring).
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times (s), shape (N,).
+    error : ndarray
+        Angle error θ_d − θ (rad), shape (N, 3).
+    starts : tuple of int
+        Per disturbance, the sample where it starts acting.
+
+    Returns
+    -------
+    peaks, recovery : list of lists
+        Per disturbance, three values; a recovery time is None when the deviation is not
+        back within the tolerance by the end of its window.
+    """
+    peaks, recovery = [], []
+    bounds = sorted(set(starts))
+    for s in starts:
+        end = next((b for b in bounds if b > s), t.size)
+        if s >= t.size:
+            peaks.append([0.0] * 3)
+            recovery.append([0.0] * 3)
+            continue
+        deviation = np.abs(error[s:end] - error[s])
+        peak = deviation.max(axis=0)
+        peaks.append(_per_joint(peak))
+        tol = np.maximum(RECOVERY_FRACTION * peak, RECOVERY_FLOOR_RAD)
+        times: list[float | None] = []
+        for j in range(3):
+            outside = np.flatnonzero(deviation[:, j] > tol[j])
+            if outside.size == 0:
+                times.append(0.0)
+            elif s + outside[-1] + 1 >= end:
+                times.append(None)  # still outside at the window's end
+            else:
+                times.append(float(t[s + outside[-1] + 1] - t[s]))
+        recovery.append(times)
+    return peaks, recovery
+
+
 def compute_metrics(result: SimulationResult) -> dict[str, Any]:
     """Every metric of docs/metrics.md for one run, as JSON-ready numbers.
 
@@ -115,6 +189,8 @@ def compute_metrics(result: SimulationResult) -> dict[str, Any]:
     saturated = np.abs(r.voltage) >= v_max * (1 - 1e-9)
     power = r.voltage * r.current
     over_rad, over_pct = overshoot(r.t, r.theta, r.theta_des, r.switch_times)
+    abs_theta = np.abs(e_theta)
+    peaks, recovery = disturbance_response(r.t, e_theta, r.disturbance_starts)
     return {
         "sse_torque": _per_joint(sse_tau),
         "mse_torque": _per_joint(sse_tau / n),
@@ -132,5 +208,10 @@ def compute_metrics(result: SimulationResult) -> dict[str, Any]:
         "electrical_energy_abs_j": _per_joint(np.abs(power).sum(axis=0) * r.control_period),
         "max_closure_violation_m": float(r.closure_violation.max()),
         "max_tilt_rad": float(r.tilt.max()),
+        "iae_angle": _per_joint(abs_theta.sum(axis=0) * r.control_period),
+        "itae_angle": _per_joint((r.t[:, None] * abs_theta).sum(axis=0) * r.control_period),
+        "peak_current_a": _per_joint(np.abs(r.current).max(axis=0)),
+        "disturbance_peak_deviation_rad": peaks,
+        "disturbance_recovery_s": recovery,
         "samples": int(n),
     }

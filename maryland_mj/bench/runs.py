@@ -19,6 +19,7 @@ from ..physics.trajectories import check_reachable, get_trajectory
 from ..simulation import (
     SimulationDiverged,
     SimulationResult,
+    check_plant_friction,
     check_run_settings,
     physics_times,
     sample_times,
@@ -55,6 +56,10 @@ class RunConfig:
     """What the controller's feed-forward believes (None: the plant's `params`)."""
     noise: dict[str, float] | None = None
     """Measurement noise: {"theta": rad, "omega": rad/s, "seed": int} (None: none)."""
+    disturbances: list[dict[str, Any]] | None = None
+    """Disturbance tables (`physics.disturbances`; None: none)."""
+    sensors: dict[str, Any] | None = None
+    """Encoder, speed measurement, delay, PWM (`physics.sensors`; None: the ideal rig)."""
 
     def __post_init__(self) -> None:
         if not self.name:
@@ -64,7 +69,8 @@ class RunConfig:
         """Raise ValueError now for anything that would make the run fail to start.
 
         The controller spec, the trajectory and its reachability for these parameters,
-        the plant settings, the noise, the parameter sets, and the run's memory estimate:
+        the plant settings, the noise, the disturbances and sensors, the parameter sets
+        (friction only where the plant has it), and the run's memory estimate:
         bad input is found before the first simulation, not reported as a failed run.
         """
         for field_name in ("controller", "trajectory", "name"):
@@ -86,8 +92,11 @@ class RunConfig:
             control_period=self.control_period,
             duration=duration,
             noise=self.noise,
+            disturbances=self.disturbances,
+            sensors=self.sensors,
         )
         params = self.make_params()
+        check_plant_friction(self.plant, params)
         self.make_nominal_params()
         samples = sample_times(duration, self.control_period).size
         check_reachable(trajectory, physics_times(samples, n_sub, self.dt), params)
@@ -160,6 +169,8 @@ def execute(config: RunConfig) -> RunRecord:
             variant=config.variant,
             nominal_params=config.make_nominal_params(),
             noise=config.noise,
+            disturbances=config.disturbances,
+            sensors=config.sensors,
         )
     except SimulationDiverged as exc:
         wall = time.perf_counter() - start
@@ -188,9 +199,17 @@ def execute(config: RunConfig) -> RunRecord:
 
 
 def _non_finite(metrics: dict[str, Any]) -> str | None:
-    """The first metric holding NaN or inf, or None."""
+    """The first metric holding NaN or inf, or None (None values, "not reached", pass)."""
+
+    def numbers(value: Any):
+        if isinstance(value, list | tuple):
+            for v in value:
+                yield from numbers(v)
+        elif value is not None:
+            yield value
+
     for name, value in metrics.items():
-        values = np.ravel(np.asarray(value if value is not None else 0.0, dtype=float))
+        values = np.fromiter(numbers(value), dtype=float)
         if not np.isfinite(values).all():
             return name
     return None

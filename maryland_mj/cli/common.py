@@ -99,6 +99,72 @@ def add_plant_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--params", default=None, help="TOML/JSON parameter file")
 
 
+def add_rig_options(p: argparse.ArgumentParser) -> None:
+    """--disturbance, --encoder-counts, --velocity, --delay, --pwm-bits: the real rig."""
+    from ..physics.sensors import VELOCITY_SOURCES
+
+    p.add_argument(
+        "--disturbance",
+        action="append",
+        default=None,
+        metavar="JSON",
+        help="a disturbance table, a list of them, or a .json/.toml file holding them "
+        '(repeatable), e.g. \'{"kind": "motor_torque", "shape": "step", "time": 1.0, '
+        '"value": [0.1, 0, 0]}\'; kinds motor_torque (N·m), platform_force (N, N·s), '
+        "payload (kg)",
+    )
+    p.add_argument("--encoder-counts", type=int, default=None, help="encoder counts per revolution")
+    p.add_argument(
+        "--velocity",
+        default=None,
+        choices=VELOCITY_SOURCES,
+        help="measured speed (default: difference with an encoder, else tachometer)",
+    )
+    p.add_argument(
+        "--delay", type=float, default=None, help="measurement delay (s), whole control periods"
+    )
+    p.add_argument("--pwm-bits", type=int, default=None, help="PWM amplifier resolution (bits)")
+
+
+def _disturbance_tables(text: str) -> list:
+    """One --disturbance value: JSON text, or a .json/.toml file (a list, or a table with a
+    "disturbances" list)."""
+    import json
+
+    from ..documents import read_document
+
+    if text.lstrip().startswith(("{", "[")):
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--disturbance is not valid JSON ({exc}): {text!r}") from None
+    else:
+        path = Path(text)
+        if path.suffix == ".toml":
+            doc = read_document(path, "disturbance file", fmt="toml")
+        else:
+            try:
+                doc = json.loads(path.read_text())
+            except (OSError, json.JSONDecodeError) as exc:
+                raise ValueError(f"--disturbance file {text}: {exc}") from None
+        if isinstance(doc, dict) and set(doc) == {"disturbances"}:
+            doc = doc["disturbances"]
+    return doc if isinstance(doc, list) else [doc]
+
+
+def rig_settings(args: argparse.Namespace) -> tuple[list | None, dict | None]:
+    """(disturbances, sensors) from the rig options; None where none is set."""
+    disturbances = None
+    if args.disturbance:
+        disturbances = [d for text in args.disturbance for d in _disturbance_tables(text)]
+    sensors = {
+        key: getattr(args, key)
+        for key in ("encoder_counts", "velocity", "delay", "pwm_bits")
+        if getattr(args, key) is not None
+    }
+    return disturbances, sensors or None
+
+
 PLANT_HELP = f"{choices(PLANTS)}, or several comma-separated"
 
 

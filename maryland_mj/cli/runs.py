@@ -17,9 +17,11 @@ from .common import (
     add_jobs_option,
     add_output_options,
     add_plant_options,
+    add_rig_options,
     check_targets,
     finish,
     load_params,
+    rig_settings,
     simulate_runs,
 )
 
@@ -62,6 +64,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     timer = Timer()
     params = load_params(args.params)
+    disturbances, sensors = rig_settings(args)
     configs = [
         RunConfig(
             controller=c,
@@ -73,6 +76,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
             dt=args.dt,
             control_period=args.control_period,
             params=params,
+            disturbances=disturbances,
+            sensors=sensors,
         )
         for plant in _plants(args.plant)
         for c in split_specs(args.controllers)
@@ -191,6 +196,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trajectory", default="paper", choices=list(TRAJECTORIES))
     p.add_argument("--plant", default="mujoco", help=PLANT_HELP)
     add_plant_options(p)
+    add_rig_options(p)
     add_output_options(p)
     p.set_defaults(func=cmd_compare)
 
