@@ -39,6 +39,21 @@ _GHOST_INERTIA = 1e-12
 # Visual sizes that follow the geometry: the base plate reaches 4 cm beyond the hinges.
 _BASE_MARGIN = 0.04
 _PLATE_HALF_THICKNESS = 0.005
+# Coulomb friction (frictionloss) is a soft constraint in MuJoCo: under a steady torque
+# below breakaway the joint creeps at v ≈ τ·R/b. The default softness (time constant
+# 20 ms, impedance 0.9) creeps ~4 mrad/s at 0.05 N·m here; 2 ms (≥ 2 steps of the
+# default 0.5 ms) and impedance 0.9999 bring that under 1 µrad/s, so a stuck shaft stays
+# stuck as real dry friction holds it. Only used where the friction is > 0.
+_FRICTION_SOLREF = [0.002, 1.0]
+_FRICTION_SOLIMP = [0.9999, 0.9999, 0.001, 0.5, 2.0]
+
+
+def _set_friction(joint: mujoco.MjsJoint, torque: float) -> None:
+    """Coulomb friction `torque` (N·m) on a hinge, with the stiff softness above."""
+    joint.frictionloss = torque
+    if torque > 0:
+        joint.solref_friction = _FRICTION_SOLREF
+        joint.solimp_friction = _FRICTION_SOLIMP
 
 
 def model_file(name: str = "maryland.xml") -> Path:
@@ -75,7 +90,7 @@ def _write_limb(spec: mujoco.MjSpec, i: int, limb: int, prm: Params, home: LimbS
     joint.armature = prm.motor.jm + prm.i_m
     joint.damping = [prm.motor.bm, 0.0, 0.0]
     # Coulomb friction at the shaft; MuJoCo adds a friction-loss constraint only when > 0.
-    joint.frictionloss = prm.motor.friction
+    _set_friction(joint, prm.motor.friction)
     spec.geom(f"limb{limb}_input_visual").fromto = [0, 0, 0, a, 0, 0]
     spec.site(f"limb{limb}_knee_site").pos = [a, 0.0, 0.0]
 
@@ -83,7 +98,7 @@ def _write_limb(spec: mujoco.MjSpec, i: int, limb: int, prm: Params, home: LimbS
     bar.pos = [a, 0.0, 0.0]
     bar.alt.axisangle = _axisangle((0, -1, 0), home.bar[i])
     spec.joint(joint_name(limb, "bar")).ref = float(home.bar[i])
-    spec.joint(joint_name(limb, "bar")).frictionloss = prm.passive_friction
+    _set_friction(spec.joint(joint_name(limb, "bar")), prm.passive_friction)
     spec.geom(f"limb{limb}_bar_visual").fromto = [0, -w, 0, 0, w, 0]
     if variant == "massive_bars":
         bar.mass = prm.bar_mass
@@ -98,7 +113,7 @@ def _write_limb(spec: mujoco.MjSpec, i: int, limb: int, prm: Params, home: LimbS
         rod.pos = [0.0, sign * w, 0.0]
         rod.alt.axisangle = _axisangle((0, 0, 1), home.rod[i])
         spec.joint(joint_name(limb, f"rod_{side}")).ref = float(home.rod[i])
-        spec.joint(joint_name(limb, f"rod_{side}")).frictionloss = prm.passive_friction
+        _set_friction(spec.joint(joint_name(limb, f"rod_{side}")), prm.passive_friction)
         rod.mass, rod.ipos = prm.m_b, [b / 2.0, 0.0, 0.0]
         rod.inertia = [_AXIAL_INERTIA, rod_transverse, rod_transverse]
         spec.geom(f"limb{limb}_rod_{side}_visual").fromto = [0, 0, 0, b, 0, 0]

@@ -1,0 +1,273 @@
+"""Disturbances and Coulomb friction, against static equilibria and momentum balances."""
+
+import numpy as np
+import pytest
+from scipy import optimize
+
+from controllers import PID
+from controllers.base import Controller
+from maryland_mj import Params, simulate
+from maryland_mj.bench.metrics import compute_metrics, disturbance_response
+from maryland_mj.physics.disturbances import check_disturbances, schedule
+from maryland_mj.physics.dynamics import inverse_dynamics
+from maryland_mj.physics.kinematics import forward
+from maryland_mj.simulation import ClosedLoop
+
+LOAD = [0.1, -0.05, 0.02]  # N·m on motors 1, 2, 3
+T_LOAD = 0.4  # s
+
+
+class Zero(Controller):
+    """No voltage at all: the motors are shorted through their armature."""
+
+    name = "zero"
+
+    def update(self, obs):
+        return np.zeros(3)
+
+
+def _step(value, time=T_LOAD, **extra):
+    return {"kind": "motor_torque", "shape": "step", "time": time, "value": value, **extra}
+
+
+def _position_pid(ki):
+    return PID(kp=300.0, ki=ki, kd=10.0, error="position")
+
+
+def _static_angles(theta_des, load, prm, kp):
+    """θ where the P loop's torque Kt·KP/Ra·(θ_d − θ) plus the load holds the mechanism's
+    gravity load (the oracle's holding torque at FK(θ)), solved exactly."""
+    m = prm.motor
+    stiffness = m.kt * kp / m.ra
+
+    def residual(theta):
+        hold = inverse_dynamics(forward(theta, prm), np.zeros(3), np.zeros(3), prm)
+        return stiffness * (theta_des - theta) + load - hold
+
+    return optimize.fsolve(residual, theta_des, xtol=1e-13)
+
+
+def test_p_only_load_shift_matches_static_stiffness_and_mechanism():
+    prm = Params()
+    r = simulate(_position_pid(0.0), "hold", duration=1.3, disturbances=[_step(LOAD)])
+    k0 = round(T_LOAD / r.control_period)
+    before, after = r.theta[k0], r.theta[-1]
+    theta_des = r.theta_des[-1]
+    predicted = _static_angles(theta_des, np.array(LOAD), prm, 300.0) - _static_angles(
+        theta_des, np.zeros(3), prm, 300.0
+    )
+    shift = after - before
+    # The loop alone (Kt·KP/Ra) would give LOAD/stiffness; the mechanism's gravity
+    # stiffness couples the joints, so the prediction is the coupled equilibrium.
+    assert np.abs(predicted).max() > 1e-3
+    # within 5 % asks the issue; it holds to 1 % (to 0.1 % in practice)
+    miss = np.linalg.norm(shift - predicted)
+    assert miss <= 0.01 * np.linalg.norm(predicted)
+    # the static stiffness alone (no gravity stiffness of the mechanism) misses by ~3 %:
+    # the test tells the two apart
+    naive = np.array(LOAD) / (prm.motor.kt * 300.0 / prm.motor.ra)
+    assert np.linalg.norm(shift - naive) > 5 * miss
+
+
+def test_decoupled_plant_load_shift_is_load_over_stiffness():
+    prm = Params()
+    r = simulate(
+        _position_pid(0.0), "hold", plant="decoupled", duration=1.3, disturbances=[_step(LOAD)]
+    )
+    k0 = round(T_LOAD / r.control_period)
+    stiffness = prm.motor.kt * 300.0 / prm.motor.ra
+    np.testing.assert_allclose(r.theta[-1] - r.theta[k0], np.array(LOAD) / stiffness, rtol=1e-4)
+
+
+def test_integral_action_rejects_a_step_load():
+    r = simulate(_position_pid(3000.0), "hold", duration=1.5, disturbances=[_step(LOAD)])
+    p_only = simulate(_position_pid(0.0), "hold", duration=1.5, disturbances=[_step(LOAD)])
+    k0 = round(T_LOAD / r.control_period)
+    error = r.theta_des - r.theta
+    peak = np.abs(error[k0:] - error[k0]).max()
+    assert peak > 1e-3  # the load did push
+    assert np.abs(error[-1]).max() < 1e-3 * np.abs(p_only.theta[-1] - p_only.theta[k0]).max()
+    m = compute_metrics(r)
+    assert m["disturbance_recovery_s"][0][0] is not None
+    assert 0.0 < m["disturbance_recovery_s"][0][0] < 1.1
+    assert m["disturbance_peak_deviation_rad"][0][0] == pytest.approx(
+        np.abs(error[k0:, 0] - error[k0, 0]).max()
+    )
+    # without integral action the deviation stays: never recovered
+    assert compute_metrics(p_only)["disturbance_recovery_s"][0][0] is None
+
+
+def test_platform_impulse_changes_its_momentum_by_the_impulse():
+    impulse = np.array([0.03, -0.02, 0.05])  # N·s, world frame
+    t0, tc = 0.1, 0.001
+    loop = ClosedLoop(
+        "hold",
+        duration=0.2,
+        control_period=tc,
+        disturbances=[{"kind": "platform_force", "shape": "impulse", "time": t0, "value": impulse}],
+    )
+    plant = loop.plant
+    # Free the platform (no loop closures): only gravity and the impulse act on it. With
+    # no closures there are no residuals to log, nor a mechanism to check.
+    plant.data.eq_active[:] = 0
+    plant.nres, plant.residual = 0, np.zeros((loop.t.size, 0))
+    plant.check = lambda k: None
+    body = plant.layout.platform_body
+    mass = plant.model.body_mass[body]
+    free = plant.model.jnt_dofadr[plant.model.body_jntadr[body]]
+    k0 = round(t0 / tc)
+    momentum = {}
+    controller = Zero()
+    controller.reset(tc, loop.v_max)
+    with loop.running():
+        while not loop.finished:
+            obs = loop.observe()
+            if loop.k in (k0, k0 + 1):
+                momentum[loop.k] = mass * plant.data.qvel[free : free + 3].copy()
+            loop.apply(controller.update(obs))
+    gravity = mass * np.array([0.0, 0.0, -loop.params.g]) * tc
+    change = momentum[k0 + 1] - momentum[k0] - gravity
+    np.testing.assert_allclose(change, impulse, rtol=1e-2)
+
+
+def test_payload_step_changes_the_platform_mass_at_its_time():
+    loop = ClosedLoop(
+        "hold",
+        duration=0.2,
+        disturbances=[{"kind": "payload", "shape": "step", "time": 0.1, "value": 0.3}],
+    )
+    body = loop.plant.layout.platform_body
+    mass0 = loop.plant.model.body_mass[body]
+    controller = PID(kp=300.0, ki=3000.0, kd=10.0, error="position")
+    controller.reset(loop.control_period, loop.v_max)
+    masses = []
+    with loop.running():
+        while not loop.finished:
+            masses.append(loop.plant.model.body_mass[body])
+            loop.apply(controller.update(loop.observe()))
+    assert masses[100] == mass0 and masses[101] == pytest.approx(mass0 + 0.3)
+    # the heavier platform sags: the holding torque grew by the oracle's prediction
+    heavy = Params().replace(m_p=Params().m_p + 0.3)
+    hold = inverse_dynamics(np.array(heavy.home), np.zeros(3), np.zeros(3), heavy)
+    light = inverse_dynamics(np.array(Params().home), np.zeros(3), np.zeros(3), Params())
+    assert np.all(hold > light)
+
+
+def test_noise_disturbance_is_seeded_band_limited_and_scaled():
+    t = np.arange(20001) * 0.001
+    item = {"kind": "motor_torque", "shape": "noise", "time": 0.0, "value": [0.02, 0.0, 0.01]}
+    checked = check_disturbances([{**item, "band": 5.0, "seed": 3}], 20.0, control_period=0.001)
+    a = schedule(checked, t, 0.001).motor_torque
+    b = schedule(checked, t, 0.001).motor_torque
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(a[2000:].std(axis=0), [0.02, 0.0, 0.01], rtol=0.1)
+    spectrum = np.abs(np.fft.rfft(a[:, 0])) ** 2
+    freq = np.fft.rfftfreq(a.shape[0], 0.001)
+    assert spectrum[freq > 50].mean() < 1e-3 * spectrum[freq < 2].mean()
+
+
+def test_impulse_is_force_over_one_period_and_step_has_its_duration():
+    t = np.arange(11) * 0.01
+    items = check_disturbances(
+        [
+            {"kind": "platform_force", "shape": "impulse", "time": 0.03, "value": [0, 0, 0.5]},
+            _step([1.0, 0, 0], time=0.045, duration=0.02),
+        ],
+        0.1,
+    )
+    s = schedule(items, t, 0.01)
+    np.testing.assert_array_equal(s.platform_force[:, 2], [0, 0, 0, 50, 0, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(s.motor_torque[:, 0], [0, 0, 0, 0, 0, 1, 1, 0, 0, 0])
+    assert s.start == (3, 5)
+
+
+def test_recovery_metric_on_a_known_signal():
+    t = np.arange(101) * 0.01
+    error = np.zeros((101, 3))
+    error[20:, 0] = np.exp(-(t[20:] - t[20]) / 0.1) * 0.01  # 10 mrad decaying, τ = 0.1 s
+    error[20:, 1] = 0.01  # a shift that stays
+    peaks, recovery = disturbance_response(t, error, (19,))
+    assert peaks[0][0] == pytest.approx(0.01)
+    # back within 5 % of the peak after τ ln 20 = 0.2996 s, from t_s = 0.19 s
+    assert recovery[0][0] == pytest.approx(0.01 + 0.3, abs=0.011)
+    assert recovery[0][1] is None and recovery[0][2] == 0.0
+
+
+@pytest.mark.parametrize("ratio, holds", [(0.8, True), (0.99, True), (1.1, False), (1.5, False)])
+def test_coulomb_friction_holds_below_breakaway_and_not_above(ratio, holds):
+    friction = 0.05  # N·m at each motor shaft
+    prm = Params(g=0.0).replace(motor={"friction": friction})
+    load = ratio * friction
+    r = simulate(
+        Zero(), "hold", params=prm, duration=0.8, disturbances=[_step([load] * 3, time=0.0)]
+    )
+    travel = np.abs(r.theta[-1] - r.theta[0])
+    if holds:
+        assert travel.max() < 1e-5  # the soft constraint's creep, ~0.4 µrad here
+    else:
+        # sliding: the shafts reach the speed where the net torque meets the damping
+        # (Bm plus the shorted armature's back-EMF, Kv·Kt/Ra)
+        speed = (load - friction) / prm.motor.effective_damping
+        np.testing.assert_allclose(r.omega[-1], speed, rtol=0.05)
+
+
+def test_without_friction_the_same_load_slides():
+    prm = Params(g=0.0)
+    r = simulate(
+        Zero(), "hold", params=prm, duration=0.3, disturbances=[_step([0.04] * 3, time=0.0)]
+    )
+    assert np.abs(r.theta[-1] - r.theta[0]).min() > 1e-3
+
+
+def test_friction_is_written_into_the_model_from_params():
+    from maryland_mj import load_model
+    from maryland_mj.physics.layout import joint_name
+
+    model = load_model(Params(passive_friction=0.01).replace(motor={"friction": 0.05}))
+    assert model.joint(joint_name(1, "input")).frictionloss[0] == 0.05
+    assert model.joint(joint_name(2, "rod_a")).frictionloss[0] == 0.01
+    assert load_model().dof_frictionloss.max() == 0.0
+
+
+@pytest.mark.parametrize(
+    "items, match",
+    [
+        ([{**_step(LOAD), "colour": 1}], "unknown disturbance key"),
+        ([{**_step(LOAD), "kind": "wind"}], "unknown disturbance kind"),
+        ([{**_step(LOAD), "shape": "ramp"}], "no shape"),
+        ([_step(LOAD, time=5.0)], "outside the run"),
+        ([_step(LOAD, time=-1.0)], "outside the run"),
+        ([_step([0.1, 0.0])], "3 numbers"),
+        ([{"kind": "payload", "shape": "step", "time": 0.1, "value": "heavy"}], "value"),
+        (
+            [
+                {
+                    "kind": "platform_force",
+                    "shape": "impulse",
+                    "time": 0.1,
+                    "value": [0, 0, 1],
+                    "duration": 1,
+                }
+            ],
+            "no duration",
+        ),
+        ([{"kind": "motor_torque", "shape": "noise", "time": 0.1, "value": [0, 0, 1]}], "band"),
+    ],
+)
+def test_bad_disturbances_are_named(items, match):
+    with pytest.raises(ValueError, match=match):
+        ClosedLoop("hold", duration=1.0, disturbances=items)
+
+
+def test_decoupled_plant_refuses_platform_disturbances_and_friction():
+    push = {"kind": "platform_force", "shape": "step", "time": 0.1, "value": [0, 0, 1]}
+    with pytest.raises(ValueError, match="decoupled plant"):
+        ClosedLoop("hold", plant="decoupled", duration=1.0, disturbances=[push])
+    with pytest.raises(ValueError, match="Coulomb friction"):
+        ClosedLoop("hold", plant="decoupled", params=Params().replace(motor={"friction": 0.1}))
+
+
+def test_payload_that_leaves_no_mass_is_refused():
+    light = {"kind": "payload", "shape": "step", "time": 0.1, "value": -5.0}
+    with pytest.raises(ValueError, match="positive mass"):
+        ClosedLoop("hold", duration=1.0, disturbances=[light])
