@@ -271,3 +271,35 @@ def test_payload_that_leaves_no_mass_is_refused():
     light = {"kind": "payload", "shape": "step", "time": 0.1, "value": -5.0}
     with pytest.raises(ValueError, match="positive mass"):
         ClosedLoop("hold", duration=1.0, disturbances=[light])
+
+
+def test_run_configs_and_sweep_files_carry_disturbances_and_sensors(tmp_path):
+    from maryland_mj.bench.runs import RunConfig, execute
+    from maryland_mj.experiments.studies import load_sweep_file
+
+    config = RunConfig(
+        "stiff_pid",
+        trajectory="hold",
+        duration=0.6,
+        disturbances=[_step(LOAD, time=0.2)],
+        sensors={"encoder_counts": 4096},
+    )
+    config.validate()
+    assert RunConfig(**config.to_dict()) == config
+    record = execute(config)
+    assert record.status == "ok"
+    assert len(record.metrics["disturbance_peak_deviation_rad"]) == 1
+    assert record.result.config()["sensors"]["encoder_counts"] == 4096
+    path = tmp_path / "rig.toml"
+    path.write_text(
+        'controllers = ["stiff_pid"]\ntrajectory = "hold"\nduration = 0.5\n'
+        'disturbances = [{kind = "platform_force", shape = "impulse", time = 0.2, '
+        "value = [0.0, 0.0, 0.1]}]\n"
+        '[grid]\n"sensors.encoder_counts" = [1024, 4096]\n'
+    )
+    study = load_sweep_file(path)
+    assert [c.config.sensors for c in study.cases] == [
+        {"encoder_counts": 1024},
+        {"encoder_counts": 4096},
+    ]
+    assert all(c.config.disturbances[0]["kind"] == "platform_force" for c in study.cases)

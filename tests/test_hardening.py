@@ -684,3 +684,60 @@ def test_simulate_raises_what_it_documents():
         simulate(PID(), ["hold"])
     with pytest.raises(ValueError, match="PID kp must be a number, got 'a'"):
         PID(kp="a")
+
+
+_STEP = '{"kind": "motor_torque", "shape": "step", "time": 0.1, "value": [0.1, 0, 0]}'
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (
+            ["--disturbance", _STEP.replace('"time"', '"when"')],
+            "unknown disturbance key(s) ['when']",
+        ),
+        (["--disturbance", _STEP.replace('"step"', '"ramp"')], "has no shape 'ramp'"),
+        (["--disturbance", _STEP.replace("[0.1, 0, 0]", "[0.1, 0]")], "must be 3 numbers"),
+        (
+            ["--disturbance", _STEP.replace("0.1, ", "5.0, ")],
+            "time 5 s is outside the run [0, 0.2) s",
+        ),
+        (["--disturbance", "{not json"], "--disturbance is not valid JSON"),
+        (["--encoder-counts", "-5"], "sensors encoder_counts must be a whole number >= 1, got -5"),
+        (["--pwm-bits", "0"], "sensors pwm_bits must be a whole number >= 1"),
+        (["--delay", "0.0025"], "sensors delay 0.0025 s is not a whole number of control periods"),
+        (["--delay", "-0.001"], "sensors delay must be >= 0 s"),
+        (
+            [
+                "--plant",
+                "decoupled",
+                "--disturbance",
+                _STEP.replace("motor_torque", "payload").replace("[0.1, 0, 0]", "0.1"),
+            ],
+            "the decoupled plant has no platform",
+        ),
+    ],
+)
+def test_bad_rig_options_are_one_line_and_write_nothing(tmp_path, capsys, argv, message):
+    out = tmp_path / "out"
+    full = ["compare", "--controllers", "stiff_pid", "--trajectory", "hold", "--out", str(out)]
+    bad_input(capsys, [*full, *SHORT, *argv], message, out)
+
+
+@pytest.mark.parametrize(
+    ("lines", "message"),
+    [
+        (
+            'disturbances = [{kind = "motor_torque", time = 0.1}]\n',
+            "missing disturbance key 'shape'",
+        ),
+        ("disturbances = 3\n", "disturbances must be a list of tables"),
+        ("sensors = {encoder_counts = -1}\n", "sensors encoder_counts must be a whole number >= 1"),
+        ('[grid]\n"sensors.delay" = [0.001, 0.0005]\n', "not a whole number of control periods"),
+    ],
+)
+def test_bad_rig_settings_in_a_sweep_file_are_one_line(tmp_path, capsys, lines, message):
+    path = tmp_path / "s.toml"
+    path.write_text('controllers = ["stiff_pid"]\nduration = 0.2\n' + lines)
+    out = tmp_path / "o"
+    bad_input(capsys, ["sweep", str(path), "--out", str(out), "--quiet"], message, out)

@@ -19,10 +19,15 @@ A TOML file describes a user's own grid (`maryland-bench sweep FILE`):
     plant = "mujoco"                # optional
     duration = 15.0                 # optional
     controllers = ["pid", "fopid", "PID(kp=300, ki=3000, kd=10, error=position)"]
+    disturbances = [                # optional, for every case (physics.disturbances)
+      {kind = "motor_torque", shape = "step", time = 5.0, value = [0.1, 0.0, 0.0]},
+    ]
+    sensors = {pwm_bits = 10}       # optional, for every case (physics.sensors)
     [grid]                          # Cartesian product of these axes
     "params.m_p" = [0.2, 0.4]       # any Params field; "params.motor.ra" for the motor
     control_period = [0.001, 0.002] # any RunConfig field
     "noise.theta" = [0.0, 1e-3]     # measurement noise: theta, omega, seed
+    "sensors.encoder_counts" = [1024, 4096]   # sensors: encoder_counts, delay, ...
 """
 
 from __future__ import annotations
@@ -170,9 +175,11 @@ STUDIES: dict[str, Callable[..., Study]] = {
 
 _RUN_SETTINGS = ("trajectory", "plant", "duration", "motor", "variant", "dt", "control_period")
 """RunConfig fields a sweep file may set for all its cases."""
-_SWEEPABLE = (*_RUN_SETTINGS, "params", "noise")
-"""What a [grid] axis may vary (dotted keys reach into params and noise)."""
-_SWEEP_KEYS = {"name", "controllers", "grid", *_RUN_SETTINGS}
+_RIG_SETTINGS = ("disturbances", "sensors")
+"""The real rig's imperfections a sweep file may set for all its cases."""
+_SWEEPABLE = (*_RUN_SETTINGS, "params", "noise", "sensors")
+"""What a [grid] axis may vary (dotted keys reach into params, noise and sensors)."""
+_SWEEP_KEYS = {"name", "controllers", "grid", *_RUN_SETTINGS, *_RIG_SETTINGS}
 
 
 CASES_ENV = "MARYLAND_MAX_CASES"
@@ -215,6 +222,14 @@ def _check_sweep_document(path: Path, doc: dict) -> tuple[str, list[str], dict[s
         ):
             kind = "a number of seconds" if numeric else "a name"
             raise ValueError(f"{path}: {key} must be {kind}, got {value!r}")
+    disturbances = doc.get("disturbances")
+    if disturbances is not None and not (
+        isinstance(disturbances, list) and all(isinstance(d, dict) for d in disturbances)
+    ):
+        raise ValueError(f"{path}: disturbances must be a list of tables, got {disturbances!r}")
+    sensors = doc.get("sensors")
+    if sensors is not None and not isinstance(sensors, dict):
+        raise ValueError(f"{path}: sensors must be a table, got {sensors!r}")
     axes = doc.get("grid", {})
     if not isinstance(axes, dict) or any(not isinstance(v, list) or not v for v in axes.values()):
         raise ValueError(f"{path}: every [grid] entry must be a non-empty list of values")
@@ -242,7 +257,7 @@ def load_sweep_file(path: str | Path) -> Study:
     path = Path(path)
     doc = read_document(path, "sweep file", fmt="toml")
     name, controllers, axes = _check_sweep_document(path, doc)
-    base = {k: doc[k] for k in _RUN_SETTINGS if k in doc}
+    base = {k: doc[k] for k in (*_RUN_SETTINGS, *_RIG_SETTINGS) if k in doc}
     cases = []
     for combo in grid(base, axes):
         params = combo.pop("params", None)
