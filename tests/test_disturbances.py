@@ -186,8 +186,11 @@ def test_recovery_metric_on_a_known_signal():
     error = np.zeros((101, 3))
     error[20:, 0] = np.exp(-(t[20:] - t[20]) / 0.1) * 0.01  # 10 mrad decaying, τ = 0.1 s
     error[20:, 1] = 0.01  # a shift that stays
-    peaks, recovery = disturbance_response(t, error, (19,))
+    peaks, recovery, iae = disturbance_response(t, error, (19,))
     assert peaks[0][0] == pytest.approx(0.01)
+    # Σ d Tc of the 81 samples of the exponential, a geometric series (≈ 0.01·τ)
+    assert iae[0][0] == pytest.approx(1e-4 * (1 - np.exp(-8.1)) / (1 - np.exp(-0.1)), rel=1e-9)
+    assert iae[0][1] == pytest.approx(0.01 * 81 * 0.01)
     # back within 5 % of the peak after τ ln 20 = 0.2996 s, from t_s = 0.19 s
     assert recovery[0][0] == pytest.approx(0.01 + 0.3, abs=0.011)
     assert recovery[0][1] is None and recovery[0][2] == 0.0

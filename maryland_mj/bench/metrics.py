@@ -23,9 +23,12 @@ lists of three numbers in limb order.
   peak current max_k |i_k| (A).
 - per disturbance (in the order given), over its window from its first sample s to the
   next disturbance's first sample (or the end): the deviation d_k = |e_θ,k − e_θ,s| from
-  the error it found; its peak (rad), and the recovery time (s): from t_s to the first
-  sample after which d stays within max(`RECOVERY_FRACTION` × peak, `RECOVERY_FLOOR_RAD`)
-  to the window's end (None: not back within the tolerance by then).
+  the error it found; its peak (rad), its integral Σ d_k Tc over the window (rad·s), and
+  the recovery time (s): from t_s to the first sample after which d stays within
+  max(`RECOVERY_FRACTION` × peak, `RECOVERY_FLOOR_RAD`) to the window's end (None: not
+  back within the tolerance by then). The deviation is measured from the error at t_s,
+  so it is the disturbance's effect where the loop has settled before it strikes (a hold,
+  or slow motion); on a fast trajectory the tracking error's own change adds to it.
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ __all__ = [
 
 RECOVERY_FRACTION = 0.05
 """A disturbance is recovered once the deviation stays within this share of its peak..."""
-RECOVERY_FLOOR_RAD = 1e-4
+RECOVERY_FLOOR_RAD = 5e-4
 """...or within this many radians, whichever is larger (encoder-level deviations count as
 recovered)."""
 
@@ -75,6 +78,7 @@ METRIC_UNITS = {
     "peak_current_a": "A",
     "disturbance_peak_deviation_rad": "rad",
     "disturbance_recovery_s": "s",
+    "disturbance_iae_rad_s": "rad·s",
 }
 """Units of every metric `compute_metrics` returns."""
 
@@ -121,8 +125,9 @@ def overshoot(
 
 def disturbance_response(
     t: NDArray, error: NDArray, starts: tuple[int, ...]
-) -> tuple[list[list[float]], list[list[float | None]]]:
-    """Peak deviation (rad) and recovery time (s) per disturbance and joint (module docstring).
+) -> tuple[list[list[float]], list[list[float | None]], list[list[float]]]:
+    """Peak deviation (rad), recovery time (s) and integral of the deviation (rad·s) per
+    disturbance and joint (module docstring).
 
     Parameters
     ----------
@@ -135,21 +140,24 @@ def disturbance_response(
 
     Returns
     -------
-    peaks, recovery : list of lists
+    peaks, recovery, iae : list of lists
         Per disturbance, three values; a recovery time is None when the deviation is not
         back within the tolerance by the end of its window.
     """
-    peaks, recovery = [], []
+    peaks, recovery, iae = [], [], []
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
     bounds = sorted(set(starts))
     for s in starts:
         end = next((b for b in bounds if b > s), t.size)
         if s >= t.size:
             peaks.append([0.0] * 3)
             recovery.append([0.0] * 3)
+            iae.append([0.0] * 3)
             continue
         deviation = np.abs(error[s:end] - error[s])
         peak = deviation.max(axis=0)
         peaks.append(_per_joint(peak))
+        iae.append(_per_joint(deviation.sum(axis=0) * dt))
         tol = np.maximum(RECOVERY_FRACTION * peak, RECOVERY_FLOOR_RAD)
         times: list[float | None] = []
         for j in range(3):
@@ -161,7 +169,7 @@ def disturbance_response(
             else:
                 times.append(float(t[s + outside[-1] + 1] - t[s]))
         recovery.append(times)
-    return peaks, recovery
+    return peaks, recovery, iae
 
 
 def compute_metrics(result: SimulationResult) -> dict[str, Any]:
@@ -190,7 +198,7 @@ def compute_metrics(result: SimulationResult) -> dict[str, Any]:
     power = r.voltage * r.current
     over_rad, over_pct = overshoot(r.t, r.theta, r.theta_des, r.switch_times)
     abs_theta = np.abs(e_theta)
-    peaks, recovery = disturbance_response(r.t, e_theta, r.disturbance_starts)
+    peaks, recovery, deviation_iae = disturbance_response(r.t, e_theta, r.disturbance_starts)
     return {
         "sse_torque": _per_joint(sse_tau),
         "mse_torque": _per_joint(sse_tau / n),
@@ -213,5 +221,6 @@ def compute_metrics(result: SimulationResult) -> dict[str, Any]:
         "peak_current_a": _per_joint(np.abs(r.current).max(axis=0)),
         "disturbance_peak_deviation_rad": peaks,
         "disturbance_recovery_s": recovery,
+        "disturbance_iae_rad_s": deviation_iae,
         "samples": int(n),
     }

@@ -152,12 +152,12 @@ def run_study(study: Study, args: argparse.Namespace) -> int:
     timer.add("cases", time.perf_counter() - t0)
     rows = summary_rows(entries)
     print(f"study '{study.name}': {study.description}")
-    print(summary_table(rows, list(study.cases[0].labels)))
+    print(summary_table(rows, list(study.cases[0].labels), study.columns))
     _write_summary(study, folder, entries, rows)
     if not args.no_figures:
         t0 = time.perf_counter()
         title = f"{study.name}: {study.description}"
-        plot_study(rows, study.factor, title, folder / f"{study.name}.png")
+        plot_study(rows, study.factor, title, folder / f"{study.name}.png", study.plot)
         timer.add("figure", time.perf_counter() - t0)
     figure = "" if args.no_figures else f", {study.name}.png"
     print(f"wrote {folder}/ (cases.jsonl, summary.json, summary.csv{figure})")

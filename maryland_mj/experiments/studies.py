@@ -11,6 +11,13 @@ coupled MuJoCo plant:
   the feed-forward of the model-based reference) keep the nominal design.
 - sampling: controller period 0.5…5 ms, and the fractional approximation (Oustaloup order
   and band, refined Oustaloup, Grünwald–Letnikov memory) — effect on metrics and run time.
+- disturbance: holding the home pose (the `hold` trajectory, 8 s), one disturbance at
+  t = 5 s per case — a step load torque on motor 1, an impulse on the platform, a payload
+  step — with the paper's and the tuned PID/FOPID: peak deviation, recovery time, IAE,
+  ITAE, energy and peak current.
+- sensors: the paper trajectory seen through a real rig's sensors, one imperfection at a
+  time — encoder resolution (speed by backward difference), measurement delay, an 8-bit
+  PWM amplifier — with the paper's and the tuned PID/FOPID.
 
 A TOML file describes a user's own grid (`maryland-bench sweep FILE`):
 
@@ -59,6 +66,10 @@ class Study:
     description: str
     cases: list[Case]
     factor: str
+    columns: tuple[str, ...] = ()
+    """The summary columns its table shows (default `TABLE_COLUMNS`)."""
+    plot: tuple[tuple[str, str], ...] = ()
+    """(summary column, axis label) of its plot's panels (default `PLOT_METRICS`)."""
 
 
 def payload_study(duration: float | None = None) -> Study:
@@ -166,11 +177,120 @@ def sampling_study(duration: float | None = None) -> Study:
     return Study("sampling", "controller period and fractional approximation", cases, "variant")
 
 
+PAPER_AND_TUNED = (
+    "pid",
+    "fopid",
+    "tuned_pid_speed",
+    "tuned_fopid_speed",
+    "tuned_pid_position",
+    "tuned_fopid_position",
+)
+"""The paper's controllers and the committed fair tuning of both, both error signals."""
+
+DISTURBANCE_TIME = 5.0
+"""When the disturbance study's disturbance strikes (s): the tuned loops' start-up
+transient (gravity taken up by the integrators) has died down to < 0.2 mrad by then."""
+
+DISTURBANCES = {
+    "load step 0.2 N·m": {
+        "kind": "motor_torque",
+        "shape": "step",
+        "time": DISTURBANCE_TIME,
+        "value": [0.2, 0.0, 0.0],
+    },
+    "impulse 0.1 N·s": {
+        "kind": "platform_force",
+        "shape": "impulse",
+        "time": DISTURBANCE_TIME,
+        "value": [0.1, 0.0, -0.1],
+    },
+    "payload +0.2 kg": {
+        "kind": "payload",
+        "shape": "step",
+        "time": DISTURBANCE_TIME,
+        "value": 0.2,
+    },
+}
+"""The disturbance study's cases: 40 % of the holding torque on motor 1 (0.50 N·m each);
+a push sideways and down on the platform; the platform mass doubled."""
+
+_DISTURBANCE_COLUMNS = (
+    "peak_deviation_mrad",
+    "recovery_s",
+    "deviation_iae_mrad_s",
+    "iae_angle",
+    "itae_angle",
+    "energy_j",
+    "peak_current_a",
+)
+
+
+def disturbance_study(duration: float | None = None) -> Study:
+    duration = DISTURBANCE_TIME + 3.0 if duration is None else duration
+    cases = []
+    for label, item in DISTURBANCES.items():
+        slug = label.split()[0]
+        for ctrl in PAPER_AND_TUNED:
+            config = RunConfig(
+                ctrl,
+                trajectory="hold",
+                duration=duration,
+                disturbances=[item],
+                name=f"disturbance_{slug}_{ctrl}",
+            )
+            cases.append(Case(config, {"disturbance": label, "controller": ctrl}))
+    return Study(
+        "disturbance",
+        f"holding home, one disturbance at t = {DISTURBANCE_TIME:g} s",
+        cases,
+        "disturbance",
+        columns=_DISTURBANCE_COLUMNS,
+        plot=(
+            ("peak_deviation_mrad", "peak angle deviation (mrad)"),
+            ("recovery_s", "recovery time (s)"),
+            ("deviation_iae_mrad_s", "Σ IAE of the deviation (mrad·s)"),
+        ),
+    )
+
+
+SENSOR_CASES = {
+    "ideal": None,
+    "encoder 4096": {"encoder_counts": 4096},
+    "encoder 1024": {"encoder_counts": 1024},
+    "encoder 256": {"encoder_counts": 256},
+    "delay 1 ms": {"delay": 0.001},
+    "delay 2 ms": {"delay": 0.002},
+    "delay 5 ms": {"delay": 0.005},
+    "PWM 8 bit": {"pwm_bits": 8},
+}
+"""The sensors study's rigs (counts per revolution, delay in s, amplifier bits)."""
+
+
+def sensors_study(duration: float | None = None) -> Study:
+    cases = []
+    for label, sensors in SENSOR_CASES.items():
+        slug = label.replace(" ", "")
+        for ctrl in PAPER_AND_TUNED:
+            config = RunConfig(
+                ctrl, sensors=sensors, duration=duration, name=f"sensors_{slug}_{ctrl}"
+            )
+            cases.append(Case(config, {"sensors": label, "controller": ctrl}))
+    return Study(
+        "sensors",
+        "encoder resolution (speed by difference), measurement delay, PWM levels",
+        cases,
+        "sensors",
+        columns=("mse_torque", "mse_angle", "iae_angle", "max_overshoot_deg", "saturation"),
+    )
+
+
 STUDIES: dict[str, Callable[..., Study]] = {
     "payload": payload_study,
     "noise": noise_study,
     "mismatch": mismatch_study,
     "sampling": sampling_study,
+    "disturbance": disturbance_study,
+    "sensors": sensors_study,
 }
 
 _RUN_SETTINGS = ("trajectory", "plant", "duration", "motor", "variant", "dt", "control_period")
@@ -291,7 +411,11 @@ def _lookup(combo: dict, params: dict | None, key: str) -> Any:
 
 def summary_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per case: its labels, status, Σ over motors of the torque and angle SSE and MSE, max
-    overshoot (deg), platform RMS error (mm), saturation (max over motors), wall time (s).
+    overshoot (deg), platform RMS error (mm), saturation (max over motors), Σ IAE (rad·s)
+    and ITAE (rad·s²) of the angle, Σ electrical energy (J), peak current (A, max over
+    motors), and for its disturbances the peak deviation (mrad, max over disturbances and
+    motors), Σ IAE of the deviation (mrad·s), whether all recovered and the longest
+    recovery time (s; None if one did not recover, or there were none), wall time (s).
 
     SSE sums samples taken at the control period, so it scales with the number of samples:
     compare runs with different control periods by MSE."""
@@ -301,6 +425,10 @@ def summary_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
         ok = e["status"] == "ok"
         over = [v for switch in m.get("overshoot_rad", []) for v in switch] if ok else []
         rms = m.get("platform_rms_error_m") if ok else None
+        peaks = [v for d in m.get("disturbance_peak_deviation_rad", []) for v in d] if ok else []
+        recovery = [v for d in m.get("disturbance_recovery_s", []) for v in d] if ok else []
+        recovered = None if not recovery else all(v is not None for v in recovery)
+        deviation_iae = m.get("disturbance_iae_rad_s", []) if ok else []
         rows.append(
             {
                 **e["labels"],
@@ -314,35 +442,60 @@ def summary_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "max_overshoot_deg": math.degrees(max(over)) if over else (0.0 if ok else None),
                 "platform_rms_mm": None if rms is None else rms * 1e3,
                 "saturation": max(m["saturation_fraction"]) if ok else None,
+                "iae_angle": sum(m["iae_angle"]) if ok and "iae_angle" in m else None,
+                "itae_angle": sum(m["itae_angle"]) if ok and "itae_angle" in m else None,
+                "energy_j": sum(m["electrical_energy_j"]) if ok else None,
+                "peak_current_a": max(m["peak_current_a"])
+                if ok and "peak_current_a" in m
+                else None,
+                "peak_deviation_mrad": 1e3 * max(peaks) if peaks else None,
+                "deviation_iae_mrad_s": (
+                    1e3 * sum(sum(d) for d in deviation_iae) if deviation_iae else None
+                ),
+                "recovered": recovered,
+                "recovery_s": max(recovery) if recovered else None,
                 "wall_time_s": e.get("wall_time_s", 0.0),
             }
         )
     return rows
 
 
-def summary_table(rows: list[dict[str, Any]], label_keys: list[str]) -> str:
-    """The summary rows as an aligned text table, failed cases with their reason."""
+TABLE_COLUMNS = (
+    "sse_torque",
+    "mse_torque",
+    "sse_angle",
+    "mse_angle",
+    "max_overshoot_deg",
+    "platform_rms_mm",
+    "saturation",
+)
+"""The summary columns a study's table shows unless it names its own (`Study.columns`)."""
 
-    def fmt(v: Any) -> str:
+PLOT_METRICS = (
+    ("mse_torque", "Σ torque MSE (N²·m²)"),
+    ("mse_angle", "Σ angle MSE (rad²)"),
+    ("max_overshoot_deg", "max overshoot (deg)"),
+)
+"""The panels of a study's plot unless it names its own (`Study.plot`)."""
+
+
+def summary_table(
+    rows: list[dict[str, Any]], label_keys: list[str], columns: tuple[str, ...] = ()
+) -> str:
+    """The summary rows as an aligned text table, failed cases with their reason.
+
+    `columns`: the metric columns to show (default `TABLE_COLUMNS`); a recovery time of a
+    case whose deviation did not come back is shown as "never"."""
+
+    def fmt(v: Any, col: str, row: dict[str, Any]) -> str:
         if v is None:
-            return "—"
+            return "never" if col == "recovery_s" and row.get("recovered") is False else "—"
         if isinstance(v, float):
             return f"{v:.4g}"
         return str(v)
 
-    cols = [
-        *label_keys,
-        "sse_torque",
-        "mse_torque",
-        "sse_angle",
-        "mse_angle",
-        "max_overshoot_deg",
-        "platform_rms_mm",
-        "saturation",
-        "wall_time_s",
-        "status",
-    ]
-    table = [[fmt(r.get(c)) for c in cols] for r in rows]
+    cols = [*label_keys, *(columns or TABLE_COLUMNS), "wall_time_s", "status"]
+    table = [[fmt(r.get(c), c, r) for c in cols] for r in rows]
     widths = [max(len(c), *(len(row[i]) for row in table)) for i, c in enumerate(cols)]
     lines = ["  ".join(c.rjust(w) for c, w in zip(cols, widths, strict=True))]
     lines.append("  ".join("-" * w for w in widths))
@@ -354,18 +507,21 @@ def summary_table(rows: list[dict[str, Any]], label_keys: list[str]) -> str:
     return "\n".join(lines)
 
 
-def plot_study(rows: list[dict[str, Any]], factor: str, title: str, path: Path) -> Path:
-    """Torque MSE, angle MSE and overshoot against the study's factor, one line per controller
-    (MSE, not SSE, so that different control periods compare)."""
+def plot_study(
+    rows: list[dict[str, Any]],
+    factor: str,
+    title: str,
+    path: Path,
+    metrics: tuple[tuple[str, str], ...] = (),
+) -> Path:
+    """Three metrics against the study's factor, one line per controller: by default
+    (`PLOT_METRICS`) torque MSE, angle MSE and overshoot (MSE, not SSE, so that different
+    control periods compare)."""
     from ..bench.plots import plt, save_figure
 
     levels = list(dict.fromkeys(str(r[factor]) for r in rows))
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
-    metrics = [
-        ("mse_torque", "Σ torque MSE (N²·m²)"),
-        ("mse_angle", "Σ angle MSE (rad²)"),
-        ("max_overshoot_deg", "max overshoot (deg)"),
-    ]
+    metrics = list(metrics or PLOT_METRICS)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
     fig.subplots_adjust(left=0.06, right=0.99, top=0.9, bottom=0.25, wspace=0.25)
     x = np.arange(len(levels))
@@ -386,7 +542,12 @@ def plot_study(rows: list[dict[str, Any]], factor: str, title: str, path: Path) 
         ax.set_xticks(x, levels, rotation=30, ha="right", fontsize=8)
         ax.set_xlabel(factor)
         ax.set_ylabel(label)
-        if key != "max_overshoot_deg" and np.nanmin([r[key] or np.nan for r in rows]) > 0:
+        positive = [r[key] for r in rows if r[key] is not None]
+        if (
+            key in ("mse_torque", "mse_angle", "iae_angle", "deviation_iae_mrad_s")
+            and positive
+            and min(positive) > 0
+        ):
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
