@@ -161,7 +161,14 @@ def test_sweep_file_and_cli(tmp_path):
 
 def test_builtin_studies_are_well_formed():
     sizes = {name: len(build().cases) for name, build in STUDIES.items()}
-    assert sizes == {"payload": 30, "noise": 16, "mismatch": 27, "sampling": 18}
+    assert sizes == {
+        "payload": 30,
+        "noise": 16,
+        "mismatch": 27,
+        "sampling": 18,
+        "disturbance": 18,
+        "sensors": 48,
+    }
     mismatch = STUDIES["mismatch"]()
     case = next(c for c in mismatch.cases if c.labels["plant"] == "Kt +20%")
     assert case.config.params["motor"]["kt"] == pytest.approx(0.114)
@@ -173,3 +180,27 @@ def test_summary_rows_handle_failures():
         [{"name": "x", "status": "failed", "reason": "r", "labels": {"a": 1}, "metrics": {}}]
     )
     assert rows[0]["sse_torque"] is None and rows[0]["a"] == 1
+
+
+def test_disturbance_and_sensor_studies_run_and_summarise():
+    from maryland_mj.bench.runs import execute
+    from maryland_mj.experiments.studies import DISTURBANCE_TIME
+    from maryland_mj.experiments.sweep import validate_cases
+
+    for name in ("disturbance", "sensors"):
+        validate_cases(STUDIES[name]().cases)
+    study = STUDIES["disturbance"](duration=DISTURBANCE_TIME + 0.5)
+    cases = [c for c in study.cases if c.labels["controller"] == "tuned_fopid_position"]
+    entries = []
+    for case in cases:
+        record = execute(case.config)
+        entries.append({**record.to_json(), "labels": case.labels})
+    rows = summary_rows(entries)
+    assert [r["disturbance"] for r in rows] == list(
+        dict.fromkeys(c.labels["disturbance"] for c in study.cases)
+    )
+    for row, entry in zip(rows, entries, strict=True):
+        peak = max(max(d) for d in entry["metrics"]["disturbance_peak_deviation_rad"])
+        assert row["peak_deviation_mrad"] == pytest.approx(1e3 * peak)
+        assert row["peak_deviation_mrad"] > 0.1  # each disturbance moved the joints
+        assert row["iae_angle"] == pytest.approx(sum(entry["metrics"]["iae_angle"]))

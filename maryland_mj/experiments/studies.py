@@ -257,7 +257,7 @@ SENSOR_CASES = {
     "ideal": None,
     "encoder 4096": {"encoder_counts": 4096},
     "encoder 1024": {"encoder_counts": 1024},
-    "encoder 256": {"encoder_counts": 256},
+    "encoder 512": {"encoder_counts": 512},
     "delay 1 ms": {"delay": 0.001},
     "delay 2 ms": {"delay": 0.002},
     "delay 5 ms": {"delay": 0.005},
