@@ -229,3 +229,22 @@ def test_render_rgb_array_where_opengl_is_available():
             assert "rendered" in proc.stdout
             return
     pytest.skip(f"no OpenGL backend (MUJOCO_GL=egl or osmesa) here: {proc.stderr[-200:]}")
+
+
+def test_the_env_forwards_disturbances_and_sensors_bit_for_bit():
+    rig = {
+        "disturbances": [
+            {"kind": "motor_torque", "shape": "step", "time": 0.2, "value": [0.1, 0.0, 0.0]},
+            {"kind": "platform_force", "shape": "impulse", "time": 0.4, "value": [0, 0, 0.05]},
+        ],
+        "sensors": {"encoder_counts": 4096, "delay": 0.002, "pwm_bits": 10},
+    }
+    env = gymnasium.make(menv.ENV_ID, trajectory="hold", duration=0.6, **rig)
+    env.reset(seed=0)
+    drive(env, PID(**STIFF))
+    ref = simulate(PID(**STIFF), "hold", duration=0.6, **rig)
+    got = env.unwrapped.result()
+    for name in ("theta", "omega", "current", "voltage"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
+    with pytest.raises(ValueError, match="outside the run"):
+        menv.MarylandTrackingEnv("hold", duration=0.1, disturbances=rig["disturbances"])
