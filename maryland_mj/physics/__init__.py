@@ -4,10 +4,22 @@ Data flows one way through the package: `params` → `kinematics` (pure NumPy) �
 `layout` (names and addresses in a compiled model) → `dynamics` (the Lagrangian oracle
 and MuJoCo's inverse dynamics) → `actuator` (the PMDC motor) → `model` (the MJCF with
 `Params` written in) → `linearize`. `trajectories` give the platform motions the
-benchmark tracks. Nothing here knows about controllers or benchmarks.
+benchmark tracks; `disturbances` and `sensors` describe a real rig's imperfections (pushes,
+loads, payload; encoder, delay, PWM). Nothing here knows about controllers or benchmarks.
 """
 
-from . import actuator, dynamics, kinematics, layout, linearize, model, params, trajectories
+from . import (
+    actuator,
+    disturbances,
+    dynamics,
+    kinematics,
+    layout,
+    linearize,
+    model,
+    params,
+    sensors,
+    trajectories,
+)
 from .layout import joint_layout, model_params, model_variant, state_from_platform
 from .model import VARIANTS, load_mjspec, load_model, model_file
 from .params import MotorParams, Params
@@ -17,6 +29,7 @@ __all__ = [
     "MotorParams",
     "Params",
     "actuator",
+    "disturbances",
     "dynamics",
     "joint_layout",
     "kinematics",
@@ -29,6 +42,7 @@ __all__ = [
     "model_params",
     "model_variant",
     "params",
+    "sensors",
     "state_from_platform",
     "trajectories",
 ]
