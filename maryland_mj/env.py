@@ -118,6 +118,9 @@ class MarylandTrackingEnv(gymnasium.Env):
         As for `maryland_mj.simulate`.
     integrator : str
         MuJoCo's integrator, as for `maryland_mj.simulate`.
+    disturbances, sensors
+        As for `maryland_mj.simulate`: disturbances, and the rig's encoder, delay and PWM
+        amplifier (times must lie inside every episode).
     feedforward : bool
         Observe the desired motor torque and the feed-forward voltage too.
     normalize : bool
@@ -151,6 +154,8 @@ class MarylandTrackingEnv(gymnasium.Env):
         noise: dict | None = None,
         duration: float | None = None,
         integrator: str = DEFAULT_INTEGRATOR,
+        disturbances: list[dict] | None = None,
+        sensors: dict | None = None,
         feedforward: bool = True,
         normalize: bool = False,
         angle_weight: float = ANGLE_WEIGHT,
@@ -179,6 +184,8 @@ class MarylandTrackingEnv(gymnasium.Env):
             "noise": noise,
             "duration": duration,
             "integrator": integrator,
+            "disturbances": disturbances,
+            "sensors": sensors,
         }
         self.params = Params() if params is None else params
         self.feedforward, self.normalize = bool(feedforward), bool(normalize)

@@ -46,6 +46,8 @@ TOLERANCES: dict[str, dict[str, float]] = {
     "saturation_fraction": {"rtol": 0.0, "atol": 1e-3},
     "platform_error_coverage": {"rtol": 0.0, "atol": 1e-3},
     "samples": {"rtol": 0.0, "atol": 0.0},
+    # A threshold crossing on the control grid: moving by one or two samples is no regression.
+    "disturbance_recovery_s": {"rtol": 0.0, "atol": 2e-3},
 }
 """Metrics with a tolerance of their own (written into the baseline file)."""
 
@@ -54,11 +56,28 @@ DEFAULT_TOLERANCE = {"rtol": 1e-3, "atol": 1e-9}
 
 
 def baseline_runs() -> list[RunConfig]:
-    """What the committed baseline covers: the paper study and a stiff reference PID."""
+    """What the committed baseline covers: the paper study, a stiff reference PID, and the
+    rig options (RK4; a load step and a push seen through an encoder with delay and PWM)."""
+    rig = {"encoder_counts": 4096, "delay": 0.001, "pwm_bits": 12}
+    pushes = [
+        {"kind": "motor_torque", "shape": "step", "time": 2.0, "value": [0.2, 0.0, 0.0]},
+        {"kind": "platform_force", "shape": "impulse", "time": 3.0, "value": [0.1, 0.0, -0.1]},
+    ]
     return [
         *paper_runs(),
         RunConfig(controller="stiff_pid", trajectory="paper", plant="mujoco"),
         RunConfig(controller="stiff_pid", trajectory="helix", plant="mujoco"),
+        RunConfig(
+            controller="stiff_pid", trajectory="helix", integrator="RK4", name="helix_stiff_pid_rk4"
+        ),
+        RunConfig(
+            controller="stiff_pid",
+            trajectory="hold",
+            duration=4.0,
+            disturbances=pushes,
+            sensors=rig,
+            name="hold_stiff_pid_rig",
+        ),
     ]
 
 

@@ -14,6 +14,13 @@ coupled MuJoCo plant:
 - convergence: physics step 1, 0.5, 0.25, 0.125 ms with each of MuJoCo's integrators,
   the paper's and the tuned controllers: each metric's relative difference to the
   converged run (finest step, RK4), and the wall-clock cost of each setting.
+- disturbance: holding the home pose (the `hold` trajectory, 8 s), one disturbance at
+  t = 5 s per case — a step load torque on motor 1, an impulse on the platform, a payload
+  step — with the paper's and the tuned PID/FOPID: peak deviation, recovery time, IAE,
+  ITAE, energy and peak current.
+- sensors: the paper trajectory seen through a real rig's sensors, one imperfection at a
+  time — encoder resolution (speed by backward difference), measurement delay, an 8-bit
+  PWM amplifier — with the paper's and the tuned PID/FOPID.
 
 A TOML file describes a user's own grid (`maryland-bench sweep FILE`):
 
@@ -22,11 +29,16 @@ A TOML file describes a user's own grid (`maryland-bench sweep FILE`):
     plant = "mujoco"                # optional
     duration = 15.0                 # optional
     controllers = ["pid", "fopid", "PID(kp=300, ki=3000, kd=10, error=position)"]
+    disturbances = [                # optional, for every case (physics.disturbances)
+      {kind = "motor_torque", shape = "step", time = 5.0, value = [0.1, 0.0, 0.0]},
+    ]
+    sensors = {pwm_bits = 10}       # optional, for every case (physics.sensors)
     [grid]                          # Cartesian product of these axes
     "params.m_p" = [0.2, 0.4]       # any Params field; "params.motor.ra" for the motor
     control_period = [0.001, 0.002] # any RunConfig field
     integrator = ["implicitfast", "RK4"]  # MuJoCo's integrator
     "noise.theta" = [0.0, 1e-3]     # measurement noise: theta, omega, seed
+    "sensors.encoder_counts" = [1024, 4096]   # sensors: encoder_counts, delay, ...
 """
 
 from __future__ import annotations
@@ -66,6 +78,10 @@ class Study:
     description: str
     cases: list[Case]
     factor: str
+    columns: tuple[str, ...] = ()
+    """The summary columns its table shows (default `TABLE_COLUMNS`)."""
+    panels: tuple[tuple[str, str], ...] = ()
+    """(summary column, axis label) of its plot's panels (default `PLOT_METRICS`)."""
 
     def rows(self, entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
         """The summary rows of the finished cases (`summary_rows`)."""
@@ -73,7 +89,7 @@ class Study:
 
     def table(self, rows: list[dict[str, Any]]) -> str:
         """The rows as the printed table (`summary_table`)."""
-        return summary_table(rows, list(self.cases[0].labels))
+        return summary_table(rows, list(self.cases[0].labels), self.columns)
 
     def findings(self, rows: list[dict[str, Any]]) -> dict[str, Any]:
         """What the study concludes beyond its rows, for summary.json (none by default)."""
@@ -81,7 +97,8 @@ class Study:
 
     def plot(self, rows: list[dict[str, Any]], path: Path) -> Path:
         """The study's figure (`plot_study`)."""
-        return plot_study(rows, self.factor, f"{self.name}: {self.description}", path)
+        title = f"{self.name}: {self.description}"
+        return plot_study(rows, self.factor, title, path, self.panels)
 
 
 def payload_study(duration: float | None = None) -> Study:
@@ -192,14 +209,15 @@ def sampling_study(duration: float | None = None) -> Study:
 CONVERGENCE_STEPS = (0.001, 0.0005, 0.00025, 0.000125)
 """Physics steps of the convergence study (s), coarse to fine; each divides the 1 ms period."""
 
-CONVERGENCE_CONTROLLERS = (
+PAPER_AND_TUNED = (
     *PAPER_CONTROLLERS,
     "tuned_pid_speed",
     "tuned_fopid_speed",
     "tuned_pid_position",
     "tuned_fopid_position",
 )
-"""The convergence study's default controllers: the paper's and the committed tunings."""
+"""The paper's controllers and the committed fair tuning of both, both error signals: the
+default controllers of the convergence, disturbance and sensors studies."""
 
 _BOOKKEEPING = {"name", "status", "reason", "wall_time_s"}
 
@@ -360,9 +378,9 @@ def convergence_study(
     duration : float, optional
         Run length (s); default the paper trajectory's 15 s.
     controllers : sequence of str, optional
-        Controller specs; default `CONVERGENCE_CONTROLLERS`.
+        Controller specs; default `PAPER_AND_TUNED`.
     """
-    controllers = list(CONVERGENCE_CONTROLLERS if controllers is None else controllers)
+    controllers = list(PAPER_AND_TUNED if controllers is None else controllers)
     cases = []
     for ctrl in controllers:
         label = spec_label(ctrl)
@@ -385,12 +403,111 @@ def convergence_study(
     )
 
 
+DISTURBANCE_TIME = 5.0
+"""When the disturbance study's disturbance strikes (s): the tuned loops' start-up
+transient (gravity taken up by the integrators) has died down to < 0.2 mrad by then."""
+
+DISTURBANCES = {
+    "load step 0.2 N·m": {
+        "kind": "motor_torque",
+        "shape": "step",
+        "time": DISTURBANCE_TIME,
+        "value": [0.2, 0.0, 0.0],
+    },
+    "impulse 0.1 N·s": {
+        "kind": "platform_force",
+        "shape": "impulse",
+        "time": DISTURBANCE_TIME,
+        "value": [0.1, 0.0, -0.1],
+    },
+    "payload +0.2 kg": {
+        "kind": "payload",
+        "shape": "step",
+        "time": DISTURBANCE_TIME,
+        "value": 0.2,
+    },
+}
+"""The disturbance study's cases: 40 % of the holding torque on motor 1 (0.50 N·m each);
+a push sideways and down on the platform; the platform mass doubled."""
+
+_DISTURBANCE_COLUMNS = (
+    "peak_deviation_mrad",
+    "recovery_s",
+    "deviation_iae_mrad_s",
+    "iae_angle",
+    "itae_angle",
+    "energy_j",
+    "peak_current_a",
+)
+
+
+def disturbance_study(duration: float | None = None) -> Study:
+    duration = DISTURBANCE_TIME + 3.0 if duration is None else duration
+    cases = []
+    for label, item in DISTURBANCES.items():
+        slug = label.split()[0]
+        for ctrl in PAPER_AND_TUNED:
+            config = RunConfig(
+                ctrl,
+                trajectory="hold",
+                duration=duration,
+                disturbances=[item],
+                name=f"disturbance_{slug}_{ctrl}",
+            )
+            cases.append(Case(config, {"disturbance": label, "controller": ctrl}))
+    return Study(
+        "disturbance",
+        f"holding home, one disturbance at t = {DISTURBANCE_TIME:g} s",
+        cases,
+        "disturbance",
+        columns=_DISTURBANCE_COLUMNS,
+        panels=(
+            ("peak_deviation_mrad", "peak angle deviation (mrad)"),
+            ("recovery_s", "recovery time (s)"),
+            ("deviation_iae_mrad_s", "Σ IAE of the deviation (mrad·s)"),
+        ),
+    )
+
+
+SENSOR_CASES = {
+    "ideal": None,
+    "encoder 4096": {"encoder_counts": 4096},
+    "encoder 1024": {"encoder_counts": 1024},
+    "encoder 512": {"encoder_counts": 512},
+    "delay 1 ms": {"delay": 0.001},
+    "delay 2 ms": {"delay": 0.002},
+    "delay 5 ms": {"delay": 0.005},
+    "PWM 8 bit": {"pwm_bits": 8},
+}
+"""The sensors study's rigs (counts per revolution, delay in s, amplifier bits)."""
+
+
+def sensors_study(duration: float | None = None) -> Study:
+    cases = []
+    for label, sensors in SENSOR_CASES.items():
+        slug = label.replace(" ", "")
+        for ctrl in PAPER_AND_TUNED:
+            config = RunConfig(
+                ctrl, sensors=sensors, duration=duration, name=f"sensors_{slug}_{ctrl}"
+            )
+            cases.append(Case(config, {"sensors": label, "controller": ctrl}))
+    return Study(
+        "sensors",
+        "encoder resolution (speed by difference), measurement delay, PWM levels",
+        cases,
+        "sensors",
+        columns=("mse_torque", "mse_angle", "iae_angle", "max_overshoot_deg", "saturation"),
+    )
+
+
 STUDIES: dict[str, Callable[..., Study]] = {
     "payload": payload_study,
     "noise": noise_study,
     "mismatch": mismatch_study,
     "sampling": sampling_study,
     "convergence": convergence_study,
+    "disturbance": disturbance_study,
+    "sensors": sensors_study,
 }
 
 _RUN_SETTINGS = (
@@ -404,9 +521,11 @@ _RUN_SETTINGS = (
     "integrator",
 )
 """RunConfig fields a sweep file may set for all its cases."""
-_SWEEPABLE = (*_RUN_SETTINGS, "params", "noise")
-"""What a [grid] axis may vary (dotted keys reach into params and noise)."""
-_SWEEP_KEYS = {"name", "controllers", "grid", *_RUN_SETTINGS}
+_RIG_SETTINGS = ("disturbances", "sensors")
+"""The real rig's imperfections a sweep file may set for all its cases."""
+_SWEEPABLE = (*_RUN_SETTINGS, "params", "noise", "sensors")
+"""What a [grid] axis may vary (dotted keys reach into params, noise and sensors)."""
+_SWEEP_KEYS = {"name", "controllers", "grid", *_RUN_SETTINGS, *_RIG_SETTINGS}
 
 
 CASES_ENV = "MARYLAND_MAX_CASES"
@@ -449,6 +568,14 @@ def _check_sweep_document(path: Path, doc: dict) -> tuple[str, list[str], dict[s
         ):
             kind = "a number of seconds" if numeric else "a name"
             raise ValueError(f"{path}: {key} must be {kind}, got {value!r}")
+    disturbances = doc.get("disturbances")
+    if disturbances is not None and not (
+        isinstance(disturbances, list) and all(isinstance(d, dict) for d in disturbances)
+    ):
+        raise ValueError(f"{path}: disturbances must be a list of tables, got {disturbances!r}")
+    sensors = doc.get("sensors")
+    if sensors is not None and not isinstance(sensors, dict):
+        raise ValueError(f"{path}: sensors must be a table, got {sensors!r}")
     axes = doc.get("grid", {})
     if not isinstance(axes, dict) or any(not isinstance(v, list) or not v for v in axes.values()):
         raise ValueError(f"{path}: every [grid] entry must be a non-empty list of values")
@@ -476,7 +603,7 @@ def load_sweep_file(path: str | Path) -> Study:
     path = Path(path)
     doc = read_document(path, "sweep file", fmt="toml")
     name, controllers, axes = _check_sweep_document(path, doc)
-    base = {k: doc[k] for k in _RUN_SETTINGS if k in doc}
+    base = {k: doc[k] for k in (*_RUN_SETTINGS, *_RIG_SETTINGS) if k in doc}
     cases = []
     for combo in grid(base, axes):
         params = combo.pop("params", None)
@@ -510,7 +637,11 @@ def _lookup(combo: dict, params: dict | None, key: str) -> Any:
 
 def summary_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per case: its labels, status, Σ over motors of the torque and angle SSE and MSE, max
-    overshoot (deg), platform RMS error (mm), saturation (max over motors), wall time (s).
+    overshoot (deg), platform RMS error (mm), saturation (max over motors), Σ IAE (rad·s)
+    and ITAE (rad·s²) of the angle, Σ electrical energy (J), peak current (A, max over
+    motors), and for its disturbances the peak deviation (mrad, max over disturbances and
+    motors), Σ IAE of the deviation (mrad·s), whether all recovered and the longest
+    recovery time (s; None if one did not recover, or there were none), wall time (s).
 
     SSE sums samples taken at the control period, so it scales with the number of samples:
     compare runs with different control periods by MSE."""
@@ -520,6 +651,10 @@ def summary_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
         ok = e["status"] == "ok"
         over = [v for switch in m.get("overshoot_rad", []) for v in switch] if ok else []
         rms = m.get("platform_rms_error_m") if ok else None
+        peaks = [v for d in m.get("disturbance_peak_deviation_rad", []) for v in d] if ok else []
+        recovery = [v for d in m.get("disturbance_recovery_s", []) for v in d] if ok else []
+        recovered = None if not recovery else all(v is not None for v in recovery)
+        deviation_iae = m.get("disturbance_iae_rad_s", []) if ok else []
         rows.append(
             {
                 **e["labels"],
@@ -533,35 +668,60 @@ def summary_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "max_overshoot_deg": math.degrees(max(over)) if over else (0.0 if ok else None),
                 "platform_rms_mm": None if rms is None else rms * 1e3,
                 "saturation": max(m["saturation_fraction"]) if ok else None,
+                "iae_angle": sum(m["iae_angle"]) if ok and "iae_angle" in m else None,
+                "itae_angle": sum(m["itae_angle"]) if ok and "itae_angle" in m else None,
+                "energy_j": sum(m["electrical_energy_j"]) if ok else None,
+                "peak_current_a": max(m["peak_current_a"])
+                if ok and "peak_current_a" in m
+                else None,
+                "peak_deviation_mrad": 1e3 * max(peaks) if peaks else None,
+                "deviation_iae_mrad_s": (
+                    1e3 * sum(sum(d) for d in deviation_iae) if deviation_iae else None
+                ),
+                "recovered": recovered,
+                "recovery_s": max(recovery) if recovered else None,
                 "wall_time_s": e.get("wall_time_s", 0.0),
             }
         )
     return rows
 
 
-def summary_table(rows: list[dict[str, Any]], label_keys: list[str]) -> str:
-    """The summary rows as an aligned text table, failed cases with their reason."""
+TABLE_COLUMNS = (
+    "sse_torque",
+    "mse_torque",
+    "sse_angle",
+    "mse_angle",
+    "max_overshoot_deg",
+    "platform_rms_mm",
+    "saturation",
+)
+"""The summary columns a study's table shows unless it names its own (`Study.columns`)."""
 
-    def fmt(v: Any) -> str:
+PLOT_METRICS = (
+    ("mse_torque", "Σ torque MSE (N²·m²)"),
+    ("mse_angle", "Σ angle MSE (rad²)"),
+    ("max_overshoot_deg", "max overshoot (deg)"),
+)
+"""The panels of a study's plot unless it names its own (`Study.panels`)."""
+
+
+def summary_table(
+    rows: list[dict[str, Any]], label_keys: list[str], columns: tuple[str, ...] = ()
+) -> str:
+    """The summary rows as an aligned text table, failed cases with their reason.
+
+    `columns`: the metric columns to show (default `TABLE_COLUMNS`); a recovery time of a
+    case whose deviation did not come back is shown as "never"."""
+
+    def fmt(v: Any, col: str, row: dict[str, Any]) -> str:
         if v is None:
-            return "—"
+            return "never" if col == "recovery_s" and row.get("recovered") is False else "—"
         if isinstance(v, float):
             return f"{v:.4g}"
         return str(v)
 
-    cols = [
-        *label_keys,
-        "sse_torque",
-        "mse_torque",
-        "sse_angle",
-        "mse_angle",
-        "max_overshoot_deg",
-        "platform_rms_mm",
-        "saturation",
-        "wall_time_s",
-        "status",
-    ]
-    table = [[fmt(r.get(c)) for c in cols] for r in rows]
+    cols = [*label_keys, *(columns or TABLE_COLUMNS), "wall_time_s", "status"]
+    table = [[fmt(r.get(c), c, r) for c in cols] for r in rows]
     widths = [max(len(c), *(len(row[i]) for row in table)) for i, c in enumerate(cols)]
     lines = ["  ".join(c.rjust(w) for c, w in zip(cols, widths, strict=True))]
     lines.append("  ".join("-" * w for w in widths))
@@ -636,18 +796,21 @@ def plot_convergence_study(rows: list[dict[str, Any]], title: str, path: Path) -
     return save_figure(fig, path)
 
 
-def plot_study(rows: list[dict[str, Any]], factor: str, title: str, path: Path) -> Path:
-    """Torque MSE, angle MSE and overshoot against the study's factor, one line per controller
-    (MSE, not SSE, so that different control periods compare)."""
+def plot_study(
+    rows: list[dict[str, Any]],
+    factor: str,
+    title: str,
+    path: Path,
+    metrics: tuple[tuple[str, str], ...] = (),
+) -> Path:
+    """Three metrics against the study's factor, one line per controller: by default
+    (`PLOT_METRICS`) torque MSE, angle MSE and overshoot (MSE, not SSE, so that different
+    control periods compare)."""
     from ..bench.plots import plt, save_figure
 
     levels = list(dict.fromkeys(str(r[factor]) for r in rows))
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
-    metrics = [
-        ("mse_torque", "Σ torque MSE (N²·m²)"),
-        ("mse_angle", "Σ angle MSE (rad²)"),
-        ("max_overshoot_deg", "max overshoot (deg)"),
-    ]
+    metrics = list(metrics or PLOT_METRICS)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
     fig.subplots_adjust(left=0.06, right=0.99, top=0.9, bottom=0.25, wspace=0.25)
     x = np.arange(len(levels))
@@ -668,7 +831,12 @@ def plot_study(rows: list[dict[str, Any]], factor: str, title: str, path: Path) 
         ax.set_xticks(x, levels, rotation=30, ha="right", fontsize=8)
         ax.set_xlabel(factor)
         ax.set_ylabel(label)
-        if key != "max_overshoot_deg" and np.nanmin([r[key] or np.nan for r in rows]) > 0:
+        positive = [r[key] for r in rows if r[key] is not None]
+        if (
+            key in ("mse_torque", "mse_angle", "iae_angle", "deviation_iae_mrad_s")
+            and positive
+            and min(positive) > 0
+        ):
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
