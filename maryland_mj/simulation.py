@@ -26,7 +26,7 @@ import contextlib
 import math
 import os
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,11 +39,23 @@ from controllers.base import Controller, Observation
 
 from .physics import actuator
 from .physics.actuator import CALLBACK_MOTORS, python_motor_callbacks
-from .physics.disturbances import DisturbanceSchedule, check_disturbances, schedule
+from .physics.disturbances import (
+    DisturbanceSchedule,
+    check_disturbances,
+    check_payload,
+    schedule,
+)
 from .physics.dynamics import inverse_dynamics, lagrangian
 from .physics.kinematics import forward
 from .physics.layout import joint_layout, state_from_platform
-from .physics.model import DEFAULT_INTEGRATOR, INTEGRATORS, VARIANTS, integrator_option, load_model
+from .physics.model import (
+    DEFAULT_INTEGRATOR,
+    INTEGRATORS,
+    VARIANTS,
+    integrator_option,
+    load_model,
+    platform_mass,
+)
 from .physics.params import Params
 from .physics.sensors import check_sensors, quantise_angle, voltage_step
 from .physics.trajectories import Trajectory, check_reachable, get_trajectory
@@ -56,7 +68,7 @@ __all__ = [
     "SimulationDiverged",
     "SimulationResult",
     "check_noise",
-    "check_plant_friction",
+    "check_plant_params",
     "check_run_settings",
     "simulate",
     "steps_per_period",
@@ -338,19 +350,27 @@ def check_integrator(integrator: str, *, plant: str = "mujoco", motor: str = "py
         actuator.check_integrator(motor, option)
 
 
-def check_plant_friction(plant: str, params: Params) -> None:
-    """Refuse Coulomb friction on the decoupled plant, whose exact ZOH motor has none.
+def check_plant_params(
+    plant: str,
+    params: Params,
+    variant: str = "lumped",
+    disturbances: Sequence[Mapping[str, Any]] = (),
+) -> None:
+    """Refuse what this plant cannot model with these parameters, before any work.
 
     Raises
     ------
     ValueError
-        `plant` is "decoupled" and `params` has motor or passive-joint friction.
+        `plant` is "decoupled" and `params` has motor or passive-joint friction (its exact
+        ZOH motor has none); or payload steps (checked `disturbances`) that would leave the
+        platform without a positive mass.
     """
     if plant == "decoupled" and (params.motor.friction > 0 or params.passive_friction > 0):
         raise ValueError(
             "the decoupled plant has no Coulomb friction (its motor model is linear): set "
             "motor.friction and passive_friction to 0 or use plant 'mujoco'"
         )
+    check_payload(disturbances, platform_mass(params, variant))
 
 
 RUN_MEMORY_ENV = "MARYLAND_MAX_RUN_GIB"
@@ -538,12 +558,6 @@ class _MujocoPlant:
             self._platform = joint_layout(self.model).platform_body
             self._mass0 = float(self.model.body_mass[self._platform])
             self._inertia0 = self.model.body_inertia[self._platform].copy()
-            for added in disturbances.payload.values():
-                if self._mass0 + added <= 0:
-                    raise ValueError(
-                        f"payload {added:g} kg leaves the platform ({self._mass0:g} kg) "
-                        "without a positive mass"
-                    )
         # A diverging run must be reported, not silently reset to qpos0 by MuJoCo.
         self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
         self.data = mujoco.MjData(self.model)
@@ -833,10 +847,10 @@ class ClosedLoop:
             disturbances=disturbances,
             sensors=sensors,
         )
-        check_plant_friction(plant, prm)
         self.disturbances = check_disturbances(
             disturbances, duration, plant=plant, control_period=control_period
         )
+        check_plant_params(plant, prm, variant, self.disturbances)
         self.sensors = check_sensors(sensors, control_period)
         self.duration, self.dt, self.control_period = float(duration), dt, control_period
         self.integrator = integrator if plant == "mujoco" else EXACT

@@ -716,6 +716,17 @@ _STEP = '{"kind": "motor_torque", "shape": "step", "time": 0.1, "value": [0.1, 0
             ],
             "the decoupled plant has no platform",
         ),
+        (  # two steps of −0.1 kg leave the 0.2 kg platform with nothing: the second is named
+            [
+                "--disturbance",
+                _STEP.replace("motor_torque", "payload").replace("[0.1, 0, 0]", "-0.1"),
+                "--disturbance",
+                _STEP.replace("motor_torque", "payload")
+                .replace("[0.1, 0, 0]", "-0.1")
+                .replace('"time": 0.1', '"time": 0.15'),
+            ],
+            "disturbance 2: payload -0.1 kg leaves the platform (0.1 kg before it, 0 kg after)",
+        ),
     ],
 )
 def test_bad_rig_options_are_one_line_and_write_nothing(tmp_path, capsys, argv, message):

@@ -14,13 +14,14 @@ from typing import Any
 
 import numpy as np
 
+from ..physics.disturbances import check_disturbances
 from ..physics.model import DEFAULT_INTEGRATOR
 from ..physics.params import Params
 from ..physics.trajectories import check_reachable, get_trajectory
 from ..simulation import (
     SimulationDiverged,
     SimulationResult,
-    check_plant_friction,
+    check_plant_params,
     check_run_settings,
     physics_times,
     sample_times,
@@ -100,7 +101,7 @@ class RunConfig:
             sensors=self.sensors,
         )
         params = self.make_params()
-        check_plant_friction(self.plant, params)
+        check_plant_params(self.plant, params, self.variant, check_disturbances(self.disturbances))
         self.make_nominal_params()
         samples = sample_times(duration, self.control_period).size
         check_reachable(trajectory, physics_times(samples, n_sub, self.dt), params)

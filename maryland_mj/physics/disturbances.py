@@ -43,6 +43,7 @@ __all__ = [
     "KINDS",
     "DisturbanceSchedule",
     "check_disturbances",
+    "check_payload",
     "schedule",
 ]
 
@@ -182,6 +183,36 @@ def check_disturbances(
                 f"frequency {0.5 / control_period:g} Hz of the control period"
             )
     return out
+
+
+def check_payload(disturbances: Sequence[Mapping[str, Any]], platform_mass: float) -> None:
+    """Refuse payload steps that would leave the platform without a positive mass.
+
+    Parameters
+    ----------
+    disturbances : sequence of mappings
+        Checked disturbances (`check_disturbances`); payload steps add up in time order.
+    platform_mass : float
+        The platform body's mass before any step (kg).
+
+    Raises
+    ------
+    ValueError
+        The first payload step at which the mass would be ≤ 0, named by its position.
+    """
+    steps = sorted(
+        (d["time"], i, d["value"]) for i, d in enumerate(disturbances, 1) if d["kind"] == "payload"
+    )
+    added = 0.0
+    for _, i, mass in steps:
+        added += mass
+        if platform_mass + added <= 0:
+            raise ValueError(
+                f"disturbance {i}: payload {mass:g} kg leaves the platform "
+                f"({platform_mass + added - mass:g} kg before it, {platform_mass + added:g} kg "
+                "after) "
+                "without a positive mass"
+            )
 
 
 @dataclass(frozen=True)

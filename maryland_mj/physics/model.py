@@ -153,11 +153,18 @@ def _write_limb(spec: mujoco.MjSpec, i: int, limb: int, prm: Params, home: LimbS
         spec.site(f"limb{limb}_platform_{side}_site").pos = [prm.r, sign * w, 0.0]
 
 
+def platform_mass(prm: Params, variant: str = "lumped") -> float:
+    """Mass of the model's platform body (kg): m_p, plus the bars in "massive_bars".
+
+    The platform-side bars are rigid with the platform: their mass rides on it.
+    """
+    return prm.m_p + (3.0 * prm.bar_mass if variant == "massive_bars" else 0.0)
+
+
 def _write_platform(spec: mujoco.MjSpec, prm: Params, variant: str) -> None:
     platform = spec.body(PLATFORM_BODY)
     platform.pos = list(prm.home)
-    # The platform-side bars are rigid with the platform: their mass rides on it.
-    platform.mass = prm.m_p + (3.0 * prm.bar_mass if variant == "massive_bars" else 0.0)
+    platform.mass = platform_mass(prm, variant)
     radius_sq = (prm.r + prm.w) ** 2  # a disk of radius r + w, reaching the rods' far ends
     platform.inertia = [platform.mass * radius_sq / 4.0] * 2 + [platform.mass * radius_sq / 2.0]
     spec.geom("platform_visual").size = [prm.r + prm.w, _PLATE_HALF_THICKNESS, 0.0]
