@@ -330,7 +330,7 @@ def check_run_settings(
     if duration is not None:
         check_run_size(duration, control_period, n_sub)
     check_disturbances(disturbances, duration, plant=plant, control_period=control_period)
-    check_sensors(sensors, control_period)
+    check_sensors(sensors, control_period, duration)
     return n_sub
 
 
@@ -851,7 +851,7 @@ class ClosedLoop:
             disturbances, duration, plant=plant, control_period=control_period
         )
         check_plant_params(plant, prm, variant, self.disturbances)
-        self.sensors = check_sensors(sensors, control_period)
+        self.sensors = check_sensors(sensors, control_period, duration)
         self.duration, self.dt, self.control_period = float(duration), dt, control_period
         self.integrator = integrator if plant == "mujoco" else EXACT
         self.plant_name, self.motor, self.variant = plant, motor, variant

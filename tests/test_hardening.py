@@ -707,6 +707,8 @@ _STEP = '{"kind": "motor_torque", "shape": "step", "time": 0.1, "value": [0.1, 0
         (["--pwm-bits", "0"], "sensors pwm_bits must be a whole number >= 1"),
         (["--delay", "0.0025"], "sensors delay 0.0025 s is not a whole number of control periods"),
         (["--delay", "-0.001"], "sensors delay must be >= 0 s"),
+        (["--delay", "1e9"], "sensors delay 1000000000.0 s must be shorter than the run"),
+        (["--pwm-bits", "5000"], "sensors pwm_bits must be <= 52"),
         (
             [
                 "--plant",

@@ -36,6 +36,9 @@ SENSOR_KEYS = {
 }
 """Keys of `simulate(sensors=...)`."""
 
+MAX_PWM_BITS = 52
+"""Finest PWM resolution accepted: 2^-51 V_max is a double's resolution of V_max."""
+
 VELOCITY_SOURCES = ("difference", "tachometer")
 """How the measured θ̇ is obtained."""
 
@@ -47,7 +50,9 @@ def _whole(key: str, value: Any) -> int:
 
 
 def check_sensors(
-    sensors: Mapping[str, Any] | None, control_period: float | None = None
+    sensors: Mapping[str, Any] | None,
+    control_period: float | None = None,
+    duration: float | None = None,
 ) -> dict[str, Any]:
     """Validate a sensor setting; return it normalised (the delay also in periods).
 
@@ -57,6 +62,8 @@ def check_sensors(
         Keys `SENSOR_KEYS`; None or empty: the ideal rig.
     control_period : float, optional
         Tc (s): the delay must be a whole multiple of it.
+    duration : float, optional
+        Run length (s): the delay must be shorter (else the controller sees nothing new).
 
     Returns
     -------
@@ -79,6 +86,11 @@ def check_sensors(
     for key in ("encoder_counts", "pwm_bits"):
         if sensors.get(key) is not None:
             out[key] = _whole(key, sensors[key])
+    if out.get("pwm_bits", 0) > MAX_PWM_BITS:
+        raise ValueError(
+            f"sensors pwm_bits must be <= {MAX_PWM_BITS} (a double resolves no finer), "
+            f"got {out['pwm_bits']}"
+        )
     velocity = sensors.get("velocity")
     if velocity is None:
         velocity = "difference" if "encoder_counts" in out else "tachometer"
@@ -90,6 +102,8 @@ def check_sensors(
         raise ValueError(f"sensors delay must be a number of seconds, got {delay!r}")
     if not (math.isfinite(delay) and delay >= 0):
         raise ValueError(f"sensors delay must be >= 0 s, got {delay!r}")
+    if duration is not None and delay >= duration:
+        raise ValueError(f"sensors delay {delay!r} s must be shorter than the run ({duration:g} s)")
     out["delay"] = float(delay)
     periods = 0
     if control_period is not None and delay > 0:
