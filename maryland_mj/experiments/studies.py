@@ -70,6 +70,13 @@ __all__ = [
 ]
 
 
+TUNED = ("tuned_pid_speed", "tuned_fopid_speed", "tuned_pid_position", "tuned_fopid_position")
+"""The committed fair tuning of both controllers, both error signals."""
+
+PAPER_AND_TUNED = (*PAPER_CONTROLLERS, *TUNED)
+"""The paper's controllers and the committed tuning: most studies' controllers."""
+
+
 @dataclass(frozen=True)
 class Study:
     """A named set of cases, the label that varies along the plot's x axis, and a text."""
@@ -106,14 +113,7 @@ def payload_study(duration: float | None = None) -> Study:
     cases = []
     for factor in (0.5, 1.0, 1.5, 2.0, 3.0):
         params = nominal.replace(m_p=nominal.m_p * factor).to_dict()
-        for ctrl in (
-            "pid",
-            "fopid",
-            "tuned_pid_speed",
-            "tuned_fopid_speed",
-            "tuned_pid_position",
-            "tuned_fopid_position",
-        ):
+        for ctrl in PAPER_AND_TUNED:
             config = RunConfig(
                 ctrl, params=params, duration=duration, name=f"payload{factor:g}x_{ctrl}"
             )
@@ -127,12 +127,7 @@ def noise_study(duration: float | None = None) -> Study:
     cases = []
     for sigma in (0.0, 1e-4, 5e-4, 2e-3):
         noise = {"theta": sigma, "omega": 10.0 * sigma, "seed": 0} if sigma else None
-        for ctrl in (
-            "tuned_pid_position",
-            "tuned_fopid_position",
-            "tuned_pid_speed",
-            "tuned_fopid_speed",
-        ):
+        for ctrl in TUNED:
             config = RunConfig(ctrl, noise=noise, duration=duration, name=f"noise{sigma:g}_{ctrl}")
             cases.append(Case(config, {"noise_theta_rad": sigma, "controller": ctrl}))
     return Study(
@@ -209,15 +204,6 @@ def sampling_study(duration: float | None = None) -> Study:
 CONVERGENCE_STEPS = (0.001, 0.0005, 0.00025, 0.000125)
 """Physics steps of the convergence study (s), coarse to fine; each divides the 1 ms period."""
 
-PAPER_AND_TUNED = (
-    *PAPER_CONTROLLERS,
-    "tuned_pid_speed",
-    "tuned_fopid_speed",
-    "tuned_pid_position",
-    "tuned_fopid_position",
-)
-"""The paper's controllers and the committed fair tuning of both, both error signals: the
-default controllers of the convergence, disturbance and sensors studies."""
 
 _BOOKKEEPING = {"name", "status", "reason", "wall_time_s"}
 
