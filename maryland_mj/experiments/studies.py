@@ -782,6 +782,16 @@ def plot_convergence_study(rows: list[dict[str, Any]], title: str, path: Path) -
     return save_figure(fig, path)
 
 
+_LOG_SCALED = (
+    "mse_torque",
+    "mse_angle",
+    "iae_angle",
+    "deviation_iae_mrad_s",
+    "peak_deviation_mrad",
+)
+"""Summary columns plotted on a log axis (they span decades across controllers)."""
+
+
 def plot_study(
     rows: list[dict[str, Any]],
     factor: str,
@@ -818,11 +828,7 @@ def plot_study(
         ax.set_xlabel(factor)
         ax.set_ylabel(label)
         positive = [r[key] for r in rows if r[key] is not None]
-        if (
-            key in ("mse_torque", "mse_angle", "iae_angle", "deviation_iae_mrad_s")
-            and positive
-            and min(positive) > 0
-        ):
+        if key in _LOG_SCALED and positive and min(positive) > 0:
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
