@@ -10,6 +10,7 @@ per control period. Usage: python benchmarks/env_rate.py [--repeats N] [--durati
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
 import gymnasium
@@ -47,14 +48,19 @@ def simulate_rate(duration: float) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--duration", type=float, default=5.0)
     args = parser.parse_args()
-    sim = max(simulate_rate(args.duration) for _ in range(args.repeats))
-    env = max(env_rate(args.duration) for _ in range(args.repeats))
-    print(f"simulate: {sim:,.0f} control periods/s (stiff PID, paper trajectory)")
+    # Alternate the two, so that a change of the machine's load hits both alike.
+    pairs = [(simulate_rate(args.duration), env_rate(args.duration)) for _ in range(args.repeats)]
+    sim, env = (max(rates) for rates in zip(*pairs, strict=True))
+    ratio = statistics.median(s / e for s, e in pairs)
+    print(f"simulate: {sim:,.0f} control periods/s (stiff PID, paper trajectory; best run)")
     print(f"environment: {env:,.0f} steps/s, the controller's update outside the timing")
-    print(f"simulate / environment per control period: {sim / env:.2f} x (goal <= 1.5)")
+    print(
+        f"simulate / environment per control period: {ratio:.2f} x "
+        f"(median of {args.repeats} back-to-back pairs; goal <= 1.5)"
+    )
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ options are `simulate`'s. A trained policy comes back into the benchmark as a
 from __future__ import annotations
 
 import contextlib
+import math
 from typing import Any, ClassVar
 
 import gymnasium
@@ -298,7 +299,7 @@ class MarylandTrackingEnv(gymnasium.Env):
             raise ValueError(
                 f"action must have shape (3,) (three motor voltages), got {action.shape}"
             )
-        if not np.isfinite(action).all():
+        if not all(map(math.isfinite, action.tolist())):  # 3 floats: cheaper than NumPy's
             raise ValueError(f"action must be finite, got {action.tolist()}")
         return action * self.v_max if self.normalize else action
 
@@ -310,7 +311,11 @@ class MarylandTrackingEnv(gymnasium.Env):
         angle2, torque2 = angle * angle, torque * torque
         self._sse_angle += angle2
         self._sse_torque += torque2
-        return -float(self.angle_weight * angle2.sum() + self.torque_weight * torque2.sum())
+        # Three terms each, summed in Python (a NumPy sum costs ~1 µs a call; same order,
+        # same bits): this runs once per step.
+        a0, a1, a2 = angle2.tolist()
+        t0, t1, t2 = torque2.tolist()
+        return -(self.angle_weight * (a0 + a1 + a2) + self.torque_weight * (t0 + t1 + t2))
 
     def _info(self) -> dict[str, Any]:
         loop = self._loop
