@@ -30,6 +30,12 @@ def _step(value, time=T_LOAD, **extra):
     return {"kind": "motor_torque", "shape": "step", "time": time, "value": value, **extra}
 
 
+def _fopid():
+    from controllers import FOPID
+
+    return FOPID(kp=300.0, ki=3000.0, kd=10.0, lam=0.9, mu=0.8, error="position")
+
+
 def _position_pid(ki):
     return PID(kp=300.0, ki=ki, kd=10.0, error="position")
 
@@ -194,6 +200,53 @@ def test_recovery_metric_on_a_known_signal():
     # back within 5 % of the peak after τ ln 20 = 0.2996 s, from t_s = 0.19 s
     assert recovery[0][0] == pytest.approx(0.01 + 0.3, abs=0.011)
     assert recovery[0][1] is None and recovery[0][2] == 0.0
+
+
+def test_deviation_from_a_drift_is_the_drift_unless_measured_against_the_twin():
+    t = np.arange(201) * 0.01
+    drift = np.zeros((201, 3))
+    drift[:, 0] = 2e-3 * t  # the loop's own error grows by 2 mrad/s, disturbed or not
+    bump = np.zeros((201, 3))
+    bump[50:, 0] = 1e-3 * np.exp(-(t[50:] - t[50]) / 0.05)  # the disturbance's 1 mrad
+    peaks, recovery, _ = disturbance_response(t, drift + bump, (50,))
+    # from e(t_s) = drift + 1 mrad: at the end 1.5 s of drift (3 mrad) less that 1 mrad
+    assert peaks[0][0] == pytest.approx(2e-3, rel=1e-9)
+    assert recovery[0][0] is None  # "never": the drift leaves the band
+    peaks, recovery, iae = disturbance_response(t, drift + bump, (50,), reference=drift)
+    assert peaks[0][0] == pytest.approx(1e-3, rel=1e-12)
+    # back within the 0.5 mrad floor after τ ln 2 = 0.035 s: at the next sample, 0.04 s
+    assert recovery[0][0] == pytest.approx(0.04, abs=1e-9)
+    assert iae[0][0] == pytest.approx(1e-5 * (1 - np.exp(-30.2)) / (1 - np.exp(-0.2)))
+
+
+def test_undisturbed_twin_gives_the_deviation_of_two_simulate_runs():
+    from maryland_mj.bench.runs import RunConfig, execute
+
+    push = _step([0.2, 0.0, 0.0], time=1.0)
+    ctrl = "FOPID(kp=300, ki=3000, kd=10, lam=0.9, mu=0.8, error=position)"
+    record = execute(
+        RunConfig(
+            ctrl, trajectory="hold", duration=1.6, disturbances=[push], deviation_from="undisturbed"
+        )
+    )
+    assert record.status == "ok", record.reason
+    built = [simulate(_fopid(), "hold", duration=1.6, disturbances=d) for d in ([push], None)]
+    errors = [r.theta_des - r.theta for r in built]
+    s = built[0].disturbance_starts[0]
+    expected = np.abs(errors[0][s:] - errors[1][s:]).max(axis=0)
+    np.testing.assert_array_equal(record.metrics["disturbance_peak_deviation_rad"][0], expected)
+    start = execute(RunConfig(ctrl, trajectory="hold", duration=1.6, disturbances=[push]))
+    # the FOPID still drifts at 1 s: measured from e(t_s) its deviation includes the drift
+    drifted = np.abs(errors[0][s:] - errors[0][s]).max(axis=0)
+    np.testing.assert_array_equal(start.metrics["disturbance_peak_deviation_rad"][0], drifted)
+    assert not np.allclose(drifted, expected, rtol=1e-3)
+
+
+def test_deviation_reference_is_checked():
+    from maryland_mj.bench.runs import RunConfig
+
+    with pytest.raises(ValueError, match="deviation_from must be one of"):
+        RunConfig("stiff_pid", trajectory="hold", deviation_from="twin").validate()
 
 
 @pytest.mark.parametrize("ratio, holds", [(0.8, True), (0.99, True), (1.1, False), (1.5, False)])

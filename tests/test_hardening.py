@@ -747,6 +747,7 @@ def test_bad_rig_options_are_one_line_and_write_nothing(tmp_path, capsys, argv, 
         ("disturbances = 3\n", "disturbances must be a list of tables"),
         ("sensors = {encoder_counts = -1}\n", "sensors encoder_counts must be a whole number >= 1"),
         ('[grid]\n"sensors.delay" = [0.001, 0.0005]\n', "not a whole number of control periods"),
+        ('deviation_from = "twin"\n', "run deviation_from must be one of ['start', 'undisturbed']"),
     ],
 )
 def test_bad_rig_settings_in_a_sweep_file_are_one_line(tmp_path, capsys, lines, message):

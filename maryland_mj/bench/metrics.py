@@ -23,12 +23,15 @@ lists of three numbers in limb order.
   peak current max_k |i_k| (A).
 - per disturbance (in the order given), over its window from its first sample s to the
   next disturbance's first sample (or the end): the deviation d_k = |e_θ,k − e_θ,s| from
-  the error it found; its peak (rad), its integral Σ d_k Tc over the window (rad·s), and
-  the recovery time (s): from t_s to the first sample after which d stays within
-  max(`RECOVERY_FRACTION` × peak, `RECOVERY_FLOOR_RAD`) to the window's end (None: not
-  back within the tolerance by then). The deviation is measured from the error at t_s,
-  so it is the disturbance's effect where the loop has settled before it strikes (a hold,
-  or slow motion); on a fast trajectory the tracking error's own change adds to it.
+  the error it found, or, given the same run without the disturbances (`undisturbed`),
+  d_k = |e_θ,k − e^u_θ,k| from that run's error at the same instant; its peak (rad), its
+  integral Σ d_k Tc over the window (rad·s), and the recovery time (s): from t_s to the
+  first sample after which d stays within max(`RECOVERY_FRACTION` × peak,
+  `RECOVERY_FLOOR_RAD`) to the window's end (None: not back within the tolerance by
+  then). Measured from the error at t_s, the deviation is the disturbance's effect where
+  the loop has settled before it strikes (a hold, or slow motion); where the error still
+  drifts (a slow start-up, fast tracking) the drift adds to it, and only the undisturbed
+  twin separates the two (`DEVIATION_REFERENCES`).
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ from ..simulation import SimulationResult
 
 __all__ = [
     "CSV_METRICS",
+    "DEVIATION_REFERENCES",
     "METRIC_UNITS",
     "RECOVERY_FLOOR_RAD",
     "RECOVERY_FRACTION",
@@ -49,6 +53,12 @@ __all__ = [
     "disturbance_response",
     "overshoot",
 ]
+
+DEVIATION_REFERENCES = {
+    "start": "the angle error at the disturbance's first sample",
+    "undisturbed": "the same run without the disturbances, at the same instant (runs it too)",
+}
+"""What the disturbance metrics measure the deviation from (`RunConfig.deviation_from`)."""
 
 RECOVERY_FRACTION = 0.05
 """A disturbance is recovered once the deviation stays within this share of its peak..."""
@@ -124,7 +134,7 @@ def overshoot(
 
 
 def disturbance_response(
-    t: NDArray, error: NDArray, starts: tuple[int, ...]
+    t: NDArray, error: NDArray, starts: tuple[int, ...], reference: NDArray | None = None
 ) -> tuple[list[list[float]], list[list[float | None]], list[list[float]]]:
     """Peak deviation (rad), recovery time (s) and integral of the deviation (rad·s) per
     disturbance and joint (module docstring).
@@ -137,6 +147,9 @@ def disturbance_response(
         Angle error θ_d − θ (rad), shape (N, 3).
     starts : tuple of int
         Per disturbance, the sample where it starts acting.
+    reference : ndarray, optional
+        The undisturbed run's angle error (rad), shape (N, 3): the deviation is measured
+        from it, sample by sample; None: from `error` at each disturbance's first sample.
 
     Returns
     -------
@@ -154,7 +167,8 @@ def disturbance_response(
             recovery.append([0.0] * 3)
             iae.append([0.0] * 3)
             continue
-        deviation = np.abs(error[s:end] - error[s])
+        base = error[s] if reference is None else reference[s:end]
+        deviation = np.abs(error[s:end] - base)
         peak = deviation.max(axis=0)
         peaks.append(_per_joint(peak))
         iae.append(_per_joint(deviation.sum(axis=0) * dt))
@@ -172,12 +186,17 @@ def disturbance_response(
     return peaks, recovery, iae
 
 
-def compute_metrics(result: SimulationResult) -> dict[str, Any]:
+def compute_metrics(
+    result: SimulationResult, undisturbed: SimulationResult | None = None
+) -> dict[str, Any]:
     """Every metric of docs/metrics.md for one run, as JSON-ready numbers.
 
     Parameters
     ----------
     result : SimulationResult
+    undisturbed : SimulationResult, optional
+        The same run without its disturbances: the disturbance metrics then measure the
+        deviation from its angle error (module docstring).
 
     Returns
     -------
@@ -198,7 +217,12 @@ def compute_metrics(result: SimulationResult) -> dict[str, Any]:
     power = r.voltage * r.current
     over_rad, over_pct = overshoot(r.t, r.theta, r.theta_des, r.switch_times)
     abs_theta = np.abs(e_theta)
-    peaks, recovery, deviation_iae = disturbance_response(r.t, e_theta, r.disturbance_starts)
+    if undisturbed is not None and undisturbed.t.shape != r.t.shape:
+        raise ValueError("the undisturbed run must have the same samples as the run")
+    reference = None if undisturbed is None else undisturbed.theta_des - undisturbed.theta
+    peaks, recovery, deviation_iae = disturbance_response(
+        r.t, e_theta, r.disturbance_starts, reference
+    )
     return {
         "sse_torque": _per_joint(sse_tau),
         "mse_torque": _per_joint(sse_tau / n),

@@ -28,7 +28,7 @@ from ..simulation import (
     simulate,
 )
 from .executors import WorkerDied, default_jobs, run_isolated
-from .metrics import compute_metrics
+from .metrics import DEVIATION_REFERENCES, compute_metrics
 from .outputs import json_safe
 from .progress import Progress
 from .registry import build_controller, spec_label
@@ -64,6 +64,9 @@ class RunConfig:
     """Disturbance tables (`physics.disturbances`; None: none)."""
     sensors: dict[str, Any] | None = None
     """Encoder, speed measurement, delay, PWM (`physics.sensors`; None: the ideal rig)."""
+    deviation_from: str = "start"
+    """What the disturbance metrics measure the deviation from, one of
+    `metrics.DEVIATION_REFERENCES` ("undisturbed" also runs the config without them)."""
 
     def __post_init__(self) -> None:
         if not self.name:
@@ -85,6 +88,11 @@ class RunConfig:
             value = getattr(self, field_name)
             if value is not None and not isinstance(value, dict):
                 raise ValueError(f"run {field_name} must be a table of parameters, got {value!r}")
+        if self.deviation_from not in DEVIATION_REFERENCES:
+            raise ValueError(
+                f"run deviation_from must be one of {list(DEVIATION_REFERENCES)}, "
+                f"got {self.deviation_from!r}"
+            )
         build_controller(self.controller)
         trajectory = get_trajectory(self.trajectory)
         duration = trajectory.duration if self.duration is None else self.duration
@@ -157,27 +165,40 @@ class RunRecord:
         return out
 
 
+def _simulate(config: RunConfig, disturbances: list[dict[str, Any]] | None) -> SimulationResult:
+    """`simulate` with the config's settings and these disturbances (a fresh controller)."""
+    return simulate(
+        build_controller(config.controller),
+        config.trajectory,
+        plant=config.plant,
+        motor=config.motor,
+        duration=config.duration,
+        params=config.make_params(),
+        dt=config.dt,
+        control_period=config.control_period,
+        variant=config.variant,
+        nominal_params=config.make_nominal_params(),
+        noise=config.noise,
+        integrator=config.integrator,
+        disturbances=disturbances,
+        sensors=config.sensors,
+    )
+
+
 def execute(config: RunConfig) -> RunRecord:
     """Run one config; divergence or an exception inside the run gives status "failed"."""
     start = time.perf_counter()
+    twin = config.deviation_from == "undisturbed" and bool(config.disturbances)
+    undisturbed = None
     try:
-        controller = build_controller(config.controller)
-        result = simulate(
-            controller,
-            config.trajectory,
-            plant=config.plant,
-            motor=config.motor,
-            duration=config.duration,
-            params=config.make_params(),
-            dt=config.dt,
-            control_period=config.control_period,
-            variant=config.variant,
-            nominal_params=config.make_nominal_params(),
-            noise=config.noise,
-            integrator=config.integrator,
-            disturbances=config.disturbances,
-            sensors=config.sensors,
-        )
+        result = _simulate(config, config.disturbances)
+        if twin:  # the same run, same seeds, without the disturbances
+            try:
+                undisturbed = _simulate(config, None)
+            except SimulationDiverged as exc:
+                raise SimulationDiverged(
+                    exc.time, f"the undisturbed twin run: {exc.reason}", exc.messages
+                ) from None
     except SimulationDiverged as exc:
         wall = time.perf_counter() - start
         return RunRecord(config, "failed", str(exc), wall_time_s=wall, messages=exc.messages)
@@ -188,7 +209,7 @@ def execute(config: RunConfig) -> RunRecord:
         return RunRecord(config, "failed", reason, wall_time_s=time.perf_counter() - start)
     sim_time = time.perf_counter() - start
     t0 = time.perf_counter()
-    metrics = compute_metrics(result)
+    metrics = compute_metrics(result, undisturbed)
     bad = _non_finite(metrics)
     if bad:  # a failed run is reported as failed, never as numbers
         reason = f"metric {bad} is not finite (the run went unstable without diverging)"

@@ -106,7 +106,9 @@ def add_plant_options(p: argparse.ArgumentParser) -> None:
 
 
 def add_rig_options(p: argparse.ArgumentParser) -> None:
-    """--disturbance, --encoder-counts, --velocity, --delay, --pwm-bits: the real rig."""
+    """--disturbance, --encoder-counts, --velocity, --delay, --pwm-bits: the real rig;
+    --deviation-from: how its disturbances are measured."""
+    from ..bench.metrics import DEVIATION_REFERENCES
     from ..physics.sensors import VELOCITY_SOURCES
 
     p.add_argument(
@@ -130,6 +132,13 @@ def add_rig_options(p: argparse.ArgumentParser) -> None:
         "--delay", type=float, default=None, help="measurement delay (s), whole control periods"
     )
     p.add_argument("--pwm-bits", type=int, default=None, help="PWM amplifier resolution (bits)")
+    p.add_argument(
+        "--deviation-from",
+        default="start",
+        choices=list(DEVIATION_REFERENCES),
+        help="what the disturbance metrics measure the deviation from: "
+        + "; ".join(f"{k}: {v}" for k, v in DEVIATION_REFERENCES.items()),
+    )
 
 
 def _disturbance_tables(text: str) -> list:

@@ -79,6 +79,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             integrator=args.integrator,
             disturbances=disturbances,
             sensors=sensors,
+            deviation_from=args.deviation_from,
         )
         for plant in _plants(args.plant)
         for c in split_specs(args.controllers)

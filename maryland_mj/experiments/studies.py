@@ -33,6 +33,7 @@ A TOML file describes a user's own grid (`maryland-bench sweep FILE`):
       {kind = "motor_torque", shape = "step", time = 5.0, value = [0.1, 0.0, 0.0]},
     ]
     sensors = {pwm_bits = 10}       # optional, for every case (physics.sensors)
+    deviation_from = "undisturbed"  # optional: disturbance metrics against the twin run
     [grid]                          # Cartesian product of these axes
     "params.m_p" = [0.2, 0.4]       # any Params field; "params.motor.ra" for the motor
     control_period = [0.001, 0.002] # any RunConfig field
@@ -438,6 +439,7 @@ def disturbance_study(duration: float | None = None) -> Study:
                 trajectory="hold",
                 duration=duration,
                 disturbances=[item],
+                deviation_from="undisturbed",
                 name=f"disturbance_{slug}_{ctrl}",
             )
             cases.append(Case(config, {"disturbance": label, "controller": ctrl}))
@@ -505,6 +507,7 @@ _RUN_SETTINGS = (
     "dt",
     "control_period",
     "integrator",
+    "deviation_from",
 )
 """RunConfig fields a sweep file may set for all its cases."""
 _RIG_SETTINGS = ("disturbances", "sensors")
