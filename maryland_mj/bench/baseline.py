@@ -57,7 +57,8 @@ DEFAULT_TOLERANCE = {"rtol": 1e-3, "atol": 1e-9}
 
 def baseline_runs() -> list[RunConfig]:
     """What the committed baseline covers: the paper study, a stiff reference PID, and the
-    rig options (RK4; a load step and a push seen through an encoder with delay and PWM)."""
+    rig options (RK4; a load step and a push seen through an encoder with delay and PWM,
+    measured against the undisturbed twin)."""
     rig = {"encoder_counts": 4096, "delay": 0.001, "pwm_bits": 12}
     pushes = [
         {"kind": "motor_torque", "shape": "step", "time": 2.0, "value": [0.2, 0.0, 0.0]},
@@ -76,6 +77,7 @@ def baseline_runs() -> list[RunConfig]:
             duration=4.0,
             disturbances=pushes,
             sensors=rig,
+            deviation_from="undisturbed",
             name="hold_stiff_pid_rig",
         ),
     ]
