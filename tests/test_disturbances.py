@@ -359,3 +359,24 @@ def test_run_configs_and_sweep_files_carry_disturbances_and_sensors(tmp_path):
         {"encoder_counts": 4096},
     ]
     assert all(c.config.disturbances[0]["kind"] == "platform_force" for c in study.cases)
+
+
+def test_a_sweep_varies_a_disturbance_and_the_linear_loop_answers_in_proportion(tmp_path):
+    from maryland_mj.bench.runs import run_all
+    from maryland_mj.experiments.studies import load_sweep_file
+
+    path = tmp_path / "s.toml"
+    path.write_text(
+        'controllers = ["stiff_pid"]\ntrajectory = "hold"\nduration = 1.0\n'
+        'deviation_from = "undisturbed"\n'
+        'disturbances = [{kind = "motor_torque", shape = "step", time = 0.5, '
+        "value = [0.1, 0, 0]}]\n"
+        '[grid]\n"disturbances.1.value" = [[0.05, 0, 0], [0.1, 0, 0], [0.2, 0, 0]]\n'
+    )
+    study = load_sweep_file(path)
+    configs = [case.config for case in study.cases]
+    assert [c.disturbances[0]["value"][0] for c in configs] == [0.05, 0.1, 0.2]
+    assert all(c.disturbances[0]["time"] == 0.5 for c in configs)
+    peaks = [r.metrics["disturbance_peak_deviation_rad"][0][0] for r in run_all(configs)]
+    # an unsaturated PID is linear about its pose: the deviation is proportional to the load
+    np.testing.assert_allclose(np.array(peaks) / peaks[1], [0.5, 1.0, 2.0], rtol=5e-3)

@@ -748,6 +748,15 @@ def test_bad_rig_options_are_one_line_and_write_nothing(tmp_path, capsys, argv, 
         ("sensors = {encoder_counts = -1}\n", "sensors encoder_counts must be a whole number >= 1"),
         ('[grid]\n"sensors.delay" = [0.001, 0.0005]\n', "not a whole number of control periods"),
         ('deviation_from = "twin"\n', "run deviation_from must be one of ['start', 'undisturbed']"),
+        (
+            '[grid]\n"disturbances.1.value" = [[0.1, 0, 0]]\n',
+            "grid key 'disturbances.1.value' must be disturbances.<1..0>.<key>",
+        ),
+        (
+            'disturbances = [{kind = "motor_torque", shape = "step", time = 0.1, '
+            'value = [0.1, 0, 0]}]\n[grid]\n"disturbances.1.colour" = ["red"]\n',
+            "grid key 'disturbances.1.colour' must be disturbances.<1..1>.<key>",
+        ),
     ],
 )
 def test_bad_rig_settings_in_a_sweep_file_are_one_line(tmp_path, capsys, lines, message):

@@ -40,6 +40,7 @@ A TOML file describes a user's own grid (`maryland-bench sweep FILE`):
     integrator = ["implicitfast", "RK4"]  # MuJoCo's integrator
     "noise.theta" = [0.0, 1e-3]     # measurement noise: theta, omega, seed
     "sensors.encoder_counts" = [1024, 4096]   # sensors: encoder_counts, delay, ...
+    "disturbances.1.value" = [[0.1, 0.0, 0.0], [0.2, 0.0, 0.0]]  # the 1st disturbance's
 """
 
 from __future__ import annotations
@@ -427,6 +428,13 @@ _DISTURBANCE_COLUMNS = (
     "peak_current_a",
 )
 
+_DISTURBANCE_PANELS = (
+    ("peak_deviation_mrad", "peak angle deviation (mrad)"),
+    ("recovery_s", "recovery time (s)"),
+    ("deviation_iae_mrad_s", "Σ IAE of the deviation (mrad·s)"),
+)
+"""The plot panels of a study or sweep with disturbances."""
+
 
 def disturbance_study(duration: float | None = None) -> Study:
     duration = DISTURBANCE_TIME + 3.0 if duration is None else duration
@@ -449,11 +457,7 @@ def disturbance_study(duration: float | None = None) -> Study:
         cases,
         "disturbance",
         columns=_DISTURBANCE_COLUMNS,
-        panels=(
-            ("peak_deviation_mrad", "peak angle deviation (mrad)"),
-            ("recovery_s", "recovery time (s)"),
-            ("deviation_iae_mrad_s", "Σ IAE of the deviation (mrad·s)"),
-        ),
+        panels=_DISTURBANCE_PANELS,
     )
 
 
@@ -512,8 +516,9 @@ _RUN_SETTINGS = (
 """RunConfig fields a sweep file may set for all its cases."""
 _RIG_SETTINGS = ("disturbances", "sensors")
 """The real rig's imperfections a sweep file may set for all its cases."""
-_SWEEPABLE = (*_RUN_SETTINGS, "params", "noise", "sensors")
-"""What a [grid] axis may vary (dotted keys reach into params, noise and sensors)."""
+_SWEEPABLE = (*_RUN_SETTINGS, "params", "noise", "sensors", "disturbances")
+"""What a [grid] axis may vary (dotted keys reach into params, noise and sensors, and into
+the file's disturbances by position: "disturbances.1.value")."""
 _SWEEP_KEYS = {"name", "controllers", "grid", *_RUN_SETTINGS, *_RIG_SETTINGS}
 
 
@@ -529,6 +534,24 @@ def max_cases() -> int:
     if not raw.isdigit():
         raise ValueError(f"{CASES_ENV}={raw!r} is not a whole number of cases")
     return int(raw)
+
+
+def _check_disturbance_axis(path: Path, key: str, disturbances: list) -> None:
+    """A grid key into the file's disturbances: "disturbances.<position>.<key>"."""
+    from ..physics.disturbances import DISTURBANCE_KEYS
+
+    parts = key.split(".")
+    n = len(disturbances)
+    if (
+        len(parts) != 3
+        or not parts[1].isdigit()
+        or not 1 <= int(parts[1]) <= n
+        or parts[2] not in DISTURBANCE_KEYS
+    ):
+        raise ValueError(
+            f"{path}: grid key {key!r} must be disturbances.<1..{n}>.<key> into the file's "
+            f"{n} disturbance(s), key one of {list(DISTURBANCE_KEYS)}"
+        )
 
 
 def _check_sweep_document(path: Path, doc: dict) -> tuple[str, list[str], dict[str, list]]:
@@ -571,6 +594,8 @@ def _check_sweep_document(path: Path, doc: dict) -> tuple[str, list[str], dict[s
     for key in axes:
         if key.split(".")[0] not in _SWEEPABLE:
             raise ValueError(f"{path}: cannot sweep {key!r}; sweepable: {sorted(_SWEEPABLE)}")
+        if key.split(".")[0] == "disturbances":
+            _check_disturbance_axis(path, key, disturbances or [])
     size = math.prod(len(v) for v in axes.values()) * len(controllers)
     if size > max_cases():
         raise ValueError(
@@ -610,6 +635,15 @@ def load_sweep_file(path: str | Path) -> Study:
             config = RunConfig(controller=ctrl, params=params, name=run_name, **combo)
             cases.append(Case(config, {**labels, "controller": ctrl}))
     factor = next(iter(axes), "controller")
+    if base.get("disturbances"):  # show how each case met them
+        return Study(
+            name,
+            f"sweep from {path}",
+            cases,
+            factor,
+            columns=_DISTURBANCE_COLUMNS,
+            panels=_DISTURBANCE_PANELS,
+        )
     return Study(name, f"sweep from {path}", cases, factor)
 
 
@@ -617,7 +651,7 @@ def _lookup(combo: dict, params: dict | None, key: str) -> Any:
     parts = key.split(".")
     source: Any = {"params": params or {}, **combo}
     for part in parts:
-        source = source[part]
+        source = source[int(part) - 1] if isinstance(source, list) else source[part]
     return source
 
 

@@ -286,12 +286,20 @@ def run_sweep(
 
 
 def _set(target: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set a nested value: dotted parts name table keys, or (a whole number) the 1-based
+    position in a list that is already there, e.g. "disturbances.1.value"."""
     parts = dotted.split(".")
     for part in parts[:-1]:
-        if not isinstance(target.get(part), dict):
+        if isinstance(target, list):
+            target = target[int(part) - 1]
+            continue
+        if not isinstance(target.get(part), dict | list):
             target[part] = {}
         target = target[part]
-    target[parts[-1]] = value
+    if isinstance(target, list):
+        target[int(parts[-1]) - 1] = value
+    else:
+        target[parts[-1]] = value
 
 
 def grid(base: dict[str, Any], axes: dict[str, Iterable[Any]]) -> list[dict[str, Any]]:
