@@ -168,6 +168,7 @@ def test_builtin_studies_are_well_formed():
         "sampling": 18,
         "convergence": 96,
         "disturbance": 18,
+        "friction": 24,
         "sensors": 48,
     }
     mismatch = STUDIES["mismatch"]()

@@ -18,6 +18,8 @@ coupled MuJoCo plant:
   t = 5 s per case — a step load torque on motor 1, an impulse on the platform, a payload
   step — with the paper's and the tuned PID/FOPID: peak deviation, recovery time, IAE,
   ITAE, energy and peak current.
+- friction: Coulomb friction 0 to 0.05 N·m at the motor shafts, the paper trajectory,
+  with the paper's and the tuned PID/FOPID.
 - sensors: the paper trajectory seen through a real rig's sensors, one imperfection at a
   time — encoder resolution (speed by backward difference), measurement delay, an 8-bit
   PWM amplifier — with the paper's and the tuned PID/FOPID.
@@ -436,6 +438,30 @@ _DISTURBANCE_PANELS = (
 """The plot panels of a study or sweep with disturbances."""
 
 
+FRICTION_LEVELS = (0.0, 0.005, 0.02, 0.05)
+"""Coulomb friction torques of the friction study at each motor shaft (N·m): up to 10 % of
+the 0.5 N·m each motor holds the platform with."""
+
+
+def friction_study(duration: float | None = None) -> Study:
+    nominal = Params()
+    cases = []
+    for level in FRICTION_LEVELS:
+        params = nominal.replace(motor={"friction": level}).to_dict()
+        for ctrl in PAPER_AND_TUNED:
+            config = RunConfig(
+                ctrl, params=params, duration=duration, name=f"friction{level:g}_{ctrl}"
+            )
+            cases.append(Case(config, {"friction_nm": level, "controller": ctrl}))
+    return Study(
+        "friction",
+        "Coulomb friction at the motor shafts (N·m), paper trajectory",
+        cases,
+        "friction_nm",
+        columns=("mse_torque", "mse_angle", "iae_angle", "max_overshoot_deg", "saturation"),
+    )
+
+
 def disturbance_study(duration: float | None = None) -> Study:
     duration = DISTURBANCE_TIME + 3.0 if duration is None else duration
     cases = []
@@ -499,6 +525,7 @@ STUDIES: dict[str, Callable[..., Study]] = {
     "sampling": sampling_study,
     "convergence": convergence_study,
     "disturbance": disturbance_study,
+    "friction": friction_study,
     "sensors": sensors_study,
 }
 
