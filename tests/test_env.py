@@ -231,8 +231,9 @@ def test_render_rgb_array_where_opengl_is_available():
     pytest.skip(f"no OpenGL backend (MUJOCO_GL=egl or osmesa) here: {proc.stderr[-200:]}")
 
 
-def test_the_env_forwards_disturbances_and_sensors_bit_for_bit():
+def test_the_env_forwards_disturbances_sensors_and_integrator_bit_for_bit():
     rig = {
+        "integrator": "RK4",
         "disturbances": [
             {"kind": "motor_torque", "shape": "step", "time": 0.2, "value": [0.1, 0.0, 0.0]},
             {"kind": "platform_force", "shape": "impulse", "time": 0.4, "value": [0, 0, 0.05]},
@@ -244,7 +245,8 @@ def test_the_env_forwards_disturbances_and_sensors_bit_for_bit():
     drive(env, PID(**STIFF))
     ref = simulate(PID(**STIFF), "hold", duration=0.6, **rig)
     got = env.unwrapped.result()
-    for name in ("theta", "omega", "current", "voltage"):
+    for name in ("theta", "omega", "current", "voltage", "closure_violation"):
         np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
+    assert got.integrator == ref.integrator == "RK4"
     with pytest.raises(ValueError, match="outside the run"):
         menv.MarylandTrackingEnv("hold", duration=0.1, disturbances=rig["disturbances"])
