@@ -8,7 +8,7 @@ import pytest
 
 from controllers import FOPID, PID
 from controllers.fopid import ORDER_RANGE
-from maryland_mj import SimulationDiverged, cli
+from maryland_mj import SimulationDiverged, cli, simulate
 from maryland_mj.bench.metrics import compute_metrics
 from maryland_mj.bench.registry import BUILTIN, build_controller, parse_spec, tuned_file
 from maryland_mj.experiments import tuning
@@ -277,3 +277,21 @@ def test_tuned_presets_are_the_committed_gains(error):
         for k, v in entry["gains"].items():
             assert described[k] == v
         assert described["error"] == error
+
+
+def test_the_position_tuned_fopid_loses_the_jumps_to_its_gain_not_its_integral():
+    """What docs/paper-reproduction.md §3 says of the ratio 0.017 on the paper trajectory:
+    the FOPID's KP saturates the motors after each jump; its integral and anti-windup do
+    not matter, its μ = 1.75 derivative is what brakes it."""
+    tuned = build_controller("tuned_fopid_position").describe()
+    gains = {k: tuned[k] for k in ("kp", "ki", "kd", "lam", "mu", "error", "method", "n")}
+
+    def run(**change):
+        m = compute_metrics(simulate(FOPID(**{**gains, **change}), "paper"))
+        return sum(m["sse_torque"]), max(m["saturation_fraction"])
+
+    sse, saturated = run()
+    assert saturated > 0.03  # ±V_max for seconds after the jumps (4.9 % of the samples)
+    assert run(ki=0.0)[0] == pytest.approx(sse, rel=1e-2)
+    assert run(anti_windup=False)[0] == pytest.approx(sse, rel=1e-3)
+    assert run(mu=1.0)[0] > 10 * sse
