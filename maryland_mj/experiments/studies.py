@@ -438,6 +438,29 @@ _DISTURBANCE_PANELS = (
 """The plot panels of a study or sweep with disturbances."""
 
 
+_TRACKING_COLUMNS = ("mse_torque", "mse_angle", "iae_angle", "max_overshoot_deg", "saturation")
+"""The table columns of the studies on the paper trajectory that vary the rig."""
+
+
+def _level_cases(
+    study: str,
+    factor: str,
+    levels: dict[Any, dict[str, Any]],
+    controllers: tuple[str, ...] = PAPER_AND_TUNED,
+    duration: float | None = None,
+) -> list[Case]:
+    """A case per level and controller: RunConfig(controller, **levels[level]), labelled
+    {factor: level, "controller": controller}, named after the study, level and controller."""
+    cases = []
+    for level, settings in levels.items():
+        slug = re.sub(r"[^A-Za-z0-9.+-]", "", f"{level:g}" if isinstance(level, float) else level)
+        for ctrl in controllers:
+            name = f"{study}_{slug}_{ctrl}"
+            config = RunConfig(ctrl, duration=duration, name=name, **settings)
+            cases.append(Case(config, {factor: level, "controller": ctrl}))
+    return cases
+
+
 FRICTION_LEVELS = (0.0, 0.005, 0.02, 0.05)
 """Coulomb friction torques of the friction study at each motor shaft (N·m): up to 10 % of
 the 0.5 N·m each motor holds the platform with."""
@@ -445,42 +468,29 @@ the 0.5 N·m each motor holds the platform with."""
 
 def friction_study(duration: float | None = None) -> Study:
     nominal = Params()
-    cases = []
-    for level in FRICTION_LEVELS:
-        params = nominal.replace(motor={"friction": level}).to_dict()
-        for ctrl in PAPER_AND_TUNED:
-            config = RunConfig(
-                ctrl, params=params, duration=duration, name=f"friction{level:g}_{ctrl}"
-            )
-            cases.append(Case(config, {"friction_nm": level, "controller": ctrl}))
+    levels = {
+        level: {"params": nominal.replace(motor={"friction": level}).to_dict()}
+        for level in FRICTION_LEVELS
+    }
     return Study(
         "friction",
         "Coulomb friction at the motor shafts (N·m), paper trajectory",
-        cases,
+        _level_cases("friction", "friction_nm", levels, duration=duration),
         "friction_nm",
-        columns=("mse_torque", "mse_angle", "iae_angle", "max_overshoot_deg", "saturation"),
+        columns=_TRACKING_COLUMNS,
     )
 
 
 def disturbance_study(duration: float | None = None) -> Study:
     duration = DISTURBANCE_TIME + 3.0 if duration is None else duration
-    cases = []
-    for label, item in DISTURBANCES.items():
-        slug = label.split()[0]
-        for ctrl in PAPER_AND_TUNED:
-            config = RunConfig(
-                ctrl,
-                trajectory="hold",
-                duration=duration,
-                disturbances=[item],
-                deviation_from="undisturbed",
-                name=f"disturbance_{slug}_{ctrl}",
-            )
-            cases.append(Case(config, {"disturbance": label, "controller": ctrl}))
+    levels = {
+        label: {"trajectory": "hold", "disturbances": [item], "deviation_from": "undisturbed"}
+        for label, item in DISTURBANCES.items()
+    }
     return Study(
         "disturbance",
         f"holding home, one disturbance at t = {DISTURBANCE_TIME:g} s",
-        cases,
+        _level_cases("disturbance", "disturbance", levels, duration=duration),
         "disturbance",
         columns=_DISTURBANCE_COLUMNS,
         panels=_DISTURBANCE_PANELS,
@@ -501,20 +511,13 @@ SENSOR_CASES = {
 
 
 def sensors_study(duration: float | None = None) -> Study:
-    cases = []
-    for label, sensors in SENSOR_CASES.items():
-        slug = label.replace(" ", "")
-        for ctrl in PAPER_AND_TUNED:
-            config = RunConfig(
-                ctrl, sensors=sensors, duration=duration, name=f"sensors_{slug}_{ctrl}"
-            )
-            cases.append(Case(config, {"sensors": label, "controller": ctrl}))
+    levels = {label: {"sensors": sensors} for label, sensors in SENSOR_CASES.items()}
     return Study(
         "sensors",
         "encoder resolution (speed by difference), measurement delay, PWM levels",
-        cases,
+        _level_cases("sensors", "sensors", levels, duration=duration),
         "sensors",
-        columns=("mse_torque", "mse_angle", "iae_angle", "max_overshoot_deg", "saturation"),
+        columns=_TRACKING_COLUMNS,
     )
 
 
