@@ -253,7 +253,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=FORMATTER,
     )
     p.add_argument("name", choices=list(STUDIES))
-    p.add_argument("--duration", type=float, default=None, help="s (default: 15, the paper's)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="s (default: each study's own; most run the paper trajectory's 15 s)",
+    )
     p.add_argument(
         "--controllers",
         default=None,
