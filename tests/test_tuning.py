@@ -241,6 +241,24 @@ def test_tuned_command_evaluates_a_tuning(tmp_path, capsys, nested):
     assert cli.main(["tuned", "--gains", str(tmp_path / "none.json")]) == 2
 
 
+def test_tuned_command_takes_the_rig_options_for_every_run(tmp_path, nested):
+    gains = tmp_path / "tuned.json"
+    gains.write_text(json.dumps(nested))
+    out = tmp_path / "out"
+    push = {"kind": "motor_torque", "shape": "step", "time": 0.2, "value": [0.1, 0.0, 0.0]}
+    argv = ["tuned", "--gains", str(gains), "--trajectory", "hold", "--duration", "0.4"]
+    argv += ["--integrator", "RK4", "--encoder-counts", "4096", "--disturbance", json.dumps(push)]
+    argv += ["--deviation-from", "undisturbed", "--out", str(out), "--quiet", "--no-figures"]
+    assert cli.main(argv) == 0
+    runs = json.loads((out / "metrics.json").read_text())["runs"]
+    assert len(runs) == 7  # the two tuned controllers and the five references
+    for run in runs:
+        config = run["config"]
+        assert config["integrator"] == "RK4" and config["sensors"]["encoder_counts"] == 4096
+        assert config["disturbances"][0]["value"] == [0.1, 0.0, 0.0]
+        assert len(run["metrics"]["disturbance_peak_deviation_rad"]) == 1
+
+
 # ------------------------------------------------------------------- the committed tuning
 
 

@@ -95,14 +95,19 @@ def add_plant_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--variant", default="lumped", choices=list(VARIANTS))
     p.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
     p.add_argument("--dt", type=float, default=0.0005, help="physics step (s)")
+    add_integrator_option(p)
+    p.add_argument("--control-period", type=float, default=0.001, help="controller period (s)")
+    p.add_argument("--params", default=None, help="TOML/JSON parameter file")
+
+
+def add_integrator_option(p: argparse.ArgumentParser) -> None:
+    """--integrator, MuJoCo's (one of `simulation.INTEGRATORS`)."""
     p.add_argument(
         "--integrator",
         default=DEFAULT_INTEGRATOR,
         choices=list(INTEGRATORS),
-        help="MuJoCo's integrator (RK4: tight loop closure, about 2-3x the cost)",
+        help="MuJoCo's integrator (RK4: tight loop closure, about 3x the cost)",
     )
-    p.add_argument("--control-period", type=float, default=0.001, help="controller period (s)")
-    p.add_argument("--params", default=None, help="TOML/JSON parameter file")
 
 
 def add_rig_options(p: argparse.ArgumentParser) -> None:

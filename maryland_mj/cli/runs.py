@@ -14,6 +14,7 @@ from .common import (
     FORMATTER,
     PLANT_HELP,
     Timer,
+    add_integrator_option,
     add_jobs_option,
     add_output_options,
     add_plant_options,
@@ -92,7 +93,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return finish(args, records, command, timer, args.trajectory)
 
 
-def _tuned_configs(doc: dict, trajectory: str, duration: float | None):
+def _tuned_configs(doc: dict, trajectory: str, duration: float | None, **settings):
+    """The tuning's controllers and the references, on one trajectory, with `settings`
+    (RunConfig fields: integrator, disturbances, sensors, deviation_from) for all."""
     from ..bench.registry import spec_label
     from ..bench.runs import RunConfig
 
@@ -103,11 +106,12 @@ def _tuned_configs(doc: dict, trajectory: str, duration: float | None):
             trajectory=trajectory,
             duration=duration,
             name=f"{trajectory}_tuned_{spec_label(label)}_{err}",
+            **settings,
         )
         for label, entry in doc["controllers"].items()
     }
     references = [
-        RunConfig(controller=c, trajectory=trajectory, duration=duration)
+        RunConfig(controller=c, trajectory=trajectory, duration=duration, **settings)
         for c in REFERENCE_CONTROLLERS
     ]
     return tuned, references
@@ -136,7 +140,16 @@ def cmd_tuned(args: argparse.Namespace) -> int:
     from ..experiments import tuning
 
     doc = tuning.load(Path(args.gains))
-    tuned, references = _tuned_configs(doc, args.trajectory, args.duration)
+    disturbances, sensors = rig_settings(args)
+    tuned, references = _tuned_configs(
+        doc,
+        args.trajectory,
+        args.duration,
+        integrator=args.integrator,
+        disturbances=disturbances,
+        sensors=sensors,
+        deviation_from=args.deviation_from,
+    )
     timer = Timer()
     check_targets(args)
     records = simulate_runs([*tuned.values(), *references], args, timer)
@@ -212,6 +225,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--trajectory", default="paper", choices=list(TRAJECTORIES))
     p.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
+    add_integrator_option(p)
+    add_rig_options(p)
     add_output_options(p)
     p.set_defaults(func=cmd_tuned)
 
