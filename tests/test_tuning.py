@@ -313,3 +313,28 @@ def test_the_position_tuned_fopid_loses_the_jumps_to_its_gain_not_its_integral()
     assert run(ki=0.0)[0] == pytest.approx(sse, rel=1e-2)
     assert run(anti_windup=False)[0] == pytest.approx(sse, rel=1e-3)
     assert run(mu=1.0)[0] > 10 * sse
+
+
+def test_a_tuning_on_a_rig_with_an_encoder_records_and_reproduces_it(tmp_path, capsys):
+    rig = {"encoder_counts": 128}  # coarse: the quick tuning's soft PID must feel it
+    protocol = Protocol(error="position", budget=8, starts=2, sensors=rig, **FAST)
+    doc = tune(["pid"], protocol, executor="sequential")
+    assert doc["protocol"]["sensors"] == rig
+    entry = doc["controllers"]["pid"]
+    cand = candidate(entry["controller"], "position")
+    x = cand.space.encode(entry["gains"])
+    on_rig = TuningCost(cand.name, cand.fixed, cand.space, "hold", "torque", rig)
+    ideal = TuningCost(cand.name, cand.fixed, cand.space, "hold", "torque")
+    assert on_rig(x) == pytest.approx(entry["train_cost"], rel=1e-12)
+    assert entry["train_metrics"]["cost"] == pytest.approx(entry["train_cost"], rel=1e-12)
+    assert abs(ideal(x) / on_rig(x) - 1) > 1e-3  # the encoder is in the loop
+    # `tuned` evaluates the tuning on the rig it was made on
+    gains = tmp_path / "tuned.json"
+    gains.write_text(json.dumps(doc))
+    out = tmp_path / "out"
+    argv = ["tuned", "--gains", str(gains), "--trajectory", "hold", "--duration", "0.3"]
+    assert cli.main([*argv, "--out", str(out), "--quiet", "--no-figures"]) == 0
+    runs = json.loads((out / "metrics.json").read_text())["runs"]
+    assert all(run["config"]["sensors"]["encoder_counts"] == 128 for run in runs)
+    with pytest.raises(ValueError, match="encoder_counts must be a whole number"):
+        Protocol(sensors={"encoder_counts": 0}, **FAST).validate()

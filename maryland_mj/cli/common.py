@@ -110,22 +110,10 @@ def add_integrator_option(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_rig_options(p: argparse.ArgumentParser) -> None:
-    """--disturbance, --encoder-counts, --velocity, --delay, --pwm-bits: the real rig;
-    --deviation-from: how its disturbances are measured."""
-    from ..bench.metrics import DEVIATION_REFERENCES
+def add_sensor_options(p: argparse.ArgumentParser) -> None:
+    """--encoder-counts, --velocity, --delay, --pwm-bits: the rig's sensors and amplifier."""
     from ..physics.sensors import VELOCITY_SOURCES
 
-    p.add_argument(
-        "--disturbance",
-        action="append",
-        default=None,
-        metavar="JSON",
-        help="a disturbance table, a list of them, or a .json/.toml file holding them "
-        '(repeatable), e.g. \'{"kind": "motor_torque", "shape": "step", "time": 1.0, '
-        '"value": [0.1, 0, 0]}\'; kinds motor_torque (N·m), platform_force (N, N·s), '
-        "payload (kg)",
-    )
     p.add_argument("--encoder-counts", type=int, default=None, help="encoder counts per revolution")
     p.add_argument(
         "--velocity",
@@ -137,6 +125,32 @@ def add_rig_options(p: argparse.ArgumentParser) -> None:
         "--delay", type=float, default=None, help="measurement delay (s), whole control periods"
     )
     p.add_argument("--pwm-bits", type=int, default=None, help="PWM amplifier resolution (bits)")
+
+
+def sensor_settings(args: argparse.Namespace) -> dict | None:
+    """The sensor options as `simulate(sensors=...)` takes them; None where none is set."""
+    from ..physics.sensors import SENSOR_KEYS
+
+    sensors = {key: getattr(args, key) for key in SENSOR_KEYS if getattr(args, key) is not None}
+    return sensors or None
+
+
+def add_rig_options(p: argparse.ArgumentParser) -> None:
+    """--disturbance, --encoder-counts, --velocity, --delay, --pwm-bits: the real rig;
+    --deviation-from: how its disturbances are measured."""
+    from ..bench.metrics import DEVIATION_REFERENCES
+
+    p.add_argument(
+        "--disturbance",
+        action="append",
+        default=None,
+        metavar="JSON",
+        help="a disturbance table, a list of them, or a .json/.toml file holding them "
+        '(repeatable), e.g. \'{"kind": "motor_torque", "shape": "step", "time": 1.0, '
+        '"value": [0.1, 0, 0]}\'; kinds motor_torque (N·m), platform_force (N, N·s), '
+        "payload (kg)",
+    )
+    add_sensor_options(p)
     p.add_argument(
         "--deviation-from",
         default="start",
@@ -177,12 +191,7 @@ def rig_settings(args: argparse.Namespace) -> tuple[list | None, dict | None]:
     disturbances = None
     if args.disturbance:
         disturbances = [d for text in args.disturbance for d in _disturbance_tables(text)]
-    sensors = {
-        key: getattr(args, key)
-        for key in ("encoder_counts", "velocity", "delay", "pwm_bits")
-        if getattr(args, key) is not None
-    }
-    return disturbances, sensors or None
+    return disturbances, sensor_settings(args)
 
 
 PLANT_HELP = f"{choices(PLANTS)}, or several comma-separated"

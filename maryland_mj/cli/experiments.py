@@ -15,7 +15,7 @@ from ..experiments.optimizers import OPTIMIZERS
 from ..experiments.studies import STUDIES, Study
 from ..experiments.tuning import COSTS, HELDOUT
 from ..physics.trajectories import TRAJECTORIES
-from .common import FORMATTER, Timer, add_jobs_option
+from .common import FORMATTER, Timer, add_jobs_option, add_sensor_options, sensor_settings
 
 
 def _protocol(args: argparse.Namespace):
@@ -31,6 +31,7 @@ def _protocol(args: argparse.Namespace):
         optimizer=args.optimizer,
         seed=args.seed,
         heldout=heldout,
+        sensors=sensor_settings(args),
     )
 
 
@@ -239,6 +240,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=",".join(HELDOUT),
         help=f"held-out cases, comma-separated (of {', '.join(HELDOUT)}); '' for none",
     )
+    add_sensor_options(p)
     p.add_argument("--gains", default="results/tuned.json", help="where to save the tuning")
     p.add_argument("--executor", default="process", choices=list(EXECUTORS))
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:port)")

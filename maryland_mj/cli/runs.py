@@ -141,6 +141,8 @@ def cmd_tuned(args: argparse.Namespace) -> int:
 
     doc = tuning.load(Path(args.gains))
     disturbances, sensors = rig_settings(args)
+    if sensors is None:  # the rig the tuning was made on, unless another is given
+        sensors = doc["protocol"].get("sensors")
     tuned, references = _tuned_configs(
         doc,
         args.trajectory,

@@ -40,6 +40,7 @@ from ..bench.registry import build_controller, format_spec, parse_spec, spec_lab
 from ..bench.runs import RunConfig, execute
 from ..documents import read_document
 from ..physics.params import Params
+from ..physics.sensors import check_sensors
 from ..physics.trajectories import get_trajectory
 from ..simulation import SimulationDiverged, simulate
 from .optimizers import OPTIMIZERS, SearchResult
@@ -197,6 +198,9 @@ class Protocol:
     optimizer: str = "pattern"
     seed: int = 0
     heldout: tuple[str, ...] = tuple(HELDOUT)
+    sensors: dict[str, Any] | None = None
+    """The rig every controller is tuned and evaluated on: encoder, speed measurement,
+    delay, PWM (`physics.sensors`; None: ideal sensors, the committed tunings')."""
 
     def validate(self) -> None:
         """Raise ValueError for the first bad setting."""
@@ -215,7 +219,9 @@ class Protocol:
                 f"budget must be at least one evaluation per start ({self.starts}), "
                 f"got {self.budget!r}"
             )
-        get_trajectory(self.trajectory)
+        trajectory = get_trajectory(self.trajectory)
+        # the runs' control period is RunConfig's (and simulate's) default
+        check_sensors(self.sensors, RunConfig.control_period, trajectory.duration)
         unknown = [h for h in self.heldout if h not in HELDOUT]
         if unknown:
             raise ValueError(f"unknown held-out case(s) {unknown}; choose from {sorted(HELDOUT)}")
@@ -291,11 +297,12 @@ class TuningCost:
     space: SearchSpace
     trajectory: str
     cost: str
+    sensors: dict[str, Any] | None = None
 
     def __call__(self, x: np.ndarray) -> float:
         spec = format_spec(self.name, {**self.fixed, **self.space.decode(np.asarray(x))})
         try:
-            result = simulate(build_controller(spec), self.trajectory)
+            result = simulate(build_controller(spec), self.trajectory, sensors=self.sensors)
         except (SimulationDiverged, ValueError):  # unstable, or gains the class refuses
             return math.inf
         return float(sum(compute_metrics(result)[COSTS[self.cost]]))
@@ -379,7 +386,9 @@ def _search(
     progress: Callable[[str], None] | None,
 ) -> tuple[SearchResult, list[dict[str, Any]]]:
     """Every start's search; the best result and the per-start records."""
-    fun = TuningCost(cand.name, cand.fixed, cand.space, protocol.trajectory, protocol.cost)
+    fun = TuningCost(
+        cand.name, cand.fixed, cand.space, protocol.trajectory, protocol.cost, protocol.sensors
+    )
     optimizer = OPTIMIZERS[protocol.optimizer]
     best, records = None, []
     starts = start_points(cand, protocol, nested)
@@ -406,12 +415,12 @@ def _search(
 # -------------------------------------------------------------------------- evaluation
 
 
-def _heldout_config(case: str, spec: str) -> RunConfig:
+def _heldout_config(case: str, spec: str, sensors: dict[str, Any] | None) -> RunConfig:
     settings = dict(HELDOUT[case])
     params = settings.pop("params", None)
     if params is not None:
         params = Params().replace(**params).to_dict()
-    return RunConfig(controller=spec, params=params, name=case, **settings)
+    return RunConfig(controller=spec, params=params, name=case, sensors=sensors, **settings)
 
 
 @dataclass(frozen=True)
@@ -441,10 +450,15 @@ def _evaluate(entries: dict[str, dict], protocol: Protocol, pool_map: Callable) 
         for case in cases:
             if case == "train":
                 configs.append(
-                    RunConfig(entry["controller"], trajectory=protocol.trajectory, name="train")
+                    RunConfig(
+                        entry["controller"],
+                        trajectory=protocol.trajectory,
+                        name="train",
+                        sensors=protocol.sensors,
+                    )
                 )
             else:
-                configs.append(_heldout_config(case, entry["controller"]))
+                configs.append(_heldout_config(case, entry["controller"], protocol.sensors))
     summaries_all = iter(pool_map(_CaseSummary(protocol.cost), configs))
     for entry in entries.values():
         summaries = {case: next(summaries_all) for case in cases}
