@@ -338,3 +338,41 @@ def test_a_tuning_on_a_rig_with_an_encoder_records_and_reproduces_it(tmp_path, c
     assert all(run["config"]["sensors"]["encoder_counts"] == 128 for run in runs)
     with pytest.raises(ValueError, match="encoder_counts must be a whole number"):
         Protocol(sensors={"encoder_counts": 0}, **FAST).validate()
+
+
+def test_a_start_that_diverged_is_saved_as_null_and_read_back_as_inf(tmp_path, nested):
+    import copy
+
+    doc = copy.deepcopy(nested)
+    start = doc["controllers"]["fopid"]["starts"][-1]
+    start["start_cost"] = math.inf  # its start point's run diverged
+    start["improvements"] = [[1, math.inf], *start["improvements"]]
+    path = tmp_path / "tuned.json"
+    tuning.save(doc, path)
+
+    def refuse(name):
+        raise AssertionError(f"{name} in the file: not JSON")
+
+    raw = json.loads(path.read_text(), parse_constant=refuse)  # strict JSON
+    assert raw["controllers"]["fopid"]["starts"][-1]["start_cost"] is None
+    back = tuning.load(path)["controllers"]["fopid"]["starts"][-1]
+    assert back["start_cost"] == math.inf and back["improvements"][0] == [1, math.inf]
+    assert back["improvements"][1:] == start["improvements"][1:]
+    assert (
+        tuning.load(path)["controllers"]["pid"]
+        == json.loads(json.dumps(nested))["controllers"]["pid"]
+    )
+
+
+def test_a_tuning_that_cannot_be_written_after_its_searches_exits_1(tmp_path, capsys, monkeypatch):
+    def broken(doc, path):
+        raise ValueError("no room for it")
+
+    monkeypatch.setattr(tuning, "save", broken)
+    gains = tmp_path / "t.json"
+    argv = ["tune", "--controllers", "pid", "--error", "position", "--budget", "4"]
+    argv += ["--starts", "2", "--trajectory", "hold", "--heldout", "", "--executor"]
+    argv += ["sequential", "--gains", str(gains), "--quiet", "--no-figures"]
+    assert cli.main(argv) == 1  # the work was done: a failure, not bad input (2)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"maryland-bench: failed: writing the tuning to {gains} failed: no room for it"]

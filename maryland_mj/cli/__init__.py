@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 from .. import __version__
 from . import experiments, runs, tools
-from .common import FORMATTER
+from .common import FORMATTER, WritingFailed
 
 __all__ = ["build_parser", "main"]
 
@@ -55,6 +55,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous = signal.signal(signal.SIGTERM, _terminated) if main_thread else None
     try:
         return int(args.func(args))
+    except WritingFailed as exc:
+        print(f"{PROG}: failed: {_one_line(exc)}", file=sys.stderr)
+        return 1
     except (ValueError, FileNotFoundError) as exc:
         print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
         return 2

@@ -29,6 +29,11 @@ CONTROLLER_HELP = (
 )
 
 
+class WritingFailed(Exception):
+    """Writing a command's results failed after its work was done: exit 1, not bad input
+    (exit 2 is for what is found before any work)."""
+
+
 class Timer:
     """Wall-time split of a command (s)."""
 

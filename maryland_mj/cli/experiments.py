@@ -15,7 +15,14 @@ from ..experiments.optimizers import OPTIMIZERS
 from ..experiments.studies import STUDIES, Study
 from ..experiments.tuning import COSTS, HELDOUT
 from ..physics.trajectories import TRAJECTORIES
-from .common import FORMATTER, Timer, add_jobs_option, add_sensor_options, sensor_settings
+from .common import (
+    FORMATTER,
+    Timer,
+    WritingFailed,
+    add_jobs_option,
+    add_sensor_options,
+    sensor_settings,
+)
 
 
 def _protocol(args: argparse.Namespace):
@@ -86,13 +93,19 @@ def cmd_tune(args: argparse.Namespace) -> int:
         address=args.scheduler,
         progress=progress,
     )
-    tuning.save(doc, out)
+    try:
+        tuning.save(doc, out)
+    except (OSError, ValueError) as exc:  # after the searches: a failure, not bad input
+        raise WritingFailed(f"writing the tuning to {out} failed: {exc}") from exc
     _print_tuning(doc)
     print(f"tuned gains saved to {out}")
     if not args.no_figures:
         from ..bench.plots import plot_convergence
 
-        figure = plot_convergence(doc, out.with_name(f"{out.stem}_convergence.png"))
+        try:
+            figure = plot_convergence(doc, out.with_name(f"{out.stem}_convergence.png"))
+        except (OSError, ValueError) as exc:
+            raise WritingFailed(f"the convergence plot failed: {exc}") from exc
         print(f"convergence: {figure}")
     print(timer.summary())
     return 0 if all(e["converged"] for e in doc["controllers"].values()) else 1

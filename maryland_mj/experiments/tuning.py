@@ -664,9 +664,30 @@ def _check_budget(cands: list[Candidate], protocol: Protocol) -> None:
 # ------------------------------------------------------------------------------- files
 
 
+def _json_costs(value: Any, infinite: Any) -> Any:
+    """`value` with every infinite cost replaced by `infinite` (inf ↔ None)."""
+    if isinstance(value, dict):
+        return {k: _json_costs(v, infinite) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_costs(v, infinite) for v in value]
+    if infinite is None and isinstance(value, float) and math.isinf(value):
+        return None
+    if infinite is not None and value is None:
+        return infinite
+    return value
+
+
+_COST_KEYS = ("train_cost", "start_cost", "best_cost", "improvements")
+"""The fields of a controller's entry and its starts that hold costs (inf: diverged)."""
+
+
 def save(doc: dict[str, Any], path: Path) -> None:
-    """Write a tuning document atomically."""
-    write_json(path, doc)
+    """Write a tuning document atomically.
+
+    A cost that is infinite (its run diverged: a start point that does not hold the
+    platform, say) has no JSON number: it is written as null and read back as inf.
+    """
+    write_json(path, _json_costs(doc, None))
 
 
 def load(path: str | Path) -> dict[str, Any]:
@@ -685,4 +706,12 @@ def load(path: str | Path) -> dict[str, Any]:
         doc["protocol"]["error"], doc["protocol"]["trajectory"]
     except (KeyError, TypeError, AttributeError) as exc:
         raise ValueError(f"tuned gains file {path} is malformed: missing {exc}") from None
+    for entry in doc["controllers"].values():  # null costs are diverged runs: inf again
+        for key in _COST_KEYS:
+            if key in entry:
+                entry[key] = _json_costs(entry[key], math.inf)
+        for start in entry.get("starts", ()):
+            for key in _COST_KEYS:
+                if key in start:
+                    start[key] = _json_costs(start[key], math.inf)
     return doc
