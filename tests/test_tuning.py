@@ -376,3 +376,24 @@ def test_a_tuning_that_cannot_be_written_after_its_searches_exits_1(tmp_path, ca
     assert cli.main(argv) == 1  # the work was done: a failure, not bad input (2)
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"maryland-bench: failed: writing the tuning to {gains} failed: no room for it"]
+
+
+@pytest.mark.parametrize("error", ["speed", "position"])
+def test_committed_tuning_on_a_1024_count_encoder_is_converged_nested_and_reproducible(error):
+    """The tuning behind README's "tuned on the rig" numbers (ideal sensors → encoder)."""
+    doc = tuning.load(tuned_file(error).with_name(f"tuned_{error}_encoder1024.json"))
+    rig = doc["protocol"]["sensors"]
+    assert rig == {"encoder_counts": 1024}
+    pid, fopid = doc["controllers"]["pid"], doc["controllers"]["fopid"]
+    assert fopid["train_cost"] <= pid["train_cost"] * (1 + NESTED_SLACK)
+    for entry in (pid, fopid):
+        assert entry["converged"]
+        # With the speed error the PID wants no derivative of the differenced encoder
+        # signal: its KD ends at the bottom of its range (reported); nothing else binds.
+        flagged = set(entry["at_bound"])
+        assert flagged <= ({"kd"} if (error, entry is pid) == ("speed", True) else set())
+        cand = candidate(entry["controller"], error)
+        cost = TuningCost(cand.name, cand.fixed, cand.space, "minjerk", "torque", rig)
+        assert cost(cand.space.encode(entry["gains"])) == pytest.approx(
+            entry["train_cost"], rel=1e-9
+        )
