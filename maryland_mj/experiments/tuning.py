@@ -664,20 +664,24 @@ def _check_budget(cands: list[Candidate], protocol: Protocol) -> None:
 # ------------------------------------------------------------------------------- files
 
 
-def _json_costs(value: Any, infinite: Any) -> Any:
-    """`value` with every infinite cost replaced by `infinite` (inf ↔ None)."""
+def _leaves(value: Any, change: Callable[[Any], Any]) -> Any:
+    """`value` with `change` applied to every leaf of its nested dicts and lists."""
     if isinstance(value, dict):
-        return {k: _json_costs(v, infinite) for k, v in value.items()}
+        return {k: _leaves(v, change) for k, v in value.items()}
     if isinstance(value, list):
-        return [_json_costs(v, infinite) for v in value]
-    if infinite is None and isinstance(value, float) and math.isinf(value):
-        return None
-    if infinite is not None and value is None:
-        return infinite
-    return value
+        return [_leaves(v, change) for v in value]
+    return change(value)
 
 
-_COST_KEYS = ("train_cost", "start_cost", "best_cost", "improvements")
+def _inf_to_null(value: Any) -> Any:
+    return None if isinstance(value, float) and math.isinf(value) else value
+
+
+def _null_to_inf(value: Any) -> Any:
+    return math.inf if value is None else value
+
+
+_COST_KEYS = {"train_cost", "start_cost", "best_cost", "improvements"}
 """The fields of a controller's entry and its starts that hold costs (inf: diverged)."""
 
 
@@ -687,7 +691,7 @@ def save(doc: dict[str, Any], path: Path) -> None:
     A cost that is infinite (its run diverged: a start point that does not hold the
     platform, say) has no JSON number: it is written as null and read back as inf.
     """
-    write_json(path, _json_costs(doc, None))
+    write_json(path, _leaves(doc, _inf_to_null))
 
 
 def load(path: str | Path) -> dict[str, Any]:
@@ -707,11 +711,7 @@ def load(path: str | Path) -> dict[str, Any]:
     except (KeyError, TypeError, AttributeError) as exc:
         raise ValueError(f"tuned gains file {path} is malformed: missing {exc}") from None
     for entry in doc["controllers"].values():  # null costs are diverged runs: inf again
-        for key in _COST_KEYS:
-            if key in entry:
-                entry[key] = _json_costs(entry[key], math.inf)
-        for start in entry.get("starts", ()):
-            for key in _COST_KEYS:
-                if key in start:
-                    start[key] = _json_costs(start[key], math.inf)
+        for record in (entry, *entry.get("starts", ())):
+            for key in _COST_KEYS & record.keys():
+                record[key] = _leaves(record[key], _null_to_inf)
     return doc
