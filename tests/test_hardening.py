@@ -121,19 +121,16 @@ controllers = ["stiff_pid"]
 """
 
 
+def _sequential_sweep(path, out) -> list[str]:
+    """The command line of a quiet sweep run case by case in this process."""
+    quiet = ("--executor", "sequential", "--quiet", "--no-figures")
+    return ["sweep", str(path), "--out", str(out), *quiet]
+
+
 def test_resume_recomputes_what_other_code_computed(tmp_path, monkeypatch, capsys):
     path = tmp_path / "s.toml"
     path.write_text(SWEEP.format(masses="[0.2, 0.3]"))
-    argv = [
-        "sweep",
-        str(path),
-        "--out",
-        str(tmp_path / "o"),
-        "--executor",
-        "sequential",
-        "--quiet",
-        "--no-figures",
-    ]
+    argv = _sequential_sweep(path, tmp_path / "o")
     assert cli.main(argv) == 0
     calls = []
     real = sweep.run_case
@@ -168,16 +165,7 @@ def test_fingerprint_follows_the_user_controller_file(user):
 def test_fresh_with_a_typo_destroys_nothing(tmp_path, capsys):
     path = tmp_path / "s.toml"
     path.write_text(SWEEP.format(masses="[0.2]"))
-    argv = [
-        "sweep",
-        str(path),
-        "--out",
-        str(tmp_path / "o"),
-        "--executor",
-        "sequential",
-        "--quiet",
-        "--no-figures",
-    ]
+    argv = _sequential_sweep(path, tmp_path / "o")
     assert cli.main(argv) == 0
     store = tmp_path / "o/grid/cases.jsonl"
     kept = store.read_bytes()

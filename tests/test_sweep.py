@@ -64,19 +64,8 @@ def test_process_pool_is_bit_identical(sequential, tmp_path):
     assert all(e["status"] == "ok" for e in pool)
 
 
-def test_dask_local_cluster_is_bit_identical(sequential, tmp_path):
-    distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(
-        n_workers=2,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
-        silence_logs=50,
-    ) as cluster:
-        out = run_sweep(
-            small_cases(), tmp_path / "c.jsonl", executor="dask", address=cluster.scheduler_address
-        )
+def test_dask_local_cluster_is_bit_identical(sequential, tmp_path, dask_scheduler):
+    out = run_sweep(small_cases(), tmp_path / "c.jsonl", executor="dask", address=dask_scheduler)
     assert metrics_of(out) == metrics_of(sequential)
 
 

@@ -114,17 +114,8 @@ def test_tuning_document_has_every_field(nested):
         assert entry["train_metrics"]["cost"] == pytest.approx(entry["train_cost"])
 
 
-def test_executors_give_identical_gains(nested):
-    distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(
-        n_workers=2,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
-        silence_logs=50,
-    ) as cluster:
-        on_dask = tune(["pid"], SMALL, executor="dask", address=cluster.scheduler_address)
+def test_executors_give_identical_gains(nested, dask_scheduler):
+    on_dask = tune(["pid"], SMALL, executor="dask", address=dask_scheduler)
     pooled = tune(["pid"], SMALL, executor="process", jobs=2)
     expected = nested["controllers"]["pid"]
     for doc in (pooled, on_dask):
