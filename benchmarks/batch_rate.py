@@ -25,9 +25,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from controllers import PID
 from maryland_mj import load_model, simulate
 from maryland_mj.batch import simulate_batch
+from maryland_mj.controllers import PID
 from maryland_mj.simulation import DEFAULT_CONTROL_PERIOD, resolve_physics, steps_per_period
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -34,9 +34,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from controllers import FOPID, PID, paper_fopid
 from maryland_mj import load_model, simulate
 from maryland_mj import simulation as sim
+from maryland_mj.controllers import FOPID, PID, paper_fopid
 from maryland_mj.physics.actuator import CALLBACK_MOTORS, python_motor_callbacks
 from maryland_mj.physics.layout import state_from_platform
 from maryland_mj.physics.params import MotorParams

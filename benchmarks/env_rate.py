@@ -16,8 +16,8 @@ import time
 import gymnasium
 
 import maryland_mj.env as menv
-from controllers import PID
 from maryland_mj import simulate
+from maryland_mj.controllers import PID
 
 STIFF = {"kp": 300.0, "ki": 3000.0, "kd": 10.0, "error": "position"}
 

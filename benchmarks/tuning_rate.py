@@ -19,9 +19,9 @@ import time
 
 import numpy as np
 
-from controllers.base import ERROR_SIGNALS
 from maryland_mj.bench.executors import batched_map, open_map
 from maryland_mj.bench.registry import tuned_file
+from maryland_mj.controllers.base import ERROR_SIGNALS
 from maryland_mj.documents import read_document
 from maryland_mj.experiments.tuning import Protocol, TuningCost, candidate
 

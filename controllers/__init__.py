@@ -2,7 +2,7 @@
 
 A controller maps an `Observation` (measured and desired joint motion) to three motor
 voltages. Controllers never import MuJoCo; `maryland_mj.simulate` is where they meet
-the plant. See `controllers.base` for the interface and how to write your own.
+the plant. See `maryland_mj.controllers.base` for the interface and how to write your own.
 """
 
 from . import fractional

@@ -10,7 +10,7 @@ decoupled one.
 Writing your own::
 
     import numpy as np
-    from controllers import JointController
+    from maryland_mj.controllers import JointController
 
     class MyPD(JointController):
         def __init__(self, kp=50.0, kd=1.0, error="position"):

@@ -10,7 +10,7 @@ returns the three motor voltages (V), which the runner clips to ±V_max.
 
 import numpy as np
 
-from controllers import JointController
+from maryland_mj.controllers import JointController
 
 
 class GravityPD(JointController):

@@ -42,7 +42,7 @@ import gymnasium
 import numpy as np
 
 import maryland_mj.env as menv
-from controllers import PolicyController
+from maryland_mj.controllers import PolicyController
 
 TRAINING = {"trajectory": "random", "duration": 2.0, "normalize": True, "feedforward": True}
 FEEDFORWARD = slice(18, 21)

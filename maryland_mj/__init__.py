@@ -7,7 +7,8 @@ The package is layered; data flows one way:
 
 - `maryland_mj.physics` — parameters, the MJCF model, kinematics, dynamics (the
   Lagrangian oracle and MuJoCo's inverse dynamics), the DC motor, trajectories;
-- `maryland_mj.simulation` — the closed-loop runner, where `controllers` meet the physics;
+- `maryland_mj.controllers` — the control laws (they import neither MuJoCo nor the other layers);
+- `maryland_mj.simulation` — the closed-loop runner, where the controllers meet the physics;
 - `maryland_mj.bench` — runs by name, metrics, tables, figures, Rerun recordings, the
   regression baseline;
 - `maryland_mj.experiments` — the sweep engine, robustness studies, fair tuning;
@@ -16,17 +17,21 @@ The package is layered; data flows one way:
 
 __version__ = "0.1.0"
 
-from .physics import (
-    MotorParams,
-    Params,
-    dynamics,
-    kinematics,
-    load_model,
-    model_params,
-    state_from_platform,
-    trajectories,
-)
-from .simulation import SimulationDiverged, SimulationResult, simulate
+# The names below load on first use (PEP 562), so that `import maryland_mj.controllers`
+# (control laws, no MuJoCo) does not pull in the physics and MuJoCo.
+_LAZY = {
+    "MotorParams": "physics",
+    "Params": "physics",
+    "dynamics": "physics",
+    "kinematics": "physics",
+    "load_model": "physics",
+    "model_params": "physics",
+    "state_from_platform": "physics",
+    "trajectories": "physics",
+    "SimulationDiverged": "simulation",
+    "SimulationResult": "simulation",
+    "simulate": "simulation",
+}
 
 __all__ = [
     "MotorParams",
@@ -42,3 +47,17 @@ __all__ = [
     "state_from_platform",
     "trajectories",
 ]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

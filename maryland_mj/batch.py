@@ -35,7 +35,7 @@ import numpy as np
 from mujoco.batch import Batch, SimulationError
 from numpy.typing import NDArray
 
-from controllers.base import BatchUpdate, Controller, Observation
+from maryland_mj.controllers.base import BatchUpdate, Controller, Observation
 
 from .physics.actuator import batch_motor_callbacks
 from .simulation import (

@@ -11,14 +11,14 @@ One step is one control period. The physics is the runner's own: the environment
 a `simulation.ClosedLoop`, the object `simulate` steps, so a controller driven through
 the environment gives bit for bit the run `simulate` gives (tested), and the plant
 options are `simulate`'s. A trained policy comes back into the benchmark as a
-`controllers.PolicyController`, which reads the same observation vector
-(`controllers.policy.observation_vector`).
+`maryland_mj.controllers.PolicyController`, which reads the same observation vector
+(`maryland_mj.controllers.policy.observation_vector`).
 
 - **Action**: the three motor voltages (V), ``Box(−V_max, V_max)``, clipped as the runner
   clips a controller's voltage (``normalize=True``: in [−1, 1], times V_max).
 - **Observation**: θ, θ̇, θ_d, θ̇_d, θ̈_d and, with ``feedforward=True``, Tm_des and V_ff,
-  a flat ``Box`` (layout and scales in `controllers.policy`); the same as a
-  `controllers.Observation`, exposed as ``env.unwrapped.observation`` so that any
+  a flat ``Box`` (layout and scales in `maryland_mj.controllers.policy`); the same as a
+  `maryland_mj.controllers.Observation`, exposed as ``env.unwrapped.observation`` so that any
   `Controller` can drive the environment.
 - **Reward** after the period: −(angle_weight·Σ_i (θ_d − θ)² + torque_weight·Σ_i
   (Tm_des − Kt·i)²) at the new sample, from the plant's own state (no measurement noise):
@@ -43,8 +43,14 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from controllers.base import Controller, Observation, check_flag, check_integer, check_number
-from controllers.policy import observation_scale, observation_size, observation_vector
+from maryland_mj.controllers.base import (
+    Controller,
+    Observation,
+    check_flag,
+    check_integer,
+    check_number,
+)
+from maryland_mj.controllers.policy import observation_scale, observation_size, observation_vector
 
 from .bench.metrics import compute_metrics
 from .physics.params import Params
@@ -96,7 +102,7 @@ class MarylandTrackingEnv(gymnasium.Env):
     feedforward : bool
         Observe the desired motor torque and the feed-forward voltage too.
     normalize : bool
-        Normalised observation and action in [−1, 1] (see `controllers.policy`).
+        Normalised observation and action in [−1, 1] (see `maryland_mj.controllers.policy`).
     angle_weight, torque_weight : float
         Reward weights (1/rad², 1/(N·m)²), ≥ 0.
     render_mode : {None, "rgb_array"}
@@ -260,7 +266,7 @@ class MarylandTrackingEnv(gymnasium.Env):
 
     @property
     def observation(self) -> Observation:
-        """The `controllers.Observation` at the current sample: what a controller sees."""
+        """The `maryland_mj.controllers.Observation` at the current sample: what a controller sees."""
         if self._loop is None:
             raise RuntimeError("call reset() first")
         return self._loop.obs

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
-from controllers.base import Controller, Observation
+from maryland_mj.controllers.base import Controller, Observation
 
 from .physics import actuator
 from .physics.actuator import CALLBACK_MOTORS, python_motor_callbacks
@@ -1123,7 +1123,7 @@ def simulate(
     Raises
     ------
     TypeError
-        `controller` is not a `controllers.Controller`.
+        `controller` is not a `maryland_mj.controllers.Controller`.
     ValueError
         Bad settings or an unreachable trajectory (before simulating); a controller
         that returns a voltage of the wrong shape or a non-finite one from a finite state.

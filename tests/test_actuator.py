@@ -5,8 +5,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers import PID, Controller
 from maryland_mj import MotorParams, load_model, simulate
+from maryland_mj.controllers import PID, Controller
 from maryland_mj.physics.actuator import (
     CALLBACK_MOTORS,
     motor_kind,

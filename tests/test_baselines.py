@@ -12,11 +12,11 @@ import sys
 import numpy as np
 import pytest
 
-from controllers.adrc import ADRC
-from controllers.base import Observation
-from controllers.ctc import ComputedTorque
 from maryland_mj.bench.registry import build_controller
 from maryland_mj.bench.runs import RunConfig, execute
+from maryland_mj.controllers.adrc import ADRC
+from maryland_mj.controllers.base import Observation
+from maryland_mj.controllers.ctc import ComputedTorque
 from maryland_mj.experiments import tuning
 from maryland_mj.physics.dynamics import joint_space_torque, mujoco_inverse_dynamics
 from maryland_mj.physics.trajectories import get_trajectory, joint_reference
@@ -24,9 +24,10 @@ from maryland_mj.physics.trajectories import get_trajectory, joint_reference
 
 def test_baselines_never_import_mujoco():
     code = (
-        "import sys, controllers.ctc, controllers.adrc; "
+        "import sys, maryland_mj.controllers.ctc, maryland_mj.controllers.adrc; "
         "assert 'mujoco' not in sys.modules; "
-        "assert not [n for n in sys.modules if n.startswith('maryland_mj')]"
+        "assert not [n for n in sys.modules if n.startswith('maryland_mj.') "
+        "and not n.startswith('maryland_mj.controllers')]"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
 

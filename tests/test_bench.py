@@ -68,7 +68,7 @@ def test_paper_reproduces_exactly(paper_out, tmp_path):
 
 USER_CONTROLLER = """
 import numpy as np
-from controllers import JointController
+from maryland_mj.controllers import JointController
 
 class MyPD(JointController):
     def __init__(self, kp=50.0, kd=1.0):
@@ -276,7 +276,7 @@ def test_paper_with_user_parameter_file(tmp_path):
 CRASHER = """
 import os
 import numpy as np
-from controllers import Controller
+from maryland_mj.controllers import Controller
 
 class Crash(Controller):
     def update(self, obs):
@@ -311,7 +311,7 @@ def _died(status: int) -> str:
 
 ANNOTATED = """
 from collections.abc import Callable
-from controllers import PolicyController
+from maryland_mj.controllers import PolicyController
 
 class Scaled(PolicyController):
     def __init__(self, scale: Callable[[float], float] = abs, gain: list[float] | None = None):
@@ -325,7 +325,8 @@ def test_constructors_annotated_with_generics_are_read(tmp_path, capsys):
     path.write_text(ANNOTATED)
     assert build_controller(f"{path}:Scaled").name == "Scaled"
     out = tmp_path / "o"
-    argv = ["compare", "--controllers", "controllers.policy:PolicyController", "--out", str(out)]
+    spec = "maryland_mj.controllers.policy:PolicyController"
+    argv = ["compare", "--controllers", spec, "--out", str(out)]
     assert cli.main([*argv, "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "missing 1 required positional argument: 'policy'" in err[0], err

@@ -8,8 +8,8 @@ also while saturated, where anti-windup holds the integrator.
 import numpy as np
 import pytest
 
-from controllers import FOPID, PID
-from controllers.base import Observation
+from maryland_mj.controllers import FOPID, PID
+from maryland_mj.controllers.base import Observation
 
 V_MAX = 36.0
 

@@ -4,15 +4,15 @@ import control
 import numpy as np
 import pytest
 
-from controllers.design import (
+from maryland_mj import MotorParams
+from maryland_mj.bench.registry import build_controller
+from maryland_mj.controllers.design import (
     bode_ideal_loop,
     first_order_motor,
     fopid_frequency_response,
     loop_margins,
     motor_transfer_function,
 )
-from maryland_mj import MotorParams
-from maryland_mj.bench.registry import build_controller
 from maryland_mj.experiments.optimizers import pattern_search
 from maryland_mj.physics.linearize import closed_loop_spectral_radius, linearize_home
 
@@ -133,11 +133,14 @@ def test_controllers_never_import_mujoco():
     import sys
 
     code = (
-        "import sys, types, controllers, controllers.design, controllers.fractional; "
+        "import sys, types; "
+        "from maryland_mj import controllers; "
+        "import maryland_mj.controllers.design, maryland_mj.controllers.fractional; "
         "m = types.SimpleNamespace(ra=1.4, la=0.00805, kt=0.095, kv=0.095, jm=0.00434, "
         "bm=0.07812); controllers.design.first_order_motor(m); "
         "assert 'mujoco' not in sys.modules, 'controllers imported mujoco'; "
-        "assert not [n for n in sys.modules if n.startswith('maryland_mj')], "
+        "assert not [n for n in sys.modules if n.startswith('maryland_mj') "
+        "and n != 'maryland_mj' and not n.startswith('maryland_mj.controllers')], "
         "'controllers imported maryland_mj'"
     )
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy import optimize
 
-from controllers import PID
-from controllers.base import Controller
 from maryland_mj import Params, simulate
 from maryland_mj.bench.metrics import compute_metrics, disturbance_response
+from maryland_mj.controllers import PID
+from maryland_mj.controllers.base import Controller
 from maryland_mj.physics.disturbances import check_disturbances, schedule
 from maryland_mj.physics.dynamics import inverse_dynamics
 from maryland_mj.physics.kinematics import forward
@@ -33,7 +33,7 @@ def _step(value, time=T_LOAD, **extra):
 
 
 def _fopid():
-    from controllers import FOPID
+    from maryland_mj.controllers import FOPID
 
     return FOPID(kp=300.0, ki=3000.0, kd=10.0, lam=0.9, mu=0.8, error="position")
 

@@ -13,10 +13,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import maryland_mj.env as menv
-from controllers import PID, PolicyController
-from controllers.policy import observation_vector
 from maryland_mj import cli, simulate
 from maryland_mj.bench.metrics import compute_metrics
+from maryland_mj.controllers import PID, PolicyController
+from maryland_mj.controllers.policy import observation_vector
 
 STIFF = {"kp": 300.0, "ki": 3000.0, "kd": 10.0, "error": "position"}
 
@@ -165,7 +165,7 @@ def test_policy_controller_reads_the_env_observation():
 
 POLICY = """
 import numpy as np
-from controllers import PolicyController
+from maryland_mj.controllers import PolicyController
 
 class Policy(PolicyController):
     '''A position PD with feed-forward, written as a policy on the flat observation.'''

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from scipy import signal, special
 
-from controllers import FOPID, PID, Observation
-from controllers.fractional import (
+from maryland_mj.controllers import FOPID, PID, Observation
+from maryland_mj.controllers.fractional import (
     GrunwaldLetnikov,
     discretize,
     gamma_weights,
@@ -286,8 +286,8 @@ def test_fopid_integral_above_one_matches_closed_form(method):
 
 
 def test_an_oustaloup_order_without_a_finite_filter_is_refused(tmp_path, capsys, monkeypatch):
-    from controllers import fopid
     from maryland_mj import cli
+    from maryland_mj.controllers import fopid
 
     out = tmp_path / "out"
     argv = ["compare", "--controllers", "pid,fopid(n=64, method=refined)", "--out", str(out)]

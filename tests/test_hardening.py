@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from controllers import PID
 from maryland_mj import cli, simulate
 from maryland_mj.bench import provenance, runs
+from maryland_mj.controllers import PID
 from maryland_mj.experiments import studies, sweep
 from maryland_mj.experiments.sweep import CaseStore
 
@@ -28,7 +28,7 @@ SHORT = ["--duration", "0.2", "--quiet", "--no-figures"]
 USER = """
 import os
 import numpy as np
-from controllers import JointController
+from maryland_mj.controllers import JointController
 
 class Fine(JointController):
     def update(self, obs):

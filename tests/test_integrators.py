@@ -9,10 +9,10 @@ import pytest
 import scipy.linalg
 from scipy.integrate import solve_ivp
 
-from controllers import PID
-from controllers.base import Observation
 from maryland_mj import MotorParams, Params, cli, load_model, simulate
 from maryland_mj.bench.runs import RunConfig
+from maryland_mj.controllers import PID
+from maryland_mj.controllers.base import Observation
 from maryland_mj.experiments.convergence import (
     CONVERGENCE_REFERENCE,
     CONVERGENCE_SETTINGS,

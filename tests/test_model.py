@@ -257,11 +257,13 @@ def test_wheel_installs_and_finds_the_models(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     assert "maryland_mj/models/maryland.xml" in names
     assert "maryland_mj/models/scene.xml" in names
-    modules = {
-        str(f.relative_to(root))
-        for package in ("maryland_mj", "controllers")
-        for f in (root / package).rglob("*.py")
+    modules = {str(f.relative_to(root)) for f in (root / "maryland_mj").rglob("*.py")}
+    modules |= {
+        f"maryland_mj/controllers/{f.relative_to(root / 'controllers')}"
+        for f in (root / "controllers").rglob("*.py")
     }
+    top_level = [n for n in names if n.startswith("controllers/")]
+    assert not top_level, f"the wheel ships a top-level controllers package: {top_level}"
     assert modules <= names, sorted(modules - names)
     subprocess.run(
         [*pip, "install", "--no-deps", "--target", str(target), str(wheel)],
@@ -272,7 +274,12 @@ def test_wheel_installs_and_finds_the_models(tmp_path):
         "import maryland_mj, maryland_mj.cli, maryland_mj.physics.model as m; "
         f"assert maryland_mj.__file__.startswith({str(target)!r}), maryland_mj.__file__; "
         f"assert str(m.model_file()).startswith({str(target)!r}); "
-        "assert m.load_model(scene=True).nv == 18"
+        "assert m.load_model(scene=True).nv == 18; "
+        # Another distribution's top-level `controllers` installed beside it: both import.
+        "import controllers, maryland_mj.controllers as ours; "
+        "assert controllers.OTHER and ours.PID.__module__ == 'maryland_mj.controllers.pid'"
     )
+    (target / "controllers").mkdir()
+    (target / "controllers" / "__init__.py").write_text("OTHER = True\n")
     env = {**os.environ, "PYTHONPATH": str(target)}
     subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=tmp_path)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from controllers import PID, Observation, paper_fopid, paper_pid
+from maryland_mj.controllers import FOPID, PID, Observation, paper_fopid, paper_pid
 
 TS = 1e-3
 
@@ -87,7 +87,7 @@ def test_bad_gains():
     [
         (lambda: PID(feedforward="false"), "feedforward"),
         (lambda: PID(anti_windup=0), "anti_windup"),
-        (lambda: __import__("controllers").FOPID(feedforward="no"), "feedforward"),
+        (lambda: FOPID(feedforward="no"), "feedforward"),
     ],
 )
 def test_flags_refuse_anything_but_true_or_false(make, argument):

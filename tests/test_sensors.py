@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from controllers import PID
 from maryland_mj import simulate
 from maryland_mj.bench.metrics import compute_metrics
+from maryland_mj.controllers import PID
 from maryland_mj.physics.sensors import check_sensors
 from maryland_mj.simulation import ClosedLoop
 

@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers import PID, Controller, paper_fopid
 from maryland_mj import Params, SimulationDiverged, load_model, simulate
+from maryland_mj.controllers import PID, Controller, paper_fopid
 from maryland_mj.physics.dynamics import inverse_dynamics
 from maryland_mj.physics.trajectories import Circle
 

@@ -15,7 +15,7 @@ KILLER = '''
 import os
 from pathlib import Path
 import numpy as np
-from controllers import Controller
+from maryland_mj.controllers import Controller
 
 class KillOnce(Controller):
     """Kills its worker process the first time it runs (a lost worker), then works."""
@@ -201,7 +201,7 @@ def test_disturbance_and_sensor_studies_run_and_summarise():
 TERMINATOR = """
 import os, signal
 import numpy as np
-from controllers import Controller
+from maryland_mj.controllers import Controller
 
 class Terminate(Controller):
     def update(self, obs):
@@ -296,7 +296,7 @@ def test_a_bad_executor_with_fresh_destroys_nothing(tmp_path, capsys):
 
 
 HELPED = """
-from controllers import JointController
+from maryland_mj.controllers import JointController
 from {package}.gains import KP
 
 class P(JointController):

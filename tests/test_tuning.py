@@ -6,13 +6,13 @@ import math
 import numpy as np
 import pytest
 
-from controllers import FOPID, PID
-from controllers.fopid import ORDER_RANGE
 from maryland_mj import SimulationDiverged, cli, simulate
 from maryland_mj.bench.executors import batched_map, open_map
 from maryland_mj.bench.metrics import compute_metrics
 from maryland_mj.bench.provenance import reproduction_rtol
 from maryland_mj.bench.registry import BUILTIN, build_controller, parse_spec, tuned_file
+from maryland_mj.controllers import FOPID, PID
+from maryland_mj.controllers.fopid import ORDER_RANGE
 from maryland_mj.experiments import tuning
 from maryland_mj.experiments.optimizers import OPTIMIZERS
 from maryland_mj.experiments.tuning import (
@@ -30,7 +30,7 @@ FAST = {"trajectory": "hold", "heldout": (), "random_heldout": 0}
 
 USER = """
 import numpy as np
-from controllers import JointController
+from maryland_mj.controllers import JointController
 
 class MyPD(JointController):
     search_space = {"kp": ("log", 1.0, 1e3), "kd": ("log", 0.1, 100.0)}

@@ -1,7 +1,7 @@
 """What produced a result: the engine, package versions and a fingerprint of the code.
 
 A stored result (a sweep case) is only reused while the code that would compute it is the
-same: `code_fingerprint` hashes every source file of `maryland_mj` and `controllers`, the
+same: `code_fingerprint` hashes every source file of `maryland_mj` (its controllers included), the
 MJCF models, the task suites and the committed tunings (the `tuned_*` presets read them), and
 `case_fingerprint` adds the user's controller code when a spec names one: its module and
 the user modules that module imports.
@@ -143,9 +143,7 @@ def engine_note(recorded: Mapping[str, str] | None, what: str) -> str | None:
 
 
 def _package_files() -> list[Path]:
-    import controllers
-
-    from .. import physics
+    from .. import controllers, physics
     from ..documents import shipped_file
 
     roots = [Path(controllers.__file__).parent, Path(physics.__file__).parents[1]]

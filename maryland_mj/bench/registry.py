@@ -8,7 +8,7 @@ A controller spec is `NAME` or `NAME(key=value, ...)`:
   feed-forward), `tuned_{pid,fopid}_{speed,position}` (the committed fair tuning);
 - classes: `PID`, `FOPID` (keywords are their constructor arguments);
 - a user's class: `package.module:Class` or `path/to/file.py:Class`, a subclass of
-  `controllers.Controller`, with its constructor's keywords.
+  `maryland_mj.controllers.Controller`, with its constructor's keywords.
 
 Values are Python literals (numbers, strings, True/False); a bare word is a string,
 so `PID(kp=300, error=position)` works. Several specs are separated by commas at the
@@ -32,10 +32,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from controllers import FOPID, PID, Controller, paper_fopid, paper_pid
-from controllers.adrc import ADRC
-from controllers.base import ERROR_SIGNALS
-from controllers.ctc import ComputedTorque
+from maryland_mj.controllers import FOPID, PID, Controller, paper_fopid, paper_pid
+from maryland_mj.controllers.adrc import ADRC
+from maryland_mj.controllers.base import ERROR_SIGNALS
+from maryland_mj.controllers.ctc import ComputedTorque
 
 from ..documents import read_document, shipped_file
 
@@ -60,7 +60,7 @@ def stiff_pid(**overrides: Any) -> PID:
 def ctc(**overrides: Any) -> ComputedTorque:
     """Computed-torque control with the Lagrangian oracle of the nominal plant as its model.
 
-    The model is built here, outside `controllers` (which never imports the plant): the
+    The model is built here, outside `maryland_mj.controllers` (which never imports the plant): the
     joint-space M(θ), h(θ, θ̇) of `physics.dynamics.joint_space_voltage` for `Params()`,
     the nominal design every suite task and preset assumes.
     """
@@ -103,7 +103,7 @@ BUILTIN: dict[str, Callable[..., Controller]] = {
     "model_based": _named(stiff_pid, "model_based", feedforward=True),
     "PID": PID,
     "FOPID": FOPID,
-    # Model-based baselines (the model built here, outside `controllers`).
+    # Model-based baselines (the model built here, outside `maryland_mj.controllers`).
     "ctc": ctc,
     "ADRC": ADRC,
     "adrc": _named(ADRC, "adrc"),
@@ -337,7 +337,7 @@ def _not_user_roots() -> list[Path]:
     import site
     import sysconfig
 
-    import controllers
+    from .. import controllers
 
     keys = ("stdlib", "platstdlib", "purelib", "platlib")
     roots = [Path(sysconfig.get_paths()[k]).resolve() for k in keys]

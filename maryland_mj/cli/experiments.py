@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from controllers.base import ERROR_SIGNALS
+from maryland_mj.controllers.base import ERROR_SIGNALS
 
 from ..bench.executors import EXECUTORS
 from ..experiments.optimizers import OPTIMIZERS

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import ERROR_SIGNALS, Controller, JointController
+from maryland_mj.controllers.base import ERROR_SIGNALS, Controller, JointController
 
 from .. import signals
 from ..batch import simulate_batch

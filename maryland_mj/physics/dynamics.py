@@ -318,7 +318,7 @@ def joint_space_torque(
 
 
 def joint_space_voltage(params: Params | None = None):
-    """A `controllers.ctc.JointModel` of the oracle, in volts (steady electrics).
+    """A `maryland_mj.controllers.ctc.JointModel` of the oracle, in volts (steady electrics).
 
     With V = Ra/Kt · T + Kv θ̇ (as the runner makes `Observation.voltage_ff` from the
     desired torque) and T = M θ̈ + h (`joint_space_model`): V = (Ra/Kt) M θ̈ + (Ra/Kt) h
