@@ -41,6 +41,7 @@ from maryland_mj.physics.actuator import CALLBACK_MOTORS, python_motor_callbacks
 from maryland_mj.physics.layout import state_from_platform
 from maryland_mj.physics.params import MotorParams
 from maryland_mj.physics.trajectories import Helix
+from maryland_mj.simulation import loop as sim_loop
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from paper_timing import replay  # the same replay for both scripts
@@ -138,10 +139,10 @@ def breakdown(controller: str) -> dict[str, float]:
     ctrl = CONTROLLERS[controller]()
     timer = PhaseTimer()
     timer.wrap(mujoco, "mj_step", PHYSICS)
-    timer.wrap(sim._MujocoPlant, "record", "logging: state, current, residual")
-    timer.wrap(sim._MujocoPlant, "advance", ADVANCE)
-    timer.wrap(sim._MujocoPlant, "check", CHECKS)
-    timer.wrap(sim._ControllerView, "observe", "observation: references, noise")
+    timer.wrap(sim.MujocoPlant, "record", "logging: state, current, residual")
+    timer.wrap(sim.MujocoPlant, "advance", ADVANCE)
+    timer.wrap(sim.MujocoPlant, "check", CHECKS)
+    timer.wrap(sim_loop._ControllerView, "observe", "observation: references, noise")
     timer.wrap(sim, "clip_voltage", CLIP)
     timer.wrap(ctrl, "update", UPDATE)
     try:

@@ -18,7 +18,6 @@ import numpy as np
 
 from maryland_mj.bench.runs import RunConfig, run_all
 from maryland_mj.experiments import tuning
-from maryland_mj.physics.params import Params
 
 
 def main() -> None:
@@ -28,18 +27,19 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=None, help="processes (default: all cores)")
     args = parser.parse_args()
     doc = tuning.load(args.gains)
+    protocol = tuning.Protocol.from_dict(doc["protocol"])
     cases = tuning.random_heldout(args.cases)
     for pair in doc["comparisons"]:
         labels = (pair["special_case"], pair["general"])
         configs = [
             RunConfig(
                 doc["controllers"][label]["controller"],
-                trajectory=settings["trajectory"],
-                params=Params().replace(**settings["params"]).to_dict(),
-                name=f"{label}|{case}",
+                case["trajectory"],
+                protocol.case_settings(case),  # the tuning's plant, physics and rig
+                name=f"{label}|{name}",
             )
             for label in labels
-            for case, settings in cases.items()
+            for name, case in cases.items()
         ]
         records = {r.config.name: r for r in run_all(configs, jobs=args.jobs, progress=False)}
         for metric, what in (("mse_torque", "training cost"), ("sse_angle", "angle SSE")):

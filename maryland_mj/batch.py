@@ -39,30 +39,25 @@ from maryland_mj.controllers.base import BatchUpdate, Controller, Observation
 
 from .physics.actuator import batch_motor_callbacks
 from .simulation import (
-    DEFAULT_CONTROL_PERIOD,
     ClosedLoop,
+    MujocoPlant,
+    RunSettings,
     SimulationDiverged,
     SimulationResult,
-    _MujocoPlant,
+    check_controller,
     mujoco_messages,
     simulate,
 )
+from .simulation.settings import option_names
 
 __all__ = ["PER_RUN", "SHARED", "simulate_batch"]
 
 SHARED = ("plant", "motor", "variant", "dt", "control_period", "integrator")
-"""`simulate` settings every run of a batch shares (one model layout, one step count)."""
+"""`RunSettings` fields every run of a batch shares (one model layout, one step count)."""
 
-PER_RUN = (
-    "trajectory",
-    "duration",
-    "params",
-    "nominal_params",
-    "noise",
-    "disturbances",
-    "sensors",
-)
-"""`simulate` settings a run of a batch may set for itself (`simulate_batch(runs=...)`)."""
+PER_RUN = ("trajectory", *(name for name in option_names() if name not in SHARED))
+"""What a run of a batch may set for itself (`simulate_batch(runs=...)`): its trajectory
+and every other `RunSettings` field."""
 
 _BATCHED_MOTORS = ("python", "native")
 
@@ -70,16 +65,11 @@ _BATCHED_MOTORS = ("python", "native")
 def simulate_batch(
     controllers: Sequence[Controller],
     trajectory: Any = "paper",
+    settings: RunSettings | None = None,
     *,
     runs: Sequence[Mapping[str, Any]] | None = None,
     threads: int | None = None,
-    plant: str = "mujoco",
-    motor: str = "python",
-    variant: str = "lumped",
-    dt: float | None = None,
-    control_period: float = DEFAULT_CONTROL_PERIOD,
-    integrator: str | None = None,
-    **settings: Any,
+    **overrides: Any,
 ) -> list[SimulationResult | Exception]:
     """Run many controllers in lockstep; each result is `simulate` of that controller.
 
@@ -90,16 +80,18 @@ def simulate_batch(
         `simulate`. Each must be its own object (a run keeps its controller's state).
     trajectory : str or Trajectory
         The trajectory of every run that does not set its own in `runs`.
+    settings : RunSettings, optional
+        The settings of every run (default: `RunSettings()`).
     runs : sequence of mappings, optional
-        Per run (one per controller), `simulate` keyword arguments of that run, keys
-        among `PER_RUN` ("trajectory" included); they override `settings`.
+        Per run (one per controller), that run's own settings, keys among `PER_RUN`
+        ("trajectory" included); they override `settings` and `overrides`.
     threads : int, optional
         Threads that step the MuJoCo plants, the calling one included (default 1).
-    plant, motor, variant, dt, control_period, integrator
-        As for `simulate`, shared by every run (`SHARED`).
-    **settings
-        `simulate` keyword arguments shared by every run (`PER_RUN` keys): duration
-        (s), params, nominal_params, noise, disturbances, sensors.
+    **overrides
+        `RunSettings` fields that replace those of `settings` for every run: the
+        `SHARED` ones (plant, motor, variant, dt, control_period, integrator) and the
+        `PER_RUN` ones (duration in s, params, nominal_params, noise, disturbances,
+        sensors).
 
     Returns
     -------
@@ -121,28 +113,22 @@ def simulate_batch(
     time in the same period on more than one thread, their messages are given to them
     in run order, which may not be the order in which the threads printed them.
     """
-    shared = {
-        "plant": plant,
-        "motor": motor,
-        "variant": variant,
-        "dt": dt,
-        "control_period": control_period,
-        "integrator": integrator,
-    }
-    per_run = _per_run_settings(controllers, trajectory, runs, settings)
+    per_run = _per_run_settings(controllers, trajectory, runs, overrides)
     threads = 1 if threads is None else threads
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
         raise ValueError(f"threads must be a whole number >= 1, got {threads!r}")
+    base = RunSettings() if settings is None else settings
+    plant, motor = overrides.get("plant", base.plant), overrides.get("motor", base.motor)
     if plant != "mujoco" or motor not in _BATCHED_MOTORS:
         return [
-            _simulate_alone(c, {**shared, **kw}) for c, kw in zip(controllers, per_run, strict=True)
+            _simulate_alone(c, settings, kw) for c, kw in zip(controllers, per_run, strict=True)
         ]
-    return _Lockstep(controllers, per_run, shared, threads).run()
+    return _Lockstep(controllers, per_run, settings, motor, threads).run()
 
 
-def _per_run_settings(controllers, trajectory, runs, settings) -> list[dict[str, Any]]:
-    """Each run's PER_RUN settings: the shared ones, its own over them."""
-    unknown = set(settings) - set(PER_RUN)
+def _per_run_settings(controllers, trajectory, runs, overrides) -> list[dict[str, Any]]:
+    """Each run's trajectory and overrides: the batch's, its own over them."""
+    unknown = set(overrides) - set(PER_RUN) - set(SHARED)
     if unknown:
         raise ValueError(
             f"unknown setting(s) {sorted(unknown)}; shared: {', '.join(SHARED)}; "
@@ -157,26 +143,21 @@ def _per_run_settings(controllers, trajectory, runs, settings) -> list[dict[str,
         unknown = set(own) - set(PER_RUN)
         if unknown:
             raise ValueError(f"a run may set only {', '.join(PER_RUN)}, not {sorted(unknown)}")
-        out.append({"trajectory": trajectory, **settings, **own})
+        out.append({"trajectory": trajectory, **overrides, **own})
     return out
 
 
-def _simulate_alone(controller, settings: dict[str, Any]) -> SimulationResult | Exception:
+def _simulate_alone(
+    controller, settings: RunSettings | None, own: dict[str, Any]
+) -> SimulationResult | Exception:
+    own = dict(own)
     try:
-        return simulate(controller, **settings)
+        return simulate(controller, own.pop("trajectory"), settings, **own)
     except Exception as exc:  # the run's own failure, given back in its place
         return exc
 
 
-def _check_controller(controller) -> None:
-    """simulate's own check of the controller, with its words."""
-    if not isinstance(controller, Controller):
-        raise TypeError(
-            f"controller must be a controllers.Controller, got {type(controller).__name__}"
-        )
-
-
-def _shared_models(plants: list[_MujocoPlant]) -> list[mujoco.MjModel]:
+def _shared_models(plants: list[MujocoPlant]) -> list[mujoco.MjModel]:
     """The MjModel each run steps on: one per set of physical parameters.
 
     Runs of a batch share the model layout and physics options; those with equal
@@ -192,10 +173,10 @@ def _shared_models(plants: list[_MujocoPlant]) -> list[mujoco.MjModel]:
     ]
 
 
-class _BatchedPlant(_MujocoPlant):
+class _BatchedPlant(MujocoPlant):
     """A run's MuJoCo plant whose state lives in a row of a `Batch`, stepped by it.
 
-    Built as `_MujocoPlant` (model, initial state, logs), then `attach`ed: its views
+    Built as `MujocoPlant` (model, initial state, logs), then `attach`ed: its views
     of qpos, qvel, act, ctrl, the applied forces and the warning counters become the
     row's, and its loop-closure residual the row of `_Lockstep.residual`.
     """
@@ -298,19 +279,20 @@ def _stack(observations: list[Observation]) -> Observation:
 class _Lockstep:
     """The runs of `simulate_batch` on the MuJoCo plant, one control period at a time."""
 
-    def __init__(self, controllers, per_run, shared, threads: int) -> None:
+    def __init__(self, controllers, per_run, settings, motor: str, threads: int) -> None:
         self.outcomes: list[SimulationResult | Exception | None] = [None] * len(controllers)
         self.members: list[_Member] = []
-        for index, (controller, settings) in enumerate(zip(controllers, per_run, strict=True)):
+        for index, (controller, own) in enumerate(zip(controllers, per_run, strict=True)):
             try:
-                _check_controller(controller)
-                loop = _BatchedLoop(**settings, **shared)
-                controller.reset(shared["control_period"], loop.v_max)
+                check_controller(controller)
+                own = dict(own)
+                loop = _BatchedLoop(own.pop("trajectory"), settings, **own)
+                controller.reset(loop.control_period, loop.v_max)
             except Exception as exc:  # as simulate raises it, before anything is stepped
                 self.outcomes[index] = exc
                 continue
             self.members.append(_Member(index, controller, loop))
-        self.threads, self.motor = threads, shared["motor"]
+        self.threads, self.motor = threads, motor
 
     def run(self) -> list[SimulationResult | Exception]:
         if self.members:
@@ -580,7 +562,7 @@ class _Vectorised:
             m.outcome = m.loop.result(m.controller)
 
     def _record(self, k: int, rows: NDArray) -> None:
-        """`_MujocoPlant.record` of sample k for every run going on (rows)."""
+        """`MujocoPlant.record` of sample k for every run going on (rows)."""
         state = self.state
         self.qpos[rows, k] = state["qpos"][rows]
         self.qvel[rows, k] = state["qvel"][rows]

@@ -53,13 +53,12 @@ from maryland_mj.controllers.base import (
 from maryland_mj.controllers.policy import observation_scale, observation_size, observation_vector
 
 from .bench.metrics import compute_metrics
-from .physics.params import Params
 from .physics.trajectories import (
     TRAJECTORIES,
     get_trajectory,
     random_minimum_jerk,
 )
-from .simulation import DEFAULT_CONTROL_PERIOD, ClosedLoop, SimulationDiverged, SimulationResult
+from .simulation import ClosedLoop, RunSettings, SimulationDiverged, SimulationResult
 
 __all__ = ["ENV_ID", "TRAJECTORY_CHOICES", "MarylandTrackingEnv", "random_minimum_jerk"]
 
@@ -92,13 +91,9 @@ class MarylandTrackingEnv(gymnasium.Env):
     ----------
     trajectory : str
         One of `TRAJECTORY_CHOICES`.
-    plant, motor, params, dt, control_period, variant, nominal_params, noise, duration
-        As for `maryland_mj.simulate`.
-    integrator : str
-        MuJoCo's integrator, as for `maryland_mj.simulate`.
-    disturbances, sensors
-        As for `maryland_mj.simulate`: disturbances, and the rig's encoder, delay and PWM
-        amplifier (times must lie inside every episode).
+    settings : RunSettings, optional
+        The plant, its physics and the rig, as for `maryland_mj.simulate` (default:
+        `RunSettings()`); disturbance times must lie inside every episode.
     feedforward : bool
         Observe the desired motor torque and the feed-forward voltage too.
     normalize : bool
@@ -109,6 +104,9 @@ class MarylandTrackingEnv(gymnasium.Env):
         "rgb_array" renders the mechanism with MuJoCo's renderer (needs OpenGL).
     width, height : int
         Rendered image size (pixels).
+    **overrides
+        `RunSettings` fields that replace those of `settings` (``plant="decoupled"``,
+        ``duration=2.0``, ...), so that ``gymnasium.make(ENV_ID, duration=2.0)`` works.
 
     Raises
     ------
@@ -123,19 +121,8 @@ class MarylandTrackingEnv(gymnasium.Env):
     def __init__(
         self,
         trajectory: str = "paper",
+        settings: RunSettings | None = None,
         *,
-        plant: str = "mujoco",
-        motor: str = "python",
-        params: Params | None = None,
-        dt: float | None = None,
-        control_period: float = DEFAULT_CONTROL_PERIOD,
-        variant: str = "lumped",
-        nominal_params: Params | None = None,
-        noise: dict | None = None,
-        duration: float | None = None,
-        integrator: str | None = None,
-        disturbances: list[dict] | None = None,
-        sensors: dict | None = None,
         feedforward: bool = True,
         normalize: bool = False,
         angle_weight: float = ANGLE_WEIGHT,
@@ -143,6 +130,7 @@ class MarylandTrackingEnv(gymnasium.Env):
         render_mode: str | None = None,
         width: int = 480,
         height: int = 360,
+        **overrides: Any,
     ) -> None:
         if trajectory not in TRAJECTORY_CHOICES:
             raise ValueError(
@@ -151,21 +139,8 @@ class MarylandTrackingEnv(gymnasium.Env):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.trajectory_name = trajectory
-        self.settings = {
-            "plant": plant,
-            "motor": motor,
-            "params": params,
-            "dt": dt,
-            "control_period": control_period,
-            "variant": variant,
-            "nominal_params": nominal_params,
-            "noise": noise,
-            "duration": duration,
-            "integrator": integrator,
-            "disturbances": disturbances,
-            "sensors": sensors,
-        }
-        self.params = Params() if params is None else params
+        self.settings = RunSettings.of(settings, **overrides)
+        self.params = self.settings.params
         self.feedforward = check_flag("MarylandTrackingEnv", "feedforward", feedforward)
         self.normalize = check_flag("MarylandTrackingEnv", "normalize", normalize)
         owner = "MarylandTrackingEnv"
@@ -192,7 +167,7 @@ class MarylandTrackingEnv(gymnasium.Env):
             trajectory = random_minimum_jerk(np.random.default_rng(0), self.params)
         else:
             trajectory = get_trajectory(self.trajectory_name)
-        ClosedLoop(trajectory, **self.settings)
+        ClosedLoop(trajectory, self.settings)
 
     # ------------------------------------------------------------------ gymnasium API
 
@@ -203,7 +178,7 @@ class MarylandTrackingEnv(gymnasium.Env):
             trajectory = random_minimum_jerk(self.np_random, self.params)
         else:
             trajectory = get_trajectory(self.trajectory_name)
-        self._loop = ClosedLoop(trajectory, **self.settings)
+        self._loop = ClosedLoop(trajectory, self.settings)
         self._sse_angle, self._sse_torque = np.zeros(3), np.zeros(3)
         self._diverged = None
         with self._loop.running():
@@ -246,7 +221,7 @@ class MarylandTrackingEnv(gymnasium.Env):
         """The mechanism at the current sample (rgb_array), or None without a render mode."""
         if self.render_mode is None or self._loop is None:
             return None
-        if self.settings["plant"] != "mujoco":
+        if not self.settings.mujoco:
             raise ValueError("the decoupled plant has no mechanism to render")
         renderer, data = self._render_target()
         data.qpos[:] = self._loop.plant.qpos_log[min(self._loop.k, self._loop.last)]
@@ -266,7 +241,7 @@ class MarylandTrackingEnv(gymnasium.Env):
 
     @property
     def observation(self) -> Observation:
-        """The `maryland_mj.controllers.Observation` at the current sample: what a controller sees."""
+        """The current sample's `maryland_mj.controllers.Observation`: what a controller sees."""
         if self._loop is None:
             raise RuntimeError("call reset() first")
         return self._loop.obs
@@ -321,7 +296,7 @@ class MarylandTrackingEnv(gymnasium.Env):
 
             from .physics.model import load_model
 
-            model = load_model(self.params, variant=self.settings["variant"], scene=True)
+            model = load_model(self.params, variant=self.settings.variant, scene=True)
             self._renderer = (mujoco.Renderer(model, self.height, self.width), mujoco.MjData(model))
         return self._renderer
 

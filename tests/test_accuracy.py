@@ -21,26 +21,31 @@ def _shortened(config: RunConfig) -> RunConfig:
     settings = config.to_dict()
     if config.trajectory in SHORT:
         settings["duration"] = SHORT[config.trajectory]
-    return RunConfig(**settings)
+    return RunConfig.from_dict(settings)
 
 
 def _at_default(config: RunConfig) -> bool:
     """A run of the baseline made at the python motor's default setting (the native motor
     refuses RK4 and keeps a first-order setting of its own: docs/accuracy.md)."""
-    return config.motor == "python" and (config.integrator, config.dt) == default_physics("python")
+    return config.settings.motor == "python" and (
+        config.settings.integrator,
+        config.settings.dt,
+    ) == default_physics("python")
 
 
 def _at(config: RunConfig, refinement: int) -> RunConfig:
     """The same run under RK4 at 1/refinement of its step."""
-    return RunConfig(**{**config.to_dict(), "integrator": "RK4", "dt": config.dt / refinement})
+    return RunConfig.from_dict(
+        {**config.to_dict(), "integrator": "RK4", "dt": config.settings.dt / refinement}
+    )
 
 
 BASELINE = [_shortened(c) for c in baseline_runs() if _at_default(c)]
-QUANTISED = [c for c in BASELINE if quantises(c.sensors)]
+QUANTISED = [c for c in BASELINE if quantises(c.settings.sensors)]
 CASES = [
-    *(c for c in BASELINE if not quantises(c.sensors)),
+    *(c for c in BASELINE if not quantises(c.settings.sensors)),
     *(
-        RunConfig(f"tuned_{c}_position", trajectory="minjerk", duration=SHORT["minjerk"])
+        RunConfig.of(f"tuned_{c}_position", trajectory="minjerk", duration=SHORT["minjerk"])
         for c in ("pid", "fopid")
     ),
 ]
@@ -48,8 +53,12 @@ CASES = [
 
 def test_the_default_is_rk4_at_one_step_per_control_period():
     assert (DEFAULT_INTEGRATOR, DEFAULT_TIMESTEP) == ("RK4", 0.001)
-    config = RunConfig("pid")
-    assert (config.integrator, config.dt, config.control_period) == ("RK4", 0.001, 0.001)
+    config = RunConfig.of("pid")
+    assert (config.settings.integrator, config.settings.dt, config.settings.control_period) == (
+        "RK4",
+        0.001,
+        0.001,
+    )
 
 
 @pytest.mark.parametrize("config", CASES, ids=lambda c: c.name)
@@ -69,8 +78,8 @@ def test_a_quantised_rig_is_converged_to_its_level_flips(config):
 
 def test_the_criterion_sees_the_old_defaults_error():
     """implicitfast at 0.5 ms (the default before) misses it by far: the test can fail."""
-    config = RunConfig("tuned_fopid_position", trajectory="minjerk", duration=SHORT["minjerk"])
-    old = RunConfig(**{**config.to_dict(), "integrator": "implicitfast", "dt": 0.0005})
+    config = RunConfig.of("tuned_fopid_position", trajectory="minjerk", duration=SHORT["minjerk"])
+    old = RunConfig.from_dict({**config.to_dict(), "integrator": "implicitfast", "dt": 0.0005})
     ref = _at(config, accuracy.REFERENCE_REFINEMENT)
     problems = accuracy.accuracy_problems(execute(old).metrics, execute(ref).metrics)
     assert any(p.startswith("sse_torque off by") for p in problems)

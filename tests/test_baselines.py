@@ -74,7 +74,7 @@ def test_eso_estimates_a_known_disturbance_and_adrc_rejects_it():
 
 @pytest.mark.parametrize(("spec", "bound_mm"), [("ctc", 0.2), ("adrc", 1.0)])
 def test_baselines_track_better_than_the_stiff_pid(spec, bound_mm):
-    run = execute(RunConfig(controller=spec, trajectory="circle", duration=1.5))
+    run = execute(RunConfig.of(controller=spec, trajectory="circle", duration=1.5))
     assert run.status == "ok", run.reason
     assert run.metrics["platform_rms_error_m"] < bound_mm * 1e-3
     assert max(run.metrics["saturation_fraction"]) == 0.0

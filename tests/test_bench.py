@@ -167,7 +167,9 @@ def _rerun_as_stored(doc, change):
     for run in doc["runs"]:
         metrics = json.loads(json.dumps(run["metrics"]))
         change(run["name"], metrics)
-        records.append(RunRecord(RunConfig(**run["config"]), run["status"], metrics=metrics))
+        records.append(
+            RunRecord(RunConfig.from_dict(run["config"]), run["status"], metrics=metrics)
+        )
     return records
 
 

@@ -227,7 +227,7 @@ def test_undisturbed_twin_gives_the_deviation_of_two_simulate_runs():
     push = _step([0.2, 0.0, 0.0], time=1.0)
     ctrl = "FOPID(kp=300, ki=3000, kd=10, lam=0.9, mu=0.8, error=position)"
     record = execute(
-        RunConfig(
+        RunConfig.of(
             ctrl, trajectory="hold", duration=1.6, disturbances=[push], deviation_from="undisturbed"
         )
     )
@@ -237,7 +237,7 @@ def test_undisturbed_twin_gives_the_deviation_of_two_simulate_runs():
     s = built[0].disturbance_starts[0]
     expected = np.abs(errors[0][s:] - errors[1][s:]).max(axis=0)
     np.testing.assert_array_equal(record.metrics["disturbance_peak_deviation_rad"][0], expected)
-    start = execute(RunConfig(ctrl, trajectory="hold", duration=1.6, disturbances=[push]))
+    start = execute(RunConfig.of(ctrl, trajectory="hold", duration=1.6, disturbances=[push]))
     # the FOPID still drifts at 1 s: measured from e(t_s) its deviation includes the drift
     drifted = np.abs(errors[0][s:] - errors[0][s]).max(axis=0)
     np.testing.assert_array_equal(start.metrics["disturbance_peak_deviation_rad"][0], drifted)
@@ -248,7 +248,7 @@ def test_deviation_reference_is_checked():
     from maryland_mj.bench.runs import RunConfig
 
     with pytest.raises(ValueError, match="deviation_from must be one of"):
-        RunConfig("stiff_pid", trajectory="hold", deviation_from="twin").validate()
+        RunConfig.of("stiff_pid", trajectory="hold", deviation_from="twin").validate()
 
 
 @pytest.mark.parametrize("ratio, holds", [(0.8, True), (0.99, True), (1.1, False), (1.5, False)])
@@ -335,7 +335,7 @@ def test_run_configs_and_sweep_files_carry_disturbances_and_sensors(tmp_path):
     from maryland_mj.bench.runs import RunConfig, execute
     from maryland_mj.experiments.studies import load_sweep_file
 
-    config = RunConfig(
+    config = RunConfig.of(
         "stiff_pid",
         trajectory="hold",
         duration=0.6,
@@ -343,7 +343,7 @@ def test_run_configs_and_sweep_files_carry_disturbances_and_sensors(tmp_path):
         sensors={"encoder_counts": 4096},
     )
     config.validate()
-    assert RunConfig(**config.to_dict()) == config
+    assert RunConfig.from_dict(config.to_dict()) == config
     record = execute(config)
     assert record.status == "ok"
     assert len(record.metrics["disturbance_peak_deviation_rad"]) == 1
@@ -356,11 +356,11 @@ def test_run_configs_and_sweep_files_carry_disturbances_and_sensors(tmp_path):
         '[grid]\n"sensors.encoder_counts" = [1024, 4096]\n'
     )
     study = load_sweep_file(path)
-    assert [c.config.sensors for c in study.cases] == [
+    assert [c.config.settings.sensors for c in study.cases] == [
         {"encoder_counts": 1024},
         {"encoder_counts": 4096},
     ]
-    assert all(c.config.disturbances[0]["kind"] == "platform_force" for c in study.cases)
+    assert all(c.config.settings.disturbances[0]["kind"] == "platform_force" for c in study.cases)
 
 
 def test_a_sweep_varies_a_disturbance_and_the_linear_loop_answers_in_proportion(tmp_path):
@@ -377,8 +377,8 @@ def test_a_sweep_varies_a_disturbance_and_the_linear_loop_answers_in_proportion(
     )
     study = load_sweep_file(path)
     configs = [case.config for case in study.cases]
-    assert [c.disturbances[0]["value"][0] for c in configs] == [0.05, 0.1, 0.2]
-    assert all(c.disturbances[0]["time"] == 0.5 for c in configs)
+    assert [c.settings.disturbances[0]["value"][0] for c in configs] == [0.05, 0.1, 0.2]
+    assert all(c.settings.disturbances[0]["time"] == 0.5 for c in configs)
     peaks = [r.metrics["disturbance_peak_deviation_rad"][0][0] for r in run_all(configs)]
     # an unsaturated PID is linear about its pose: the deviation is proportional to the load
     np.testing.assert_allclose(np.array(peaks) / peaks[1], [0.5, 1.0, 2.0], rtol=5e-3)

@@ -24,7 +24,7 @@ STIFF = {"kp": 300.0, "ki": 3000.0, "kd": 10.0, "error": "position"}
 def drive(env, controller):
     """Run an episode with `controller` acting on env.unwrapped.observation."""
     u = env.unwrapped
-    controller.reset(u.settings["control_period"], u.v_max)
+    controller.reset(u.settings.control_period, u.v_max)
     steps, rewards = 0, []
     while True:
         _, reward, terminated, truncated, info = env.step(controller.update(u.observation))

@@ -201,11 +201,11 @@ def test_rk4_is_closer_to_an_independent_reference_than_the_default():
 def test_run_config_and_env_forward_the_integrator():
     from maryland_mj.env import MarylandTrackingEnv
 
-    config = RunConfig("stiff_pid", trajectory="hold", duration=0.05, integrator="RK4")
+    config = RunConfig.of("stiff_pid", trajectory="hold", duration=0.05, integrator="RK4")
     config.validate()
-    assert RunConfig(**config.to_dict()) == config
+    assert RunConfig.from_dict(config.to_dict()) == config
     with pytest.raises(ValueError, match="unknown integrator 'RK5'"):
-        RunConfig("stiff_pid", integrator="RK5").validate()
+        RunConfig.of("stiff_pid", integrator="RK5").validate()
     env = MarylandTrackingEnv("hold", integrator="RK4", duration=0.05)
     env.reset(seed=0)
     model = env._loop.plant.model

@@ -28,8 +28,8 @@ rerun_chunk = pytest.importorskip("rerun.chunk")
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     specs = [
-        RunConfig(controller="stiff_pid", trajectory="helix", plant="mujoco", duration=0.6),
-        RunConfig(controller="pid", trajectory="helix", plant="decoupled", duration=0.6),
+        RunConfig.of(controller="stiff_pid", trajectory="helix", plant="mujoco", duration=0.6),
+        RunConfig.of(controller="pid", trajectory="helix", plant="decoupled", duration=0.6),
     ]
     records = run_all(specs, jobs=1, progress=False)
     path = tmp_path_factory.mktemp("rrd") / "runs.rrd"

@@ -147,7 +147,7 @@ def test_sigterm_in_an_in_process_run_is_no_failed_run(monkeypatch, tmp_path, ca
     """The exception SIGTERM raises passes through `execute` (it is no run failure)."""
     calls = []
 
-    def terminated_once(config, disturbances):
+    def terminated_once(config, disturbed=True):
         calls.append(config.name)
         os.kill(os.getpid(), signal.SIGTERM)
         raise AssertionError("the signal should have stopped the run")
@@ -193,3 +193,24 @@ def test_exit_codes_follow_the_first_signal():
     assert signals.exit_code(0) == (0, None)
     assert signals.exit_code(1, KeyboardInterrupt()) == (130, "interrupted")
     assert signals.exit_code(1, signals.Terminated()) == (143, "terminated")
+
+
+def test_a_signal_while_numba_compiles_is_raised_once_it_is_done(monkeypatch):
+    """Raised inside llvmlite's callbacks it would be swallowed with a traceback."""
+    from maryland_mj.physics import actuator
+
+    reached = []
+
+    def build():
+        os.kill(os.getpid(), signal.SIGTERM)
+        reached.append("after the signal")  # the handler did not raise in here
+        return "compiled"
+
+    monkeypatch.setattr(actuator, "_build_compiled_callback", build)
+    actuator._compiled_callback.cache_clear()
+    try:
+        with signals.handled(), pytest.raises(signals.Terminated):
+            actuator._compiled_callback()
+    finally:
+        actuator._compiled_callback.cache_clear()
+    assert reached == ["after the signal"]

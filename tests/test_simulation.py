@@ -350,8 +350,8 @@ def test_a_run_too_long_for_memory_is_one_line_from_every_command(
     argv += [] if argv[0] == "check" else ["--out", str(out)]
     assert cli.main(argv) == 2
     line = _one_error_line(capsys)
-    where = {"check": f"baseline file {argv[2]}: run ", "sweep": f"{argv[1]}: case "}
-    where["study"] = "case 'friction_"  # the file and the run or case are named
+    where = {"check": f"baseline file {argv[2]}: run ", "sweep": f"{argv[1]}: run "}
+    where["study"] = "run 'friction_"  # the file and the run are named
     assert line.startswith("maryland-bench: error: " + where.get(argv[0], "a run of")), line
     assert f"a run of {float(duration):g} s at 0.001 s control period needs about" in line
     assert line.endswith("over the limit of 4 GiB (set MARYLAND_MAX_RUN_GIB to change it)")

@@ -51,11 +51,14 @@ def test_every_task_of_the_suite_is_valid_and_reachable(suite):
     assert len(seeds) == 6 and not seeds & set(range(1, RANDOM_HELDOUT + 1))
     for task in suite.tasks:
         config = task.config("stiff_pid")
-        assert config.duration is None  # every task runs its trajectory's full duration
-        assert (config.integrator, config.dt) == ("RK4", 0.001)
+        assert config.settings.duration is None  # every task runs its trajectory's full duration
+        assert (config.settings.integrator, config.settings.dt) == ("RK4", 0.001)
         if task.condition.startswith("mismatch"):
-            assert config.nominal_params is not None and config.params != config.nominal_params
-        if config.disturbances:
+            assert (
+                config.settings.nominal_params is not None
+                and config.settings.params != config.settings.nominal_params
+            )
+        if config.settings.disturbances:
             assert config.deviation_from == "undisturbed"
     assert set(suite.reference_rms_mm) == {t.name for t in suite.tasks}
 

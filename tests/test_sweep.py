@@ -35,10 +35,14 @@ class KillAlways(Controller):
 
 def small_cases(extra=()):
     specs = [
-        RunConfig(controller="stiff_pid", trajectory="helix", duration=0.3),
-        RunConfig(controller="PID(kp=100, kd=2, error=position)", trajectory="helix", duration=0.3),
-        RunConfig(controller="stiff_pid", trajectory="helix", duration=0.3, control_period=0.002),
-        RunConfig(
+        RunConfig.of(controller="stiff_pid", trajectory="helix", duration=0.3),
+        RunConfig.of(
+            controller="PID(kp=100, kd=2, error=position)", trajectory="helix", duration=0.3
+        ),
+        RunConfig.of(
+            controller="stiff_pid", trajectory="helix", duration=0.3, control_period=0.002
+        ),
+        RunConfig.of(
             controller="pid",
             trajectory="helix",
             duration=0.3,
@@ -71,7 +75,7 @@ def test_dask_local_cluster_is_bit_identical(sequential, tmp_path, dask_schedule
 
 
 def test_failing_case_is_reported_not_dropped(tmp_path):
-    bad = RunConfig(
+    bad = RunConfig.of(
         controller="PID(kp=1e4, error=speed)",
         trajectory="hold",
         duration=0.5,
@@ -109,10 +113,10 @@ def test_lost_worker_is_retried_once(tmp_path):
     module = tmp_path / "killers.py"
     module.write_text(KILLER)
     marker = tmp_path / "marker"
-    once = RunConfig(
+    once = RunConfig.of(
         controller=f"{module}:KillOnce(marker='{marker}')", trajectory="hold", duration=0.05
     )
-    always = RunConfig(controller=f"{module}:KillAlways", trajectory="hold", duration=0.05)
+    always = RunConfig.of(controller=f"{module}:KillAlways", trajectory="hold", duration=0.05)
     out = run_sweep(
         [Case(once, {}), Case(always, {})], tmp_path / "c.jsonl", executor="process", jobs=1
     )
@@ -132,7 +136,7 @@ def test_sweep_file_and_cli(tmp_path):
     study = load_sweep_file(path)
     assert len(study.cases) == 8
     assert study.cases[-1].labels == {"params.m_p": 0.4, "noise.theta": 0.001, "controller": "pid"}
-    assert study.cases[-1].config.params["m_p"] == 0.4
+    assert study.cases[-1].config.settings.params.m_p == 0.4
     rc = cli.main(
         ["sweep", str(path), "--out", str(tmp_path / "out"), "--executor", "sequential", "--quiet"]
     )
@@ -163,8 +167,8 @@ def test_builtin_studies_are_well_formed():
     }
     mismatch = STUDIES["mismatch"]()
     case = next(c for c in mismatch.cases if c.labels["plant"] == "Kt +20%")
-    assert case.config.params["motor"]["kt"] == pytest.approx(0.114)
-    assert case.config.nominal_params["motor"]["kt"] == pytest.approx(0.095)
+    assert case.config.settings.params.motor.kt == pytest.approx(0.114)
+    assert case.config.settings.nominal_params.motor.kt == pytest.approx(0.095)
 
 
 def test_summary_rows_handle_failures():
@@ -393,7 +397,7 @@ def _refused(capsys, argv, message, out) -> str:
             '[grid]\n"noise.theta" = [0, 0.0]\n',
             "cases 'g_noise.theta0_pid' and 'g_noise.theta0.0_pid",
         ),
-        ('[grid]\n"params.m_p" = [0.2, 1e-19]\n', "case 'g_params.m_p1e-19_pid': MuJoCo cannot"),
+        ('[grid]\n"params.m_p" = [0.2, 1e-19]\n', "run 'g_params.m_p1e-19_pid': MuJoCo cannot"),
     ],
 )
 def test_a_sweep_file_that_cannot_run_as_written_is_one_line_naming_it(

@@ -24,6 +24,7 @@ from maryland_mj.experiments.tuning import (
     tune,
 )
 from maryland_mj.physics.sensors import quantises
+from maryland_mj.simulation import RunSettings
 
 # A short training run keeps the protocol tests fast: 3 s at rest at home.
 FAST = {"trajectory": "hold", "heldout": (), "random_heldout": 0}
@@ -467,8 +468,7 @@ def test_committed_tuning_is_converged_nested_and_reproducible(error):
             cand.space,
             "minjerk",
             doc["protocol"]["cost"],
-            physics=tuning.protocol_physics(doc),
-            params=tuning.protocol_plant(doc),
+            tuning.protocol_settings(doc),
         )
         assert_reproduces(cost(cand.space.encode(entry["gains"])), entry["train_cost"], doc)
 
@@ -506,13 +506,15 @@ def test_the_position_tuned_fopid_loses_the_jumps_to_its_gain_not_its_integral()
 
 def test_a_tuning_on_a_rig_with_an_encoder_records_and_reproduces_it(tmp_path, capsys):
     rig = {"encoder_counts": 128}  # coarse: the quick tuning's soft PID must feel it
-    protocol = Protocol(error="position", budget=8, starts=2, sensors=rig, **FAST)
+    protocol = Protocol(
+        error="position", budget=8, starts=2, settings=RunSettings(sensors=rig), **FAST
+    )
     doc = tune(["pid"], protocol, executor="sequential")
     assert doc["protocol"]["sensors"] == rig
     entry = doc["controllers"]["pid"]
     cand = candidate(entry["controller"], "position")
     x = cand.space.encode(entry["gains"])
-    on_rig = TuningCost(cand.name, cand.fixed, cand.space, "hold", "torque", rig)
+    on_rig = TuningCost(cand.name, cand.fixed, cand.space, "hold", "torque", protocol.settings)
     ideal = TuningCost(cand.name, cand.fixed, cand.space, "hold", "torque")
     assert on_rig(x) == pytest.approx(entry["train_cost"], rel=1e-12)
     assert entry["train_metrics"]["cost"] == pytest.approx(entry["train_cost"], rel=1e-12)
@@ -526,7 +528,7 @@ def test_a_tuning_on_a_rig_with_an_encoder_records_and_reproduces_it(tmp_path, c
     runs = json.loads((out / "metrics.json").read_text())["runs"]
     assert all(run["config"]["sensors"]["encoder_counts"] == 128 for run in runs)
     with pytest.raises(ValueError, match="encoder_counts must be a whole number"):
-        Protocol(sensors={"encoder_counts": 0}, **FAST).validate()
+        Protocol(settings=RunSettings(sensors={"encoder_counts": 0}), **FAST).validate()
 
 
 def test_a_start_that_diverged_is_saved_as_null_and_read_back_as_inf(tmp_path, nested):
@@ -598,8 +600,6 @@ def test_committed_tuning_on_a_1024_count_encoder_is_converged_nested_and_reprod
         flagged = set(entry["at_bound"])
         assert flagged <= ({"kd"} if (error, entry is pid) == ("speed", True) else set())
         cand = candidate(entry["controller"], error)
-        physics, plant = tuning.protocol_physics(doc), tuning.protocol_plant(doc)
-        cost = TuningCost(
-            cand.name, cand.fixed, cand.space, "minjerk", "torque", rig, physics, plant
-        )
+        settings = tuning.protocol_settings(doc)
+        cost = TuningCost(cand.name, cand.fixed, cand.space, "minjerk", "torque", settings)
         assert_reproduces(cost(cand.space.encode(entry["gains"])), entry["train_cost"], doc, rig)

@@ -69,23 +69,23 @@ def baseline_runs() -> list[RunConfig]:
     ]
     return [
         *paper_runs(),
-        RunConfig(controller="stiff_pid", trajectory="paper", plant="mujoco"),
-        RunConfig(controller="stiff_pid", trajectory="helix", plant="mujoco"),
+        RunConfig.of(controller="stiff_pid", trajectory="paper", plant="mujoco"),
+        RunConfig.of(controller="stiff_pid", trajectory="helix", plant="mujoco"),
         # The other integrator path (first order, the native motor's) and the native motor.
-        RunConfig(
+        RunConfig.of(
             controller="stiff_pid",
             trajectory="helix",
             integrator="implicitfast",
             dt=0.0005,
             name="helix_stiff_pid_implicitfast",
         ),
-        RunConfig(
+        RunConfig.of(
             controller="stiff_pid",
             trajectory="helix",
             motor="native",
             name="helix_stiff_pid_native",
         ),
-        RunConfig(
+        RunConfig.of(
             controller="stiff_pid",
             trajectory="hold",
             duration=4.0,
@@ -174,8 +174,8 @@ def load(path: Path, *, to_check: bool = True) -> tuple[list[RunConfig], dict[st
     for run in doc["runs"]:
         where = f"baseline file {path}: run {run['name']!r}"
         try:
-            config = RunConfig(**run["config"])
-        except TypeError as exc:
+            config = RunConfig.from_dict(run["config"])
+        except (TypeError, ValueError) as exc:
             raise ValueError(f"{where}: config is malformed: {exc}") from None
         try:
             config.validate()

@@ -101,7 +101,7 @@ def metrics_csv(records: Iterable) -> str:
     rows = []
     for r in records:
         c = r.config
-        base = [c.name, c.controller, c.trajectory, c.plant, r.status]
+        base = [c.name, c.controller, c.trajectory, c.settings.plant, r.status]
         if r.status != "ok":
             rows.append([*base, "", *([""] * len(CSV_METRICS))])
             continue

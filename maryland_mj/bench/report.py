@@ -19,7 +19,7 @@ def _fmt(x: float) -> str:
 
 def paper_table(records: Sequence[RunRecord], plant: str, a: str = "pid", b: str = "fopid") -> str:
     """Table II for one plant: per motor SSE and MSE of torque and angle error, and A/B."""
-    by_ctrl = {r.config.controller: r for r in records if r.config.plant == plant}
+    by_ctrl = {r.config.controller: r for r in records if r.config.settings.plant == plant}
     ra, rb = by_ctrl.get(a), by_ctrl.get(b)
     lines = [f"Table II — plant '{plant}' ({a.upper()} vs {b.upper()}; torque N²·m², angle rad²)"]
     for name, r in ((a, ra), (b, rb)):

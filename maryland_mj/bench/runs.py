@@ -7,28 +7,25 @@ status "ok" (metrics and the result) or "failed" (the reason; no numbers).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from ..physics.disturbances import check_disturbances
-from ..physics.params import Params
 from ..physics.trajectories import check_reachable, get_trajectory
 from ..signals import STOP
 from ..simulation import (
-    DEFAULT_CONTROL_PERIOD,
+    RunSettings,
     SimulationDiverged,
     SimulationResult,
-    check_plant_params,
-    check_run_settings,
     physics_times,
-    resolve_physics,
     sample_times,
     simulate,
 )
+from ..simulation.settings import read_tables
 from .executors import WorkerDied, default_jobs, run_isolated
 from .metrics import DEVIATION_REFERENCES, compute_metrics
 from .outputs import json_safe
@@ -40,65 +37,72 @@ __all__ = ["RunConfig", "RunRecord", "execute", "paper_runs", "run_all"]
 
 @dataclass(frozen=True)
 class RunConfig:
-    """One run: controller spec, trajectory name, plant and simulation settings.
+    """One run: controller spec, trajectory name and the run's `RunSettings`.
 
-    The fields are `simulate`'s arguments as plain values; `params` and
-    `nominal_params` are `Params.to_dict()` mappings (None: the defaults / the plant's).
+    Plain values and frozen settings, so that it crosses a process boundary and is
+    written to JSON flat (`to_dict`: the settings' fields beside the controller's);
+    `of` builds one from `RunSettings` fields as keywords, `from_dict` from a file.
     """
 
     controller: str
     trajectory: str = "paper"
-    plant: str = "mujoco"
-    motor: str = "python"
-    variant: str = "lumped"
-    duration: float | None = None
-    dt: float | None = None
-    """Physics step (s); None: the motor's default (`simulation.resolve_physics`)."""
-    control_period: float = DEFAULT_CONTROL_PERIOD
-    params: dict[str, Any] | None = None
+    settings: RunSettings = field(default_factory=RunSettings)
+    """The plant, its physics and the rig, validated (dt and integrator as resolved)."""
     name: str = ""
-    nominal_params: dict[str, Any] | None = None
-    """What the controller's feed-forward believes (None: the plant's `params`)."""
-    noise: dict[str, float] | None = None
-    """Measurement noise: {"theta": rad, "omega": rad/s, "seed": int} (None: none)."""
-    integrator: str | None = None
-    """MuJoCo's integrator, one of `simulation.INTEGRATORS` (MuJoCo plant only); None:
-    the motor's default (`simulation.resolve_physics`)."""
-    disturbances: list[dict[str, Any]] | None = None
-    """Disturbance tables (`physics.disturbances`; None: none)."""
-    sensors: dict[str, Any] | None = None
-    """Encoder, speed measurement, delay, PWM (`physics.sensors`; None: the ideal rig)."""
     deviation_from: str = "start"
     """What the disturbance metrics measure the deviation from, one of
     `metrics.DEVIATION_REFERENCES` ("undisturbed" also runs the config without them)."""
 
     def __post_init__(self) -> None:
-        # Stored with the setting it runs with, so that a file says what made its numbers.
-        if isinstance(self.motor, str) and (self.integrator is None or self.dt is None):
-            integrator, dt = resolve_physics(
-                self.motor, self.integrator, self.dt, self.control_period
+        if not isinstance(self.settings, RunSettings):
+            raise TypeError(
+                f"settings must be maryland_mj.RunSettings, got {type(self.settings).__name__}"
             )
-            object.__setattr__(self, "integrator", integrator)
-            object.__setattr__(self, "dt", dt)
         if not self.name:
             object.__setattr__(self, "name", default_run_name(self))
+
+    @classmethod
+    def of(
+        cls,
+        controller: str,
+        trajectory: str = "paper",
+        *,
+        name: str = "",
+        deviation_from: str = "start",
+        settings: RunSettings | None = None,
+        **overrides: Any,
+    ) -> RunConfig:
+        """A config from `RunSettings` fields as keywords (over `settings`, if given),
+        in the files' form too: parameter tables are read (`settings.read_tables`).
+
+        Raises
+        ------
+        TypeError, ValueError
+            What `RunSettings` refuses (an unknown field is a TypeError), the run named
+            when it has a name.
+        """
+        try:
+            run = RunSettings.of(settings, **read_tables(overrides))
+        except ValueError as exc:  # a set of runs names the one that is wrong
+            raise ValueError(f"run {name!r}: {exc}" if name else str(exc)) from None
+        return cls(controller, trajectory, run, name, deviation_from)
+
+    def replace(self, **changes: Any) -> RunConfig:
+        """A copy with `changes`: config fields and `RunSettings` fields alike."""
+        own = {k: changes.pop(k) for k in _CONFIG_KEYS if k in changes}
+        return dataclasses.replace(self, settings=self.settings.replace(**changes), **own)
 
     def validate(self) -> None:
         """Raise ValueError now for anything that would make the run fail to start.
 
-        The controller spec, the trajectory and its reachability for these parameters,
-        the plant settings, the noise, the disturbances and sensors, the parameter sets
-        (friction only where the plant has it), and the run's memory estimate:
+        The settings were checked when made; here the controller spec, the trajectory,
+        the settings against its duration and its reachability for these parameters:
         bad input is found before the first simulation, not reported as a failed run.
         """
         for field_name in ("controller", "trajectory", "name"):
             value = getattr(self, field_name)
             if not isinstance(value, str) or not value:
                 raise ValueError(f"run {field_name} must be a non-empty string, got {value!r}")
-        for field_name in ("params", "nominal_params"):
-            value = getattr(self, field_name)
-            if value is not None and not isinstance(value, dict):
-                raise ValueError(f"run {field_name} must be a table of parameters, got {value!r}")
         if self.deviation_from not in DEVIATION_REFERENCES:
             raise ValueError(
                 f"run deviation_from must be one of {list(DEVIATION_REFERENCES)}, "
@@ -106,43 +110,44 @@ class RunConfig:
             )
         build_controller(self.controller)
         trajectory = get_trajectory(self.trajectory)
-        duration = trajectory.duration if self.duration is None else self.duration
-        n_sub = check_run_settings(
-            plant=self.plant,
-            motor=self.motor,
-            variant=self.variant,
-            dt=self.dt,
-            control_period=self.control_period,
-            duration=duration,
-            noise=self.noise,
-            integrator=self.integrator,
-            disturbances=self.disturbances,
-            sensors=self.sensors,
-        )
-        params = self.make_params()
-        check_plant_params(self.plant, params, self.variant, check_disturbances(self.disturbances))
-        self.make_nominal_params()
-        samples = sample_times(duration, self.control_period).size
-        check_reachable(trajectory, physics_times(samples, n_sub, self.dt), params)
-
-    def make_params(self) -> Params:
-        """The plant's `Params`."""
-        return Params() if self.params is None else Params.from_dict(self.params)
-
-    def make_nominal_params(self) -> Params | None:
-        """The controller's model (None: the plant's own parameters)."""
-        if self.nominal_params is None:
-            return None
-        return Params.from_dict(self.nominal_params, source="nominal_params")
+        settings = self.settings.for_duration(trajectory.duration)
+        samples = sample_times(settings.duration, settings.control_period).size
+        times = physics_times(samples, settings.steps_per_period, settings.dt)
+        check_reachable(trajectory, times, settings.params)
 
     def to_dict(self) -> dict[str, Any]:
-        """The fields as a JSON-ready dict; `RunConfig(**d)` rebuilds the config."""
-        return asdict(self)
+        """The config as a flat JSON-ready dict; `from_dict` rebuilds it."""
+        return {
+            "controller": self.controller,
+            "trajectory": self.trajectory,
+            **self.settings.to_dict(),
+            "name": self.name,
+            "deviation_from": self.deviation_from,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunConfig:
+        """A config from `to_dict`'s form (as run, baseline and score files hold it).
+
+        Raises
+        ------
+        ValueError
+            Not a table, no controller, or settings `RunSettings.from_dict` refuses.
+        """
+        if not isinstance(data, dict) or "controller" not in data:
+            raise ValueError(f"a run config must be a table with a controller, got {data!r}")
+        own = {k: data[k] for k in ("controller", *_CONFIG_KEYS) if k in data}
+        settings = RunSettings.from_dict({k: v for k, v in data.items() if k not in own})
+        return cls(settings=settings, **own)
+
+
+_CONFIG_KEYS = ("trajectory", "name", "deviation_from")
+"""RunConfig's own fields besides the controller (the rest are `RunSettings`')."""
 
 
 def default_run_name(config: RunConfig) -> str:
     """`{trajectory}_{controller label}_{plant}`, e.g. paper_pid_mujoco."""
-    return f"{config.trajectory}_{spec_label(config.controller)}_{config.plant}"
+    return f"{config.trajectory}_{spec_label(config.controller)}_{config.settings.plant}"
 
 
 @dataclass
@@ -164,7 +169,7 @@ class RunRecord:
             "name": self.config.name,
             "controller": self.config.controller,
             "trajectory": self.config.trajectory,
-            "plant": self.config.plant,
+            "plant": self.config.settings.plant,
             "status": self.status,
             "reason": self.reason,
             "metrics": self.metrics if self.status == "ok" else {},
@@ -176,36 +181,22 @@ class RunRecord:
         return out
 
 
-def _simulate(config: RunConfig, disturbances: list[dict[str, Any]] | None) -> SimulationResult:
-    """`simulate` with the config's settings and these disturbances (a fresh controller)."""
-    return simulate(
-        build_controller(config.controller),
-        config.trajectory,
-        plant=config.plant,
-        motor=config.motor,
-        duration=config.duration,
-        params=config.make_params(),
-        dt=config.dt,
-        control_period=config.control_period,
-        variant=config.variant,
-        nominal_params=config.make_nominal_params(),
-        noise=config.noise,
-        integrator=config.integrator,
-        disturbances=disturbances,
-        sensors=config.sensors,
-    )
+def _simulate(config: RunConfig, disturbed: bool = True) -> SimulationResult:
+    """`simulate` of the config (a fresh controller); without its disturbances if told."""
+    settings = config.settings if disturbed else config.settings.replace(disturbances=())
+    return simulate(build_controller(config.controller), config.trajectory, settings)
 
 
 def execute(config: RunConfig) -> RunRecord:
     """Run one config; divergence or an exception inside the run gives status "failed"."""
     start = time.perf_counter()
-    twin = config.deviation_from == "undisturbed" and bool(config.disturbances)
+    twin = config.deviation_from == "undisturbed" and bool(config.settings.disturbances)
     undisturbed = None
     try:
-        result = _simulate(config, config.disturbances)
+        result = _simulate(config)
         if twin:  # the same run, same seeds, without the disturbances
             try:
-                undisturbed = _simulate(config, None)
+                undisturbed = _simulate(config, disturbed=False)
             except SimulationDiverged as exc:
                 raise SimulationDiverged(
                     exc.time, f"the undisturbed twin run: {exc.reason}", exc.messages
@@ -324,13 +315,15 @@ PAPER_PLANTS = ("mujoco", "decoupled")
 """The coupled plant and the paper's decoupled model."""
 
 
-def paper_runs(params: dict[str, Any] | None = None) -> list[RunConfig]:
+def paper_runs(settings: RunSettings | None = None) -> list[RunConfig]:
     """The paper's study: its PID and PI^λD^μ on its trajectory, coupled and decoupled plant.
 
-    `params` (a `Params.to_dict()`) replaces the defaults, e.g. with the real Table I.
+    `settings` (e.g. the real Table I as `params`) replace the defaults in both plants;
+    the MuJoCo integrator is the coupled plant's only (the decoupled one is exact).
     """
-    return [
-        RunConfig(controller=c, trajectory="paper", plant=p, params=params)
-        for p in PAPER_PLANTS
-        for c in PAPER_CONTROLLERS
-    ]
+    settings = RunSettings() if settings is None else settings
+    by_plant = {
+        "mujoco": settings.replace(plant="mujoco"),
+        "decoupled": settings.replace(plant="decoupled", integrator=None),
+    }
+    return [RunConfig(c, "paper", by_plant[p]) for p in PAPER_PLANTS for c in PAPER_CONTROLLERS]

@@ -304,7 +304,7 @@ def check_score(
         ],
     }
     records = [
-        RunRecord(RunConfig(**t["config"]), t["status"], t["reason"], metrics=t["metrics"])
+        RunRecord(RunConfig.from_dict(t["config"]), t["status"], t["reason"], metrics=t["metrics"])
         for t in new["tasks"]
     ]
     problems += compare(baseline_like, records)

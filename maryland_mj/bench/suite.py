@@ -82,7 +82,7 @@ class Task:
 
     def config(self, controller: str) -> RunConfig:
         """The run of this task for a controller spec."""
-        return RunConfig(controller=controller, name=self.name, **self.settings)
+        return RunConfig.of(controller=controller, name=self.name, **self.settings)
 
 
 @dataclass(frozen=True)

@@ -1,19 +1,20 @@
 """What the commands share: options, the timing split, running and writing sets of runs.
 
 Choice lists come from the registries they describe (plants, motors, variants,
-trajectories, controllers), never retyped here.
+trajectories, controllers), never retyped here; the run options from `RunSettings`' fields.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from ..bench.registry import BUILTIN
-from ..physics.model import VARIANTS, default_physics
-from ..simulation import DEFAULT_CONTROL_PERIOD, INTEGRATORS, MOTORS, PLANTS
+from ..simulation import PLANTS, RunSettings
 
 FORMATTER = argparse.ArgumentDefaultsHelpFormatter
 
@@ -98,48 +99,85 @@ def add_output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def add_plant_options(p: argparse.ArgumentParser) -> None:
-    """--motor, --variant, --duration, --dt, --integrator, --control-period, --params."""
-    p.add_argument("--motor", default="python", choices=list(MOTORS))
-    p.add_argument("--variant", default="lumped", choices=list(VARIANTS))
-    p.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
-    add_integrator_option(p)
-    add_physics_step_options(p)
-    p.add_argument("--params", default=None, help="TOML/JSON parameter file")
+def add_run_options(p: argparse.ArgumentParser, *, skip: tuple[str, ...] = ()) -> None:
+    """One option per `RunSettings` field but those in `skip`: its help, unit, choices
+    and default come from the field (`simulation.settings`), so that every command that
+    runs simulations offers every setting and a new field needs no code here.
+
+    `run_overrides` gives back the ones given, as `RunSettings` keywords.
+    """
+    for f in dataclasses.fields(RunSettings):
+        if f.name in skip:
+            continue
+        meta = f.metadata
+        help = meta["help"] + (f" ({meta['unit']})" if meta["unit"] else "")
+        default = f.default if f.default is not dataclasses.MISSING else None
+        if default not in (None, ()):
+            help += f" (default: {default})"
+        flag = "--" + f.name.replace("_", "-")
+        kind = meta["cli"]
+        if kind == "sensors":
+            add_sensor_options(p)
+        elif kind == "json":
+            p.add_argument(
+                "--disturbance" if f.name == "disturbances" else flag,
+                action="append" if f.name == "disturbances" else "store",
+                dest=f.name,
+                default=None,
+                metavar="JSON",
+                help=help
+                + ": JSON text, or a .json/.toml file holding it"
+                + (" (repeatable)" if f.name == "disturbances" else ""),
+            )
+        elif kind == "file":
+            p.add_argument(flag, default=None, metavar="FILE", help=help)
+        else:
+            numeric = meta["unit"] is not None
+            choices = list(meta["choices"]) if meta["choices"] is not None else None
+            p.add_argument(
+                flag, default=None, type=float if numeric else str, choices=choices, help=help
+            )
 
 
-def add_physics_step_options(p: argparse.ArgumentParser) -> None:
-    """--dt and --control-period."""
-    p.add_argument(
-        "--dt",
-        type=float,
-        default=None,
-        help=f"physics step (s; default: the motor's, {_default_physics_help()})",
-    )
-    p.add_argument(
-        "--control-period",
-        type=float,
-        default=DEFAULT_CONTROL_PERIOD,
-        help="controller period (s)",
-    )
+def run_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The `RunSettings` fields given on the command line (`add_run_options`), read:
+    parameter files loaded, JSON parsed, the sensor options gathered into one table."""
+    from ..physics.params import Params
+
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(RunSettings):
+        kind = f.metadata["cli"]
+        if kind == "sensors":
+            value = sensor_settings(args)
+        else:
+            value = getattr(args, f.name, None)
+        if value is None:
+            continue
+        if kind == "file":
+            value = Params.from_file(value)
+        elif kind == "json" and f.name == "disturbances":
+            value = [d for text in value for d in _json_tables(text, "--disturbance")]
+        elif kind == "json":
+            (value,) = _json_tables(value, "--" + f.name.replace("_", "-"))
+        out[f.name] = value
+    return out
 
 
-def add_integrator_option(p: argparse.ArgumentParser) -> None:
-    """--integrator, MuJoCo's (one of `simulation.INTEGRATORS`)."""
-    p.add_argument(
-        "--integrator",
-        default=None,
-        choices=list(INTEGRATORS),
-        help=f"MuJoCo's integrator (default: the motor's, {_default_physics_help()})",
-    )
+def run_settings(args: argparse.Namespace, **fixed: Any) -> RunSettings:
+    """`RunSettings` from the command line's options (and `fixed` fields over them).
 
-
-def _default_physics_help() -> str:
-    python, native = default_physics("python"), default_physics("native")
-    return (
-        f"{python[0]} at {python[1] * 1e3:g} ms with the python motor, {native[0]} at "
-        f"{native[1] * 1e3:g} ms with the native one"
-    )
+    A parameter file MuJoCo cannot compile is named in the error.
+    """
+    overrides = run_overrides(args)
+    try:
+        return RunSettings(**{**overrides, **fixed})
+    except ValueError as exc:
+        if "MuJoCo cannot compile" in str(exc):
+            files = [getattr(args, k, None) for k in ("params", "nominal_params")]
+            given = [f for f in files if f]
+            if given:
+                raise ValueError(f"parameter file {given[0]}: {exc}") from None
+        raise
 
 
 def add_sensor_options(p: argparse.ArgumentParser) -> None:
@@ -160,29 +198,18 @@ def add_sensor_options(p: argparse.ArgumentParser) -> None:
 
 
 def sensor_settings(args: argparse.Namespace) -> dict | None:
-    """The sensor options as `simulate(sensors=...)` takes them; None where none is set."""
+    """The sensor options as `RunSettings(sensors=...)` takes them; None where none is set."""
     from ..physics.sensors import SENSOR_KEYS
 
-    sensors = {key: getattr(args, key) for key in SENSOR_KEYS if getattr(args, key) is not None}
+    sensors = {key: getattr(args, key, None) for key in SENSOR_KEYS}
+    sensors = {key: value for key, value in sensors.items() if value is not None}
     return sensors or None
 
 
-def add_rig_options(p: argparse.ArgumentParser) -> None:
-    """--disturbance, --encoder-counts, --velocity, --delay, --pwm-bits: the real rig;
-    --deviation-from: how its disturbances are measured."""
+def add_deviation_option(p: argparse.ArgumentParser) -> None:
+    """--deviation-from: how the disturbance metrics measure a run's deviation."""
     from ..bench.metrics import DEVIATION_REFERENCES
 
-    p.add_argument(
-        "--disturbance",
-        action="append",
-        default=None,
-        metavar="JSON",
-        help="a disturbance table, a list of them, or a .json/.toml file holding them "
-        '(repeatable), e.g. \'{"kind": "motor_torque", "shape": "step", "time": 1.0, '
-        '"value": [0.1, 0, 0]}\'; kinds motor_torque (N·m), platform_force (N, N·s), '
-        "payload (kg)",
-    )
-    add_sensor_options(p)
     p.add_argument(
         "--deviation-from",
         default="start",
@@ -192,9 +219,9 @@ def add_rig_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _disturbance_tables(text: str) -> list:
-    """One --disturbance value: JSON text, or a .json/.toml file (a list, or a table with a
-    "disturbances" list)."""
+def _json_tables(text: str, option: str) -> list:
+    """One JSON option's value: JSON text, or a .json/.toml file (a list, or a table with a
+    "disturbances" list), as a list of what it holds."""
     import json
 
     from ..documents import read_document
@@ -203,47 +230,22 @@ def _disturbance_tables(text: str) -> list:
         try:
             doc = json.loads(text)
         except json.JSONDecodeError as exc:
-            raise ValueError(f"--disturbance is not valid JSON ({exc}): {text!r}") from None
+            raise ValueError(f"{option} is not valid JSON ({exc}): {text!r}") from None
     else:
         path = Path(text)
         if path.suffix == ".toml":
-            doc = read_document(path, "disturbance file", fmt="toml")
+            doc = read_document(path, f"{option} file", fmt="toml")
         else:
             try:
                 doc = json.loads(path.read_text())
             except (OSError, json.JSONDecodeError) as exc:
-                raise ValueError(f"--disturbance file {text}: {exc}") from None
+                raise ValueError(f"{option} file {text}: {exc}") from None
         if isinstance(doc, dict) and set(doc) == {"disturbances"}:
             doc = doc["disturbances"]
     return doc if isinstance(doc, list) else [doc]
 
 
-def rig_settings(args: argparse.Namespace) -> tuple[list | None, dict | None]:
-    """(disturbances, sensors) from the rig options; None where none is set."""
-    disturbances = None
-    if args.disturbance:
-        disturbances = [d for text in args.disturbance for d in _disturbance_tables(text)]
-    return disturbances, sensor_settings(args)
-
-
 PLANT_HELP = f"{choices(PLANTS)}, or several comma-separated"
-
-
-def load_params(path: str | None, variant: str = "lumped", mujoco: bool = True) -> dict | None:
-    """A parameter file as `Params.to_dict()` (validated, and compiled by MuJoCo for the
-    `variant` when a MuJoCo plant runs it), or None for the defaults."""
-    from ..physics.params import Params
-    from ..simulation import check_model_compiles
-
-    if not path:
-        return None
-    params = Params.from_file(path)
-    if mujoco:
-        try:
-            check_model_compiles(params, variant)
-        except ValueError as exc:
-            raise ValueError(f"parameter file {path}: {exc}") from None
-    return params.to_dict()
 
 
 def check_targets(args: argparse.Namespace) -> None:

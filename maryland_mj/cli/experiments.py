@@ -21,12 +21,10 @@ from .common import (
     Failed,
     Timer,
     WritingFailed,
-    add_integrator_option,
     add_jobs_option,
-    add_physics_step_options,
-    add_sensor_options,
+    add_run_options,
     print_random_heldout,
-    sensor_settings,
+    run_settings,
 )
 
 
@@ -44,10 +42,7 @@ def _protocol(args: argparse.Namespace):
         seed=args.seed,
         heldout=heldout,
         random_heldout=args.random_heldout,
-        sensors=sensor_settings(args),
-        integrator=args.integrator,
-        dt=args.dt,
-        control_period=args.control_period,
+        settings=run_settings(args),
     )
 
 
@@ -298,9 +293,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=RANDOM_HELDOUT,
         help="seeded random smooth trajectories (payload x0.5-1.5) also held out; 0 for none",
     )
-    add_integrator_option(p)
-    add_physics_step_options(p)
-    add_sensor_options(p)
+    add_run_options(p)
     p.add_argument("--gains", default="results/tuned.json", help="where to save the tuning")
     p.add_argument("--executor", default="process", choices=list(EXECUTORS))
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:port)")

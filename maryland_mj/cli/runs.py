@@ -15,17 +15,16 @@ from .common import (
     FORMATTER,
     PLANT_HELP,
     Timer,
-    add_integrator_option,
+    add_deviation_option,
     add_jobs_option,
     add_output_options,
-    add_plant_options,
-    add_rig_options,
+    add_run_options,
     check_targets,
     finish,
-    load_params,
     print_random_heldout,
     report_check,
-    rig_settings,
+    run_overrides,
+    run_settings,
     simulate_runs,
 )
 
@@ -41,9 +40,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
     from ..bench.runs import paper_runs
 
     timer = Timer()
-    params = load_params(args.params)
+    settings = run_settings(args)
     check_targets(args)
-    records = simulate_runs(paper_runs(params), args, timer)
+    records = simulate_runs(paper_runs(settings), args, timer)
     for plant in PAPER_PLANTS:
         print(paper_table(records, plant))
         print()
@@ -67,26 +66,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from ..bench.runs import RunConfig
 
     timer = Timer()
-    plants = _plants(args.plant)
-    params = load_params(args.params, args.variant, mujoco="mujoco" in plants)
-    disturbances, sensors = rig_settings(args)
+    by_plant = {plant: run_settings(args, plant=plant) for plant in _plants(args.plant)}
     configs = [
-        RunConfig(
-            controller=c,
-            trajectory=args.trajectory,
-            plant=plant,
-            motor=args.motor,
-            variant=args.variant,
-            duration=args.duration,
-            dt=args.dt,
-            control_period=args.control_period,
-            params=params,
-            integrator=args.integrator,
-            disturbances=disturbances,
-            sensors=sensors,
-            deviation_from=args.deviation_from,
-        )
-        for plant in plants
+        RunConfig(c, args.trajectory, settings, deviation_from=args.deviation_from)
+        for settings in by_plant.values()
         for c in split_specs(args.controllers)
     ]
     check_targets(args)
@@ -97,25 +80,25 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return finish(args, records, command, timer, args.trajectory)
 
 
-def _tuned_configs(doc: dict, trajectory: str, duration: float | None, **settings):
+def _tuned_configs(doc: dict, trajectory: str, settings, deviation_from: str):
     """The tuning's controllers and the references, on one trajectory, with `settings`
-    (RunConfig fields: integrator, disturbances, sensors, deviation_from) for all."""
+    (a `RunSettings`) for all."""
     from ..bench.registry import spec_label
     from ..bench.runs import RunConfig
 
     err = doc["protocol"]["error"]
     tuned = {
         label: RunConfig(
-            controller=entry["controller"],
-            trajectory=trajectory,
-            duration=duration,
+            entry["controller"],
+            trajectory,
+            settings,
             name=f"{trajectory}_tuned_{spec_label(label)}_{err}",
-            **settings,
+            deviation_from=deviation_from,
         )
         for label, entry in doc["controllers"].items()
     }
     references = [
-        RunConfig(controller=c, trajectory=trajectory, duration=duration, **settings)
+        RunConfig(c, trajectory, settings, deviation_from=deviation_from)
         for c in REFERENCE_CONTROLLERS
     ]
     return tuned, references
@@ -148,22 +131,9 @@ def cmd_tuned(args: argparse.Namespace) -> int:
     note = engine_note(doc.get("versions"), args.gains)
     if note:
         print(note)
-    disturbances, sensors = rig_settings(args)
-    if sensors is None:  # the rig the tuning was made on, unless another is given
-        sensors = doc["protocol"].get("sensors")
-    physics = {"integrator": args.integrator}  # and its physics, unless told
-    if args.integrator is None:
-        physics = tuning.protocol_physics(doc)
-    physics["params"] = tuning.protocol_plant(doc)  # and its plant
-    tuned, references = _tuned_configs(
-        doc,
-        args.trajectory,
-        args.duration,
-        **physics,
-        disturbances=disturbances,
-        sensors=sensors,
-        deviation_from=args.deviation_from,
-    )
+    # The rig, physics and plant the tuning was made on, but for what is given here.
+    settings = tuning.protocol_settings(doc).replace(**run_overrides(args))
+    tuned, references = _tuned_configs(doc, args.trajectory, settings, args.deviation_from)
     timer = Timer()
     check_targets(args)
     records = simulate_runs([*tuned.values(), *references], args, timer)
@@ -209,7 +179,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the paper's PID vs PI^λD^μ study (Table II, figures)",
         formatter_class=FORMATTER,
     )
-    p.add_argument("--params", default=None, help="TOML/JSON parameter file (e.g. Table I)")
+    add_run_options(p, skip=("plant",))  # the paper's study runs both plants
     add_output_options(p)
     p.set_defaults(func=cmd_paper)
 
@@ -224,8 +194,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--trajectory", default="paper", choices=list(TRAJECTORIES))
     p.add_argument("--plant", default="mujoco", help=PLANT_HELP)
-    add_plant_options(p)
-    add_rig_options(p)
+    add_run_options(p, skip=("plant",))
+    add_deviation_option(p)
     add_output_options(p)
     p.set_defaults(func=cmd_compare)
 
@@ -238,9 +208,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="file written by `tune` (benchmarks/tuned/tuned_speed.json is the committed one)",
     )
     p.add_argument("--trajectory", default="paper", choices=list(TRAJECTORIES))
-    p.add_argument("--duration", type=float, default=None, help="s (default: the trajectory's)")
-    add_integrator_option(p)
-    add_rig_options(p)
+    add_run_options(p)  # each defaults to the tuning's own (its rig, physics and plant)
+    add_deviation_option(p)
     add_output_options(p)
     p.set_defaults(func=cmd_tuned)
 

@@ -263,7 +263,7 @@ def convergence_study(
             for integrator, dt in dict.fromkeys(
                 (*settings, REFERENCE_CHECK, CONVERGENCE_REFERENCE)
             ):
-                config = RunConfig(
+                config = RunConfig.of(
                     ctrl,
                     trajectory=trajectory,
                     duration=duration,

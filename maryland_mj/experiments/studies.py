@@ -40,6 +40,7 @@ from ..bench.registry import format_spec, spec_label
 from ..bench.runs import RunConfig
 from ..documents import read_document
 from ..physics.params import Params
+from ..simulation.settings import option_names
 from .convergence import ConvergenceStudy, convergence_study
 from .study import PAPER_AND_TUNED, TUNED, Study
 from .sweep import Case, grid
@@ -58,7 +59,7 @@ def payload_study(duration: float | None = None) -> Study:
     for factor in (0.5, 1.0, 1.5, 2.0, 3.0):
         params = nominal.replace(m_p=nominal.m_p * factor).to_dict()
         for ctrl in PAPER_AND_TUNED:
-            config = RunConfig(
+            config = RunConfig.of(
                 ctrl, params=params, duration=duration, name=f"payload{factor:g}x_{ctrl}"
             )
             cases.append(Case(config, {"payload": f"{factor:g}x", "controller": ctrl}))
@@ -72,7 +73,9 @@ def noise_study(duration: float | None = None) -> Study:
     for sigma in (0.0, 1e-4, 5e-4, 2e-3):
         noise = {"theta": sigma, "omega": 10.0 * sigma, "seed": 0} if sigma else None
         for ctrl in TUNED:
-            config = RunConfig(ctrl, noise=noise, duration=duration, name=f"noise{sigma:g}_{ctrl}")
+            config = RunConfig.of(
+                ctrl, noise=noise, duration=duration, name=f"noise{sigma:g}_{ctrl}"
+            )
             cases.append(Case(config, {"noise_theta_rad": sigma, "controller": ctrl}))
     return Study(
         "noise",
@@ -100,7 +103,7 @@ def mismatch_study(duration: float | None = None) -> Study:
     cases = []
     for label, plant in variants:
         for ctrl in ("tuned_pid_position", "tuned_fopid_position", "model_based"):
-            config = RunConfig(
+            config = RunConfig.of(
                 ctrl,
                 params=plant.to_dict(),
                 nominal_params=nominal.to_dict(),
@@ -117,7 +120,7 @@ def sampling_study(duration: float | None = None) -> Study:
     cases = []
     for period in (0.0005, 0.001, 0.002, 0.005):
         for ctrl in ("tuned_pid_position", "tuned_fopid_position"):
-            config = RunConfig(
+            config = RunConfig.of(
                 ctrl,
                 control_period=period,
                 duration=duration,
@@ -140,7 +143,7 @@ def sampling_study(duration: float | None = None) -> Study:
     for label, extra in approximations:
         slug = label.replace(" ", "").replace("=", "").replace(".", "")
         controller = format_spec(tuned, extra)
-        config = RunConfig(controller, duration=duration, name=f"approx_{slug}")
+        config = RunConfig.of(controller, duration=duration, name=f"approx_{slug}")
         cases.append(Case(config, {"variant": label, "controller": tuned}))
     return Study("sampling", "controller period and fractional approximation", cases, "variant")
 
@@ -201,14 +204,14 @@ def _level_cases(
     controllers: tuple[str, ...] = PAPER_AND_TUNED,
     duration: float | None = None,
 ) -> list[Case]:
-    """A case per level and controller: RunConfig(controller, **levels[level]), labelled
+    """A case per level and controller: RunConfig.of(controller, **levels[level]), labelled
     {factor: level, "controller": controller}, named after the study, level and controller."""
     cases = []
     for level, settings in levels.items():
         slug = re.sub(r"[^A-Za-z0-9.+-]", "", f"{level:g}" if isinstance(level, float) else level)
         for ctrl in controllers:
             name = f"{study}_{slug}_{ctrl}"
-            config = RunConfig(ctrl, duration=duration, name=name, **settings)
+            config = RunConfig.of(ctrl, duration=duration, name=name, **settings)
             cases.append(Case(config, {factor: level, "controller": ctrl}))
     return cases
 
@@ -284,24 +287,13 @@ STUDIES: dict[str, Callable[..., Study]] = {
     "sensors": sensors_study,
 }
 
-_RUN_SETTINGS = (
-    "trajectory",
-    "plant",
-    "duration",
-    "motor",
-    "variant",
-    "dt",
-    "control_period",
-    "integrator",
-    "deviation_from",
-)
-"""RunConfig fields a sweep file may set for all its cases."""
-_RIG_SETTINGS = ("disturbances", "sensors")
-"""The real rig's imperfections a sweep file may set for all its cases."""
-_SWEEPABLE = (*_RUN_SETTINGS, "params", "noise", "sensors", "disturbances")
+_RUN_SETTINGS = ("trajectory", "deviation_from", *option_names())
+"""What a sweep file may set for all its cases: the trajectory, how disturbances are
+measured, and every `RunSettings` field."""
+_SWEEPABLE = _RUN_SETTINGS
 """What a [grid] axis may vary (dotted keys reach into params, noise and sensors, and into
 the file's disturbances by position: "disturbances.1.value")."""
-_SWEEP_KEYS = {"name", "controllers", "grid", *_RUN_SETTINGS, *_RIG_SETTINGS}
+_SWEEP_KEYS = {"name", "controllers", "grid", *_RUN_SETTINGS}
 
 
 CASES_ENV = "MARYLAND_MAX_CASES"
@@ -358,7 +350,7 @@ def _check_sweep_document(path: Path, doc: dict) -> tuple[str, list[str], dict[s
         )
     if not all(isinstance(c, str) and c.strip() for c in controllers):
         raise ValueError(f"{path}: every controller must be a spec string, got {controllers!r}")
-    for key in _RUN_SETTINGS:
+    for key in ("trajectory", "deviation_from", *option_names("value")):
         value = doc.get(key)
         numeric = key in ("duration", "dt", "control_period")
         if value is not None and (
@@ -404,7 +396,7 @@ def load_sweep_file(path: str | Path) -> Study:
     path = Path(path)
     doc = read_document(path, "sweep file", fmt="toml")
     name, controllers, axes = _check_sweep_document(path, doc)
-    base = {k: doc[k] for k in (*_RUN_SETTINGS, *_RIG_SETTINGS) if k in doc}
+    base = {k: doc[k] for k in _RUN_SETTINGS if k in doc}
     cases = []
     for combo in grid(base, axes):
         params = combo.pop("params", None)
@@ -419,7 +411,10 @@ def load_sweep_file(path: str | Path) -> Study:
         for ctrl in controllers:
             label = spec_label(ctrl)
             run_name = "_".join(part for part in (name, where, label) if part)
-            config = RunConfig(controller=ctrl, params=params, name=run_name, **combo)
+            try:
+                config = RunConfig.of(ctrl, params=params, name=run_name, **combo)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"{path}: {exc}") from None
             cases.append(Case(config, {**labels, "controller": ctrl}))
     factor = next(iter(axes), "controller")
     if base.get("disturbances"):  # show how each case met them

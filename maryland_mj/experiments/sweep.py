@@ -82,7 +82,7 @@ class Case:
 
 def run_case(config: dict[str, Any]) -> dict[str, Any]:
     """Run one case from its `RunConfig.to_dict()`; returns JSON data (on any worker)."""
-    record = execute(RunConfig(**config))
+    record = execute(RunConfig.from_dict(config))
     return {
         "name": record.config.name,
         "status": record.status,

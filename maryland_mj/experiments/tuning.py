@@ -31,7 +31,7 @@ import inspect
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -50,9 +50,9 @@ from ..bench.registry import build_controller, format_spec, parse_spec, spec_lab
 from ..bench.runs import RunConfig, execute
 from ..documents import read_document
 from ..physics.params import Params
-from ..physics.sensors import check_sensors, quantises
+from ..physics.sensors import quantises
 from ..physics.trajectories import RANDOM_PREFIX, get_trajectory
-from ..simulation import DEFAULT_CONTROL_PERIOD, SimulationDiverged, resolve_physics, simulate
+from ..simulation import RunSettings, SimulationDiverged, simulate
 from .optimizers import OPTIMIZERS, SearchResult
 
 __all__ = [
@@ -69,8 +69,7 @@ __all__ = [
     "candidate",
     "load",
     "physics_check",
-    "protocol_physics",
-    "protocol_plant",
+    "protocol_settings",
     "random_heldout",
     "save",
     "tune",
@@ -261,43 +260,53 @@ class Protocol:
     optimizer: str = "pattern"
     seed: int = 0
     heldout: tuple[str, ...] = tuple(HELDOUT)
-    sensors: dict[str, Any] | None = None
-    """The rig every controller is tuned and evaluated on: encoder, speed measurement,
-    delay, PWM (`physics.sensors`; None: ideal sensors, the committed tunings')."""
     random_heldout: int = RANDOM_HELDOUT
     """Size of the seeded held-out set of random trajectories (`random_heldout`)."""
-    integrator: str | None = None
-    """MuJoCo's integrator of every run (None: the default, `simulation.resolve_physics`)."""
-    dt: float | None = None
-    """Physics step of every run (s; None: the default)."""
-    control_period: float = DEFAULT_CONTROL_PERIOD
-    """Controller period of every run (s)."""
-    params: dict[str, Any] | None = None
-    """`Params` fields that differ from the defaults in every run's plant (None: none)."""
+    settings: RunSettings = field(default_factory=RunSettings)
+    """The plant, physics and rig of every run, training and held out (a held-out case's
+    trajectory and payload over it); dt and integrator recorded as resolved, so that the
+    file says which physics made its numbers."""
 
-    def __post_init__(self) -> None:
-        # Recorded as run, so that the file says which physics made its numbers.
-        if self.integrator is None or self.dt is None:
-            integrator, dt = resolve_physics(
-                "python", self.integrator, self.dt, self.control_period
-            )
-            object.__setattr__(self, "integrator", integrator)
-            object.__setattr__(self, "dt", dt)
-
-    def plant(self, case: dict[str, Any] | None = None) -> dict[str, Any] | None:
-        """The plant of a run as `Params.to_dict()`: the protocol's fields, then the
-        case's (a held-out payload); None for the defaults."""
-        return _plant({**(self.params or {}), **(case or {})})
+    def case_settings(self, case: dict[str, Any] | None = None) -> RunSettings:
+        """The settings of a run: the protocol's, with the case's plant changes (a
+        held-out payload, `Params` fields) over its parameters."""
+        changes = (case or {}).get("params")
+        if not changes:
+            return self.settings
+        return self.settings.replace(params=self.settings.params.replace(**changes))
 
     @property
     def physics(self) -> dict[str, Any]:
         """The runs' physics setting: {"integrator", "dt", "control_period"}."""
-        return {"integrator": self.integrator, "dt": self.dt, "control_period": self.control_period}
+        s = self.settings
+        return {"integrator": s.integrator, "dt": s.dt, "control_period": s.control_period}
 
     @property
     def reference_physics(self) -> dict[str, Any]:
         """`physics_check`'s setting: RK4 at 1/`REFERENCE_REFINEMENT` of the step."""
-        return {**self.physics, "integrator": "RK4", "dt": self.dt / REFERENCE_REFINEMENT}
+        return {**self.physics, "integrator": "RK4", "dt": self.settings.dt / REFERENCE_REFINEMENT}
+
+    def to_dict(self) -> dict[str, Any]:
+        """The protocol as a tuning file holds it: its own fields, then the settings'
+        (flat, as `RunSettings.to_dict`)."""
+        own = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "settings"}
+        return {**own, "heldout": list(self.heldout), **self.settings.to_dict()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Protocol:
+        """A protocol from `to_dict`'s form (or an older file's: missing settings default).
+
+        Raises
+        ------
+        ValueError, TypeError
+            An unknown key or a setting `RunSettings` refuses.
+        """
+        own = {f.name for f in fields(cls)} - {"settings"}
+        settings = RunSettings.from_dict({k: v for k, v in data.items() if k not in own})
+        values = {k: data[k] for k in own if k in data}
+        if "heldout" in values:
+            values["heldout"] = tuple(values["heldout"])
+        return cls(**values, settings=settings)
 
     def heldout_cases(self) -> dict[str, dict[str, Any]]:
         """Every held-out case by name: the named ones, then the random set."""
@@ -327,14 +336,13 @@ class Protocol:
             raise ValueError(
                 f"random_heldout must be a whole number >= 0, got {self.random_heldout!r}"
             )
+        if not isinstance(self.settings, RunSettings):
+            raise TypeError(
+                f"settings must be maryland_mj.RunSettings, got {type(self.settings).__name__}"
+            )
         RunConfig(
-            "pid",
-            trajectory=self.trajectory,
-            sensors=self.sensors,
-            params=self.plant(),
-            **self.physics,
+            "pid", self.trajectory, self.settings.for_duration(trajectory.duration)
         ).validate()
-        check_sensors(self.sensors, self.control_period, trajectory.duration)
         unknown = [h for h in self.heldout if h not in HELDOUT]
         if unknown:
             raise ValueError(f"unknown held-out case(s) {unknown}; choose from {sorted(HELDOUT)}")
@@ -415,22 +423,12 @@ class TuningCost:
     space: SearchSpace
     trajectory: str
     cost: str
-    sensors: dict[str, Any] | None = None
-    physics: dict[str, Any] | None = None
-    """simulate's integrator, dt and control_period (None: the defaults)."""
-    params: dict[str, Any] | None = None
-    """The plant as `Params.to_dict()` (None: the defaults)."""
+    settings: RunSettings = field(default_factory=RunSettings)
+    """The runs' plant, physics and rig."""
 
     def __call__(self, x: np.ndarray) -> float:
-        plant = self._plant()
         try:
-            result = simulate(
-                build_controller(self._spec(x)),
-                self.trajectory,
-                sensors=self.sensors,
-                params=plant,
-                **(self.physics or {}),
-            )
+            result = simulate(build_controller(self._spec(x)), self.trajectory, self.settings)
         except (SimulationDiverged, ValueError):  # unstable, or gains the class refuses
             return math.inf
         except signals.STOP:
@@ -455,14 +453,7 @@ class TuningCost:
             except ValueError:  # gains the class refuses: inf, as __call__
                 continue
             where.append(i)
-        plant = self._plant()
-        results = simulate_batch(
-            controllers,
-            self.trajectory,
-            sensors=self.sensors,
-            params=plant,
-            **(self.physics or {}),
-        )
+        results = simulate_batch(controllers, self.trajectory, self.settings)
         for i, result in zip(where, results, strict=True):
             if isinstance(result, SimulationDiverged | ValueError):
                 continue  # unstable, or gains the class refuses: inf, as __call__
@@ -472,9 +463,6 @@ class TuningCost:
                 ) from None
             costs[i] = self._cost(result)
         return costs
-
-    def _plant(self) -> Params | None:
-        return None if self.params is None else Params.from_dict(self.params)
 
     def _spec(self, x: np.ndarray) -> str:
         return format_spec(self.name, {**self.fixed, **self.space.decode(np.asarray(x))})
@@ -562,14 +550,7 @@ def _search(
 ) -> tuple[SearchResult, list[dict[str, Any]]]:
     """Every start's search; the best result and the per-start records."""
     fun = TuningCost(
-        cand.name,
-        cand.fixed,
-        cand.space,
-        protocol.trajectory,
-        protocol.cost,
-        protocol.sensors,
-        protocol.physics,
-        protocol.plant(),
+        cand.name, cand.fixed, cand.space, protocol.trajectory, protocol.cost, protocol.settings
     )
     optimizer = OPTIMIZERS[protocol.optimizer]
     best, records = None, []
@@ -600,45 +581,21 @@ def _search(
 # -------------------------------------------------------------------------- evaluation
 
 
-def _heldout_config(
-    case: str,
-    settings: dict[str, Any],
-    spec: str,
-    protocol: Protocol,
-    physics: dict[str, Any],
-) -> RunConfig:
-    settings = dict(settings)
-    params = protocol.plant(settings.pop("params", None))
-    return RunConfig(
-        controller=spec,
-        params=params,
-        name=case,
-        sensors=protocol.sensors,
-        **physics,
-        **settings,
-    )
-
-
 def _case_configs(
     entries: dict[str, dict], protocol: Protocol, physics: dict[str, Any]
 ) -> tuple[list[str], list[RunConfig]]:
-    """The case names, and every entry's training and held-out runs at `physics`."""
+    """The case names, and every entry's training and held-out runs at `physics`
+    (integrator, dt, control_period)."""
     heldout = protocol.heldout_cases()
     cases = ["train", *heldout]
+    train = protocol.settings.replace(**physics)
+    settings = {case: protocol.case_settings(c).replace(**physics) for case, c in heldout.items()}
     configs = []
     for entry in entries.values():
-        configs.append(
-            RunConfig(
-                entry["controller"],
-                trajectory=protocol.trajectory,
-                name="train",
-                sensors=protocol.sensors,
-                params=protocol.plant(),
-                **physics,
-            )
-        )
-        for case, settings in heldout.items():
-            configs.append(_heldout_config(case, settings, entry["controller"], protocol, physics))
+        spec = entry["controller"]
+        configs.append(RunConfig(spec, protocol.trajectory, train, name="train"))
+        for case, c in heldout.items():
+            configs.append(RunConfig(spec, c.get("trajectory", "paper"), settings[case], name=case))
     return cases, configs
 
 
@@ -716,7 +673,9 @@ def physics_check(
         "costs": reference,
         "relative_error": relative,
         "max_relative_error": max(known) if known else None,
-        "tolerance": accuracy.QUANTISED_RTOL if quantises(protocol.sensors) else PHYSICS_TOLERANCE,
+        "tolerance": (
+            accuracy.QUANTISED_RTOL if quantises(protocol.settings.sensors) else PHYSICS_TOLERANCE
+        ),
     }
 
 
@@ -939,8 +898,8 @@ def tune(
         ) from None
     pairs = [(special, general) for general, special in special_of.items()]
     doc = {
-        "protocol": asdict(protocol),
-        "cost": f"sum over motors of {COSTS[protocol.cost]} on the MuJoCo plant",
+        "protocol": protocol.to_dict(),
+        "cost": f"sum over motors of {COSTS[protocol.cost]} on the {protocol.settings.plant} plant",
         "versions": versions(),
         "wall_time_s": time.perf_counter() - start,
         "executor": executor,
@@ -1069,9 +1028,8 @@ def _check_document(doc: dict[str, Any]) -> None:
     protocol.setdefault("params", None)
     if not isinstance(protocol["heldout"], list):
         raise ValueError(f"protocol: heldout must be a list, got {protocol['heldout']!r}")
-    fields = {k: protocol[k] for k in Protocol.__dataclass_fields__}
     try:
-        Protocol(**{**fields, "heldout": tuple(protocol["heldout"])}).validate()
+        Protocol.from_dict(protocol).validate()
     except (ValueError, TypeError) as exc:
         raise ValueError(f"protocol: {exc}") from None
     controllers = _table(doc["controllers"], "controllers")
@@ -1114,16 +1072,6 @@ def _check_document(doc: dict[str, Any]) -> None:
                 _cost(spread[key], f"{what}: {key}")
 
 
-def protocol_physics(doc: dict[str, Any]) -> dict[str, Any]:
-    """A tuning document's physics setting: simulate's integrator, dt, control_period."""
-    return {k: doc["protocol"][k] for k in LEGACY_PHYSICS}
-
-
-def protocol_plant(doc: dict[str, Any]) -> dict[str, Any] | None:
-    """A tuning document's plant as `Params.to_dict()` (None: the defaults)."""
-    return _plant(doc["protocol"].get("params"))
-
-
-def _plant(changes: dict[str, Any] | None) -> dict[str, Any] | None:
-    """`Params.to_dict()` of the defaults with `changes`; None when there are none."""
-    return Params().replace(**changes).to_dict() if changes else None
+def protocol_settings(doc: dict[str, Any]) -> RunSettings:
+    """A tuning document's run settings: its plant, physics and rig (as `load` read it)."""
+    return Protocol.from_dict(doc["protocol"]).settings

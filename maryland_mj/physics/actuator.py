@@ -520,7 +520,23 @@ _carray = _served = _address = _doubles = _longs = _jit_slope = None
 
 @functools.cache
 def _compiled_callback():
-    """(ctypes function pointer of the compiled callback, its block); built once per process."""
+    """(ctypes function pointer of the compiled callback, its block); built once per process.
+
+    A SIGINT/SIGTERM that comes while numba compiles or writes its cache is held and raised
+    once it is done: raised inside llvmlite's callbacks, it would be swallowed there with
+    a traceback on stderr.
+    """
+    from .. import signals
+
+    first = signals.received()
+    with signals.deferred():
+        built = _build_compiled_callback()
+    if first is None:
+        signals.raise_pending()
+    return built
+
+
+def _build_compiled_callback():
     global _carray, _served, _address, _doubles, _longs, _jit_slope
     from llvmlite import binding, ir
     from numba import carray, cfunc, njit, types

@@ -1,0 +1,73 @@
+"""The closed-loop runner: a controller, a trajectory, a plant (docs/model.md §5–§7).
+
+`simulate` is the one place where control laws and physics meet. Per control period
+Tc: read θ, θ̇ at t_k, call `controller.update` exactly once, clip the voltage to
+±V_max, hold it for Tc while the plant advances Tc/dt physics steps.
+
+By concept:
+
+- `settings` — `RunSettings`, a run's physics and rig, validated once; the registries
+  of plants (`PLANTS`) and motors (`MOTORS`); the default physics (`resolve_physics`);
+- `plants` — the `Plant` interface and its two plants: "mujoco", the coupled mechanism
+  in MuJoCo (loop closures, full dynamics), motors as the Python callback ("python") or
+  MuJoCo's ``<dcmotor>`` ("native"); "decoupled", the paper's independent-joint model,
+  each motor alone with the oracle's load along the *desired* motion, exact ZOH;
+- `references` — the desired motion and what it asks of the motors;
+- `loop` — `ClosedLoop` (one run, one period at a time: the code path of `simulate`, a
+  batch's runs and the Gymnasium environment), the controller's view, `simulate`;
+- `result` — `SimulationResult` and `SimulationDiverged`.
+
+A real rig's imperfections are settings, all off by default: disturbances (load torques,
+pushes on the platform, payload steps; `physics.disturbances`) and sensors (encoder,
+measurement delay, PWM levels; `physics.sensors`). Coulomb friction comes with `Params`.
+"""
+
+from .loop import ClosedLoop, check_controller, clip_voltage, simulate
+from .plants import CLOSURE_LIMIT_M, DecoupledPlant, MujocoPlant, Plant, mujoco_messages
+from .result import SimulationDiverged, SimulationResult
+from .settings import (
+    DEFAULT_CONTROL_PERIOD,
+    EXACT,
+    INTEGRATORS,
+    MOTORS,
+    NOISE_KEYS,
+    PLANTS,
+    RunSettings,
+    check_integrator,
+    check_model_compiles,
+    check_noise,
+    check_plant_params,
+    physics_times,
+    resolve_physics,
+    sample_times,
+    steps_per_period,
+)
+
+__all__ = [
+    "CLOSURE_LIMIT_M",
+    "DEFAULT_CONTROL_PERIOD",
+    "EXACT",
+    "INTEGRATORS",
+    "MOTORS",
+    "NOISE_KEYS",
+    "PLANTS",
+    "ClosedLoop",
+    "DecoupledPlant",
+    "MujocoPlant",
+    "Plant",
+    "RunSettings",
+    "SimulationDiverged",
+    "SimulationResult",
+    "check_controller",
+    "check_integrator",
+    "check_model_compiles",
+    "check_noise",
+    "check_plant_params",
+    "clip_voltage",
+    "mujoco_messages",
+    "physics_times",
+    "resolve_physics",
+    "sample_times",
+    "simulate",
+    "steps_per_period",
+]

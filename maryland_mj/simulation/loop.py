@@ -1,0 +1,353 @@
+"""The closed loop: per control period Tc, read θ, θ̇ at t_k, call `controller.update`
+exactly once, clip the voltage to ±V_max, hold it for Tc while the plant advances Tc/dt
+physics steps (docs/model.md §5–§7).
+
+`ClosedLoop` is the one code path of `simulate`, of a batch's runs and of the Gymnasium
+environment; `simulate` is where control laws and physics meet. What the controller is
+shown (the references, and the rig's sensors acting on the plant's θ and θ̇) is
+`_ControllerView`'s job; the plants are in `plants`, the settings in `settings`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from maryland_mj.controllers.base import Controller, Observation
+
+from ..physics.disturbances import schedule
+from ..physics.sensors import quantise_angle, voltage_step
+from ..physics.trajectories import Trajectory, check_reachable, get_trajectory
+from .plants import DecoupledPlant, MujocoPlant, mujoco_messages
+from .references import Reference, reference
+from .result import SimulationDiverged, SimulationResult
+from .settings import EXACT, RunSettings, physics_times, sample_times
+
+__all__ = ["ClosedLoop", "check_controller", "clip_voltage", "simulate"]
+
+
+class _ControllerView:
+    """What the controller is shown per sample, as lists of rows (lists index faster).
+
+    The desired motion comes from the true trajectory; the torque and feed-forward
+    voltage from the controller's own (nominal) model; measurement noise, the encoder,
+    the speed measurement and the delay (`physics.sensors`) act on the plant's θ and θ̇
+    here, and only here.
+    """
+
+    def __init__(
+        self,
+        ref: Reference,
+        nominal: Reference,
+        noise: Mapping | None,
+        sensors: Mapping[str, Any] | None = None,
+        control_period: float = 0.0,
+    ) -> None:
+        self.t = ref.t.tolist()
+        self.theta, self.omega, self.alpha = list(ref.theta), list(ref.omega), list(ref.alpha)
+        self.torque, self.voltage = list(nominal.torque_des), list(nominal.voltage_ff)
+        self.noise_theta = self.noise_omega = None
+        if noise:
+            rng = np.random.default_rng(int(noise.get("seed", 0)))
+            n = ref.t.size
+            sd_theta, sd_omega = float(noise.get("theta", 0.0)), float(noise.get("omega", 0.0))
+            self.noise_theta = list(sd_theta * rng.standard_normal((n, 3)))
+            self.noise_omega = list(sd_omega * rng.standard_normal((n, 3)))
+        sensors = sensors or {}
+        self.counts = sensors.get("encoder_counts")
+        self.difference = sensors.get("velocity") == "difference"
+        self.delay = sensors.get("delay_periods", 0)
+        self.rig = bool(self.counts or self.difference or self.delay)
+        self.control_period = control_period
+        self.measured: list[tuple[NDArray, NDArray]] = []  # what the sensors gave, per sample
+
+    def _measure(self, k: int, theta: NDArray, omega: NDArray) -> tuple[NDArray, NDArray]:
+        """The rig's sensors on sample k; returns the measurement of sample k − delay."""
+        if self.counts:
+            theta = quantise_angle(theta, self.counts)
+        if self.difference:
+            # Backward difference of what the encoder gave; the rig starts at rest.
+            previous = self.measured[k - 1][0] if k else theta
+            omega = (theta - previous) / self.control_period
+        self.measured.append((theta, omega))
+        return self.measured[max(k - self.delay, 0)]
+
+    def observe(self, obs: Observation, k: int, theta: NDArray, omega: NDArray) -> None:
+        """Fill `obs` in place with sample k: measured θ, θ̇ (noisy, quantised, delayed as
+        set) and the references."""
+        if self.noise_theta is not None:
+            theta = theta + self.noise_theta[k]
+            omega = omega + self.noise_omega[k]
+        if self.rig:
+            theta, omega = self._measure(k, theta, omega)
+        obs.theta, obs.omega = theta, omega
+        obs.t = self.t[k]
+        obs.theta_des = self.theta[k]
+        obs.omega_des = self.omega[k]
+        obs.alpha_des = self.alpha[k]
+        obs.torque_des = self.torque[k]
+        obs.voltage_ff = self.voltage[k]
+
+
+def clip_voltage(volt, obs: Observation, v_max: float, who: str) -> NDArray:
+    """A controller's (or a policy's) voltage, checked and clipped to ±v_max.
+
+    Raises
+    ------
+    ValueError
+        Not three values, or non-finite while the observed state is finite (`who`
+        names the source).
+    SimulationDiverged
+        Non-finite because the state already is.
+    """
+    if not isinstance(volt, np.ndarray) or volt.shape != (3,):
+        volt = np.asarray(volt, dtype=float)
+        if volt.shape != (3,):
+            raise ValueError(f"{who} returned voltage of shape {volt.shape}, not (3,)")
+    values = volt.tolist()  # plain floats: far cheaper than NumPy reductions on 3 items
+    if not (max(values) <= v_max and min(values) >= -v_max):  # also catches NaN
+        if not np.isfinite(volt).all():
+            if not (np.isfinite(obs.theta).all() and np.isfinite(obs.omega).all()):
+                raise SimulationDiverged(obs.t, "state became NaN/inf")
+            raise ValueError(f"{who} returned non-finite voltage {values}")
+        volt = np.minimum(np.maximum(volt, -v_max), v_max)
+    return volt
+
+
+class _Running:
+    """`ClosedLoop.running`: the warning collector and the plant's motor hook, as one block."""
+
+    __slots__ = ("hook", "loop", "stack")
+
+    def __init__(self, loop: ClosedLoop) -> None:
+        self.loop, self.hook = loop, loop.plant.running()
+
+    def __enter__(self) -> None:
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(mujoco_messages(self.loop.messages))
+            stack.enter_context(self.hook)
+            self.stack = stack.pop_all()
+
+    def __exit__(self, kind, exc, traceback) -> bool:
+        self.stack.__exit__(kind, exc, traceback)
+        if isinstance(exc, SimulationDiverged):  # carry MuJoCo's own words along
+            raise SimulationDiverged(exc.time, exc.reason, tuple(self.loop.messages)) from None
+        return False
+
+
+class ClosedLoop:
+    """One run, one control period at a time: the one code path of `simulate` and the env.
+
+    Validates the settings, computes the references, builds the plant; then per control
+    period k: `observe` logs sample k and returns what the controller sees, `apply` takes
+    the voltage for the period (checked, clipped to ±V_max, held for Tc/dt physics steps).
+    Stepping needs `running()`: it installs the process-global MuJoCo hooks (the Python
+    motor's callback, the warning collector) for this run, and restores them on exit, so
+    several runs can be stepped in turn in one process. `result` is the finished run.
+
+    Parameters
+    ----------
+    trajectory : str or Trajectory
+        As for `simulate`.
+    settings : RunSettings, optional
+        The run's physics and rig (default: `RunSettings()`).
+    **overrides
+        `RunSettings` fields that replace those of `settings`.
+
+    Raises
+    ------
+    TypeError, ValueError
+        As `simulate`'s, before anything is simulated.
+    """
+
+    mujoco_plant: type = MujocoPlant
+    """The MuJoCo plant's class (a batch of runs steps its own)."""
+
+    def __init__(
+        self,
+        trajectory: str | Trajectory = "paper",
+        settings: RunSettings | None = None,
+        **overrides: Any,
+    ) -> None:
+        settings = RunSettings.of(settings, **overrides)
+        self.trajectory = traj = get_trajectory(trajectory)
+        self.settings = settings = settings.for_duration(traj.duration)
+        self.params = prm = settings.params
+        self.n_sub, dt = settings.steps_per_period, settings.dt
+        control_period = settings.control_period
+        self.disturbances, self.sensors = settings.checked_disturbances, settings.checked_sensors
+        self.duration, self.dt, self.control_period = float(settings.duration), dt, control_period
+        self.integrator = settings.integrator if settings.mujoco else EXACT
+        self.plant_name, self.motor, self.variant = settings.plant, settings.motor, settings.variant
+        self.t = sample_times(self.duration, control_period)
+        check_reachable(traj, physics_times(self.t.size, self.n_sub, dt), prm)
+        self.ref = reference(traj, self.t, prm)
+        nominal = settings.nominal_params
+        nominal = self.ref if nominal is None else reference(traj, self.t, nominal)
+        self.view = _ControllerView(self.ref, nominal, settings.noise, self.sensors, control_period)
+        self.v_max = prm.motor.v_max
+        bits = self.sensors.get("pwm_bits")
+        self.pwm_step = voltage_step(self.v_max, bits) if bits else None
+        pushes = schedule(self.disturbances, self.t, control_period) if self.disturbances else None
+        self.disturbance_starts = pushes.start if pushes is not None else ()
+        self.started = time.perf_counter()
+        self.plant = (
+            self.mujoco_plant(
+                prm, self.ref, self.n_sub, dt, self.motor, self.variant, settings.integrator, pushes
+            )
+            if settings.mujoco
+            else DecoupledPlant(prm, self.ref, traj, self.n_sub, dt, pushes)
+        )
+        self.voltage = np.empty((self.t.size, 3))
+        self.messages: list[str] = []
+        self.obs = Observation()
+        self.theta: NDArray | None = None  # the plant's angles at the sample observed last
+        self.k = 0
+        self.last = self.t.size - 1
+
+    def running(self) -> _Running:
+        """This run's MuJoCo hooks installed (motor callback, warnings), restored after.
+
+        Cheap to enter again and again (an environment enters it once per step).
+        """
+        return _Running(self)
+
+    def observe(self) -> Observation:
+        """Log sample k and return the observation at t_k (the same object, refilled)."""
+        theta, omega = self.plant.record(self.k)
+        self.theta = theta  # the plant's own angles at sample k, for `errors`
+        self.view.observe(self.obs, self.k, theta, omega)
+        return self.obs
+
+    def errors(self) -> tuple[NDArray, NDArray]:
+        """θ_d − θ (rad) and Tm_des − Kt·i (N·m) at the sample observed last (call it after
+        `observe`), from the plant's own state, without measurement noise: what the SSE
+        metrics sum."""
+        k = self.k - 1 if self.finished else self.k
+        return (
+            self.ref.theta[k] - self.theta,
+            self.ref.torque_des[k] - self.params.motor.kt * self.plant.current_at(k),
+        )
+
+    def apply(self, volt, who: str = "controller") -> NDArray:
+        """Hold the voltage for control period k, checked and clipped; return it as applied.
+
+        After the last sample nothing is stepped: the run is complete (`finished`).
+        """
+        try:
+            volt = clip_voltage(volt, self.obs, self.v_max, who)
+        except SimulationDiverged:
+            self.plant.check(self.k)  # names the cause when the plant can
+            raise
+        if self.pwm_step is not None:  # the amplifier's levels; ±V_max is one of them
+            volt = np.round(volt / self.pwm_step) * self.pwm_step
+        k = self.k
+        self.voltage[k] = volt
+        if k == self.last:
+            self.plant.check(k)
+            self.k = k + 1
+        else:
+            self.plant.advance(k, volt)
+            self.k = k + 1
+        return volt
+
+    @property
+    def finished(self) -> bool:
+        """Every sample has been observed and given its voltage."""
+        return self.k > self.last
+
+    def result(self, controller: Controller) -> SimulationResult:
+        """The finished run (its logs; the controller named in it)."""
+        if not self.finished:
+            raise RuntimeError(f"the run is at sample {self.k} of {self.t.size}: not finished")
+        ref, traj = self.ref, self.trajectory
+        mujoco_plant = self.plant_name == "mujoco"
+        return SimulationResult(
+            t=self.t,
+            theta_des=ref.theta,
+            omega_des=ref.omega,
+            torque_des=ref.torque_des,
+            platform_des=ref.p,
+            voltage=self.voltage,
+            controller=controller.name,
+            controller_config=controller.describe(),
+            trajectory=traj.name,
+            plant=self.plant_name,
+            motor=self.motor if mujoco_plant else "decoupled",
+            variant=self.variant if mujoco_plant else "lumped",
+            dt=self.dt,
+            control_period=self.control_period,
+            params=self.params,
+            switch_times=tuple(s for s in traj.switch_times if s <= self.duration),
+            physics_steps=self.last * self.n_sub,
+            **self.plant.series(),
+            messages=tuple(self.messages),
+            wall_time_s=time.perf_counter() - self.started,
+            integrator=self.integrator,
+            disturbances=self.disturbances,
+            disturbance_starts=self.disturbance_starts,
+            sensors=self.sensors,
+            settings=self.settings,
+        )
+
+
+def check_controller(controller: Any) -> None:
+    """Raise TypeError unless `controller` is a `maryland_mj.controllers.Controller`."""
+    if not isinstance(controller, Controller):
+        raise TypeError(
+            f"controller must be a maryland_mj.controllers.Controller, "
+            f"got {type(controller).__name__}"
+        )
+
+
+def simulate(
+    controller: Controller,
+    trajectory: str | Trajectory = "paper",
+    settings: RunSettings | None = None,
+    **overrides: Any,
+) -> SimulationResult:
+    """Run a controller on a trajectory in a plant (see the module docstring).
+
+    Parameters
+    ----------
+    controller : controllers.Controller
+        Reset once, then updated exactly once per control period.
+    trajectory : str or Trajectory
+        A name from `trajectories.TRAJECTORIES` or a `Trajectory` object.
+    settings : RunSettings, optional
+        The plant, its physics and the rig (default: `RunSettings()`: the MuJoCo plant
+        with the python motor, RK4 at 1 ms, a 1 ms control period, ideal sensors).
+    **overrides
+        `RunSettings` fields (plant, motor, variant, duration in s, dt in s, integrator,
+        control_period in s, params, nominal_params, noise, disturbances, sensors) that
+        replace those of `settings`: ``simulate(pid, "helix", duration=2.0)``.
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    TypeError
+        `controller` is not a `maryland_mj.controllers.Controller`.
+    ValueError
+        Bad settings or an unreachable trajectory (before simulating); a controller
+        that returns a voltage of the wrong shape or a non-finite one from a finite state.
+    SimulationDiverged
+        The run went unstable (NaN state, MuJoCo's bad-state warnings, or a loop-closure
+        violation beyond `CLOSURE_LIMIT_M`).
+    """
+    check_controller(controller)
+    loop = ClosedLoop(trajectory, settings, **overrides)
+    controller.reset(loop.control_period, loop.v_max)
+    who = f"controller {controller.name!r}"
+    observe, apply, update = loop.observe, loop.apply, controller.update  # looked up once
+    with loop.running():
+        for _ in range(loop.t.size):
+            apply(update(observe()), who)
+    return loop.result(controller)

@@ -1,0 +1,356 @@
+"""The plants a closed loop drives, behind one written interface (`Plant`).
+
+- `MujocoPlant`: the coupled mechanism in MuJoCo (loop closures, full dynamics), motors
+  as the Python callback ("python") or MuJoCo's ``<dcmotor>`` ("native");
+- `DecoupledPlant`: the paper's independent-joint model — each motor alone (Jm, Bm,
+  eq. 17) with the oracle's load torque along the *desired* motion as an exogenous
+  input, integrated exactly (zero-order hold) at dt.
+
+`mujoco_messages` is the one place MuJoCo's process-global warning hook is set.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from typing import Protocol
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+from scipy import signal
+
+from ..physics.actuator import CALLBACK_MOTORS, python_motor_callbacks
+from ..physics.disturbances import DisturbanceSchedule
+from ..physics.dynamics import inverse_dynamics
+from ..physics.kinematics import forward
+from ..physics.layout import joint_layout, state_from_platform
+from ..physics.model import DEFAULT_INTEGRATOR, load_model
+from ..physics.params import Params
+from ..physics.trajectories import Trajectory
+from .references import Reference
+from .result import SimulationDiverged
+
+__all__ = [
+    "CHECK_EVERY",
+    "CLOSURE_LIMIT_M",
+    "DecoupledPlant",
+    "MujocoPlant",
+    "Plant",
+    "mujoco_messages",
+]
+
+CLOSURE_LIMIT_M = 1e-3
+"""A loop-closure violation beyond this means the mechanism came apart: divergence."""
+
+CHECK_EVERY = 100
+"""Control periods between two divergence checks of the MuJoCo state."""
+
+_BAD_WARNINGS = {
+    mujoco.mjtWarning.mjWARN_BADQACC: "bad acceleration (NaN/inf or huge qacc)",
+    mujoco.mjtWarning.mjWARN_BADQPOS: "bad qpos (NaN/inf or huge)",
+    mujoco.mjtWarning.mjWARN_BADQVEL: "bad qvel (NaN/inf or huge)",
+    mujoco.mjtWarning.mjWARN_BADCTRL: "bad ctrl (NaN/inf)",
+}
+
+
+@contextlib.contextmanager
+def mujoco_messages(messages: list[str] | None = None) -> Iterator[list[str]]:
+    """Collect MuJoCo's warnings in a list (a new one, or `messages`), not on stdout and
+    in MUJOCO_LOG.TXT.
+
+    MuJoCo's warning hook is process-global: the previous one is restored on exit.
+    """
+    messages = [] if messages is None else messages
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(messages.append)
+    try:
+        yield messages
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+class Plant(Protocol):
+    """What the closed loop asks of a plant, once per control period k.
+
+    The loop calls `record` (log sample k, give the true θ, θ̇), then `advance` (hold the
+    voltage for the period) for k = 0, 1, ...; `check` raises `SimulationDiverged` at the
+    first bad sample up to k; `series` gives the logs as `SimulationResult` fields.
+    """
+
+    def running(self) -> contextlib.AbstractContextManager:
+        """What must be installed while the plant steps (a motor callback), or nothing."""
+
+    def record(self, k: int) -> tuple[NDArray, NDArray]:
+        """Log sample k; return its input-link angles θ (rad) and speeds θ̇ (rad/s)."""
+
+    def current_at(self, k: int) -> NDArray:
+        """The motor currents logged at sample k (A)."""
+
+    def advance(self, k: int, volt: NDArray) -> None:
+        """Hold `volt` (V) for control period k."""
+
+    def check(self, k: int) -> None:
+        """Raise `SimulationDiverged` at the first bad sample up to k."""
+
+    def series(self) -> dict[str, NDArray]:
+        """The run's logs, by `SimulationResult` field name."""
+
+
+def _as_slice(index: NDArray) -> slice | NDArray:
+    """`index` as a slice when evenly spaced (a view instead of a copy), else itself."""
+    index = np.asarray(index)
+    steps = np.diff(index)
+    if index.size and (steps.size == 0 or (steps[0] > 0 and (steps == steps[0]).all())):
+        step = int(steps[0]) if steps.size else 1
+        return slice(int(index[0]), int(index[-1]) + 1, step)
+    return index
+
+
+class MujocoPlant:
+    """The coupled mechanism: MuJoCo steps, logs of qpos, qvel, current and closure residual."""
+
+    def __init__(
+        self,
+        prm: Params,
+        ref: Reference,
+        n_sub: int,
+        dt: float,
+        motor: str,
+        variant: str,
+        integrator: str = DEFAULT_INTEGRATOR,
+        disturbances: DisturbanceSchedule | None = None,
+    ):
+        self.prm, self.t, self.n_sub, self.motor = prm, ref.t, n_sub, motor
+        self.model = load_model(
+            prm, variant=variant, motor=motor, timestep=dt, integrator=integrator
+        )
+        # After an RK4 step MuJoCo's efc_pos belongs to the last Runge-Kutta stage, not to
+        # the state reached: the residual is recomputed at the logged state then. Decided
+        # here, from the integrator as resolved, and read by whoever steps this plant (a
+        # batch), so that no caller decides it again from an unresolved argument.
+        self.remeasure = integrator == "RK4"
+        self.disturbances = disturbances
+        self._pushed = False  # a disturbance force was applied in the last period
+        if disturbances is not None:
+            self._platform = joint_layout(self.model).platform_body
+            self._mass0 = float(self.model.body_mass[self._platform])
+            self._inertia0 = self.model.body_inertia[self._platform].copy()
+        # A diverging run must be reported, not silently reset to qpos0 by MuJoCo.
+        self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
+        self.data = mujoco.MjData(self.model)
+        self.layout = joint_layout(self.model)
+        qpos0, _, _ = state_from_platform(self.model, ref.p[0])
+        self.data.qpos[:] = qpos0
+        mujoco.mj_forward(self.model, self.data)
+        n, model, data = ref.t.size, self.model, self.data
+        self.nres = 3 * model.neq
+        self.qpos_log = np.empty((n, model.nq))
+        self.qvel_log = np.empty((n, model.nv))
+        self.current = np.empty((n, 3))
+        self.residual = np.empty((n, self.nres))
+        self.checked = 0  # samples before this one have passed the divergence checks
+        # Views of MjData arrays that never move (the efc ones do), fetched once.
+        self._qpos, self._qvel, self._act, self._ctrl = data.qpos, data.qvel, data.act, data.ctrl
+        self._qfrc, self._xfrc = data.qfrc_applied, data.xfrc_applied
+        self._warnings = data.warning.number
+        self._theta = _as_slice(self.layout.input_qpos)
+        self._hook = None
+        self._omega = _as_slice(self.layout.input_dof)
+
+    def running(self) -> contextlib.AbstractContextManager:
+        """The Python motor's callback, installed for this run's MjData only (built once)."""
+        if self.motor not in CALLBACK_MOTORS:
+            return contextlib.nullcontext()
+        if self._hook is None:
+            compiled = CALLBACK_MOTORS[self.motor]
+            self._hook = python_motor_callbacks(
+                self.model, self.data, self.prm.motor, compiled=compiled
+            )
+        return self._hook
+
+    def record(self, k: int) -> tuple[NDArray, NDArray]:
+        """Log sample k; return the measured (θ, θ̇) as views of the log (never rewritten)."""
+        qpos, qvel = self.qpos_log[k], self.qvel_log[k]
+        qpos[:] = self._qpos
+        qvel[:] = self._qvel
+        self.current[k] = self._act
+        self.residual[k] = self.closure_residual()
+        return qpos[self._theta], qvel[self._omega]
+
+    def closure_residual(self) -> NDArray:
+        """The loop closures' residuals (m), as MuJoCo's constraint rows have them."""
+        if self.remeasure:  # harmless: mj_step recomputes every position stage anyway
+            mujoco.mj_fwdPosition(self.model, self.data)
+        # efc arrays live on MuJoCo's arena and move between steps: fetch them each time.
+        return self.data.efc_pos[: self.nres]
+
+    def current_at(self, k: int) -> NDArray:
+        """The motor currents logged at sample k (A)."""
+        return self.current[k]
+
+    def advance(self, k: int, volt: NDArray) -> None:
+        """Hold `volt` for one control period; check for divergence every CHECK_EVERY."""
+        self.drive(k, volt)
+        mujoco.mj_step(self.model, self.data, self.n_sub)
+        self.stepped(k)
+
+    def drive(self, k: int, volt: NDArray) -> None:
+        """Set the inputs of period k: the voltage, and the disturbances if any."""
+        self._ctrl[:] = volt
+        if self.disturbances is not None:
+            self._disturb(k)
+
+    def stepped(self, k: int) -> None:
+        """Period k has been stepped: check for divergence every CHECK_EVERY periods."""
+        if k % CHECK_EVERY == 0:
+            self.check(k)
+
+    def _disturb(self, k: int) -> None:
+        """Set the disturbances of period k: motor load torques, platform force, payload."""
+        d, model = self.disturbances, self.model
+        added = d.payload.get(k)
+        if added is not None:
+            # Mass and inertia are read by every step (MuJoCo's composite inertia), so a
+            # change acts from this period on; the disk's inertia scales with its mass.
+            mass = self._mass0 + added
+            model.body_mass[self._platform] = mass
+            model.body_inertia[self._platform] = self._inertia0 * (mass / self._mass0)
+        torque, force = d.motor_torque[k], d.platform_force[k]
+        if self._pushed or torque.any() or force.any():
+            self._qfrc[self._omega] = torque
+            self._xfrc[self._platform, :3] = force
+            self._pushed = bool(torque.any() or force.any())
+
+    def check(self, k: int) -> None:
+        """Raise SimulationDiverged at the first bad sample up to k (earlier ones passed)."""
+        start, t = self.checked, self.t
+        window = slice(start, k + 1)
+        qpos, residual = self.qpos_log[window], self.residual[window]
+        for code, what in _BAD_WARNINGS.items():
+            if self._warnings[code] > 0:
+                bad = ~np.isfinite(qpos).all(axis=1)
+                when = t[start + int(np.argmax(bad))] if bad.any() else self.now()
+                raise SimulationDiverged(float(when), f"MuJoCo warning: {what}")
+        finite = np.isfinite(qpos).all(axis=1) & np.isfinite(residual).all(axis=1)
+        if not finite.all():
+            raise SimulationDiverged(
+                float(t[start + int(np.argmin(finite))]), "state became NaN/inf"
+            )
+        worst = np.abs(residual).max(axis=1)
+        if worst.max() > CLOSURE_LIMIT_M:
+            first = int(np.argmax(worst > CLOSURE_LIMIT_M))
+            raise SimulationDiverged(
+                float(t[start + first]),
+                f"loop-closure violation {worst[first]:.3g} m exceeds {CLOSURE_LIMIT_M} m "
+                "(the constraint solver lost the mechanism)",
+            )
+        self.checked = k
+
+    def now(self) -> float:
+        """MuJoCo's time of the run (s)."""
+        return self.data.time
+
+    def series(self) -> dict[str, NDArray]:
+        layout = self.layout
+        pose = self.qpos_log[:, layout.platform_qpos : layout.platform_qpos + 7]
+        tilt = 2.0 * np.arcsin(np.clip(np.linalg.norm(pose[:, 4:7], axis=1), 0.0, 1.0))
+        return {
+            "qpos": self.qpos_log,
+            "theta": self.qpos_log[:, layout.input_qpos],
+            "omega": self.qvel_log[:, layout.input_dof],
+            "current": self.current,
+            "torque": self.prm.motor.kt * self.current,
+            "platform": pose[:, :3].copy(),
+            "closure_violation": np.abs(self.residual).max(axis=1),
+            "tilt": tilt,
+        }
+
+
+def _motor_discretisation(prm: Params, dt: float) -> tuple[NDArray, NDArray]:
+    """Exact ZOH matrices of x = (i, ω, θ), u = (V, τ_load): x⁺ = Ad x + Bd u (eq. 17)."""
+    m = prm.motor
+    a = np.array(
+        [
+            [-m.ra / m.la, -m.kv / m.la, 0.0],
+            [m.kt / m.jm, -m.bm / m.jm, 0.0],
+            [0.0, 1.0, 0.0],
+        ]
+    )
+    b = np.array([[1.0 / m.la, 0.0], [0.0, -1.0 / m.jm], [0.0, 0.0]])
+    ad, bd, _, _, _ = signal.cont2discrete((a, b, np.eye(3), np.zeros((3, 2))), dt, method="zoh")
+    return ad, bd
+
+
+class DecoupledPlant:
+    """Each motor alone, driven by the oracle's load along the desired motion (exact ZOH)."""
+
+    def __init__(
+        self,
+        prm: Params,
+        ref: Reference,
+        traj: Trajectory,
+        n_sub: int,
+        dt: float,
+        disturbances: DisturbanceSchedule | None = None,
+    ):
+        self.prm = prm
+        ad, bd = _motor_discretisation(prm, dt)
+        n = ref.t.size
+        # One control period at once: x_{k+1} = Φ x_k + Γ V_k + w_k, with Φ = Ad^n, Γ the
+        # voltage column summed over the n steps, and w_k the load torque's effect — the
+        # load (the oracle along the *desired* motion, at every physics step) is
+        # exogenous, so all w_k are computed before the loop.
+        powers = [np.linalg.matrix_power(ad, j) for j in range(n_sub + 1)]
+        self.phit = powers[n_sub].T
+        self.gamma_v = sum(powers[n_sub - 1 - j] @ bd[:, 0] for j in range(n_sub))
+        gamma_tau = np.stack([powers[n_sub - 1 - j] @ bd[:, 1] for j in range(n_sub)])
+        fine = np.arange((n - 1) * n_sub + 1) * dt
+        p, v, a = traj(fine)
+        load = inverse_dynamics(p, v, a, prm)[:-1].reshape(n - 1, n_sub, 3)
+        self.w = np.einsum("kjl,js->kls", load, gamma_tau)  # (period, joint, state)
+        if disturbances is not None:  # a load torque on the shaft: minus the load, held
+            self.w -= np.einsum("kl,s->kls", disturbances.motor_torque, gamma_tau.sum(axis=0))
+        self.x = np.zeros((3, 3))  # rows: joints; columns: i, ω, θ
+        self.x[:, 2] = ref.theta[0]
+        self._spare, self._drive = np.empty((3, 3)), np.empty((3, 3))  # no allocation per step
+        self.t = ref.t
+        self.log = np.empty((n, 3, 3))  # x at every sample
+
+    def running(self) -> contextlib.AbstractContextManager:
+        return contextlib.nullcontext()
+
+    def record(self, k: int) -> tuple[NDArray, NDArray]:
+        row = self.log[k]
+        row[:] = self.x
+        return row[:, 2], row[:, 1]
+
+    def current_at(self, k: int) -> NDArray:
+        """The motor currents logged at sample k (A)."""
+        return self.log[k, :, 0]
+
+    def advance(self, k: int, volt: NDArray) -> None:
+        # x Φ + V Γ + w, summed in that order (as one expression would), in place.
+        x = np.dot(self.x, self.phit, self._spare)
+        x += np.multiply(volt[:, None], self.gamma_v, self._drive)
+        x += self.w[k]
+        self._spare, self.x = self.x, x
+
+    def check(self, k: int) -> None:
+        finite = np.isfinite(self.log[: k + 1, :, 2]).all(axis=1)
+        if not finite.all():
+            first = int(np.argmin(finite))
+            raise SimulationDiverged(float(self.t[first]), "state became NaN/inf")
+
+    def series(self) -> dict[str, NDArray]:
+        n = self.t.size
+        current, omega, theta = (np.ascontiguousarray(self.log[:, :, j]) for j in range(3))
+        return {
+            "theta": theta,
+            "omega": omega,
+            "current": current,
+            "torque": self.prm.motor.kt * current,
+            "platform": forward(theta, self.prm, invalid="nan"),
+            "closure_violation": np.zeros(n),
+            "tilt": np.zeros(n),
+        }
