@@ -31,6 +31,7 @@ PUBLIC_MODULES = [
     "maryland_mj.bench.outputs",
     "maryland_mj.bench.baseline",
     "maryland_mj.bench.recording",
+    "maryland_mj.bench.viewing",
     "maryland_mj.experiments.sweep",
     "maryland_mj.experiments.studies",
     "maryland_mj.experiments.tuning",

@@ -18,9 +18,9 @@ from maryland_mj.bench.recording import (
     camera_pose,
     check_target,
     record_runs,
-    view,
 )
 from maryland_mj.bench.runs import RunConfig, run_all
+from maryland_mj.bench.viewing import view
 
 rerun_chunk = pytest.importorskip("rerun.chunk")
 

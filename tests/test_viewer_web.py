@@ -26,7 +26,8 @@ import psutil
 import pytest
 
 from maryland_mj import cli, load_model
-from maryland_mj.bench.recording import RUN_COLOURS, _rerun_cli, check_serve, viewer_url
+from maryland_mj.bench.recording import RUN_COLOURS
+from maryland_mj.bench.viewing import _rerun_cli, check_serve, viewer_url
 
 BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 ENABLE_BROWSER = (

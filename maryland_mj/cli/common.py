@@ -73,7 +73,7 @@ def add_jobs_option(p: argparse.ArgumentParser) -> None:
 
 def add_serve_options(p: argparse.ArgumentParser) -> None:
     """--web-port, --grpc-port, --bind: where the Rerun web viewer is served."""
-    from ..bench.recording import BIND, GRPC_PORT, WEB_PORT
+    from ..bench.viewing import BIND, GRPC_PORT, WEB_PORT
 
     p.add_argument("--web-port", type=int, default=WEB_PORT, help="HTTP port of the web viewer")
     p.add_argument(
@@ -250,7 +250,8 @@ def check_targets(args: argparse.Namespace) -> None:
     """Fail before any simulation if --out or --rerun cannot be written or --serve cannot
     serve (nothing is created)."""
     from ..bench.outputs import check_output_folder
-    from ..bench.recording import check_serve, check_target
+    from ..bench.recording import check_target
+    from ..bench.viewing import check_serve
 
     check_output_folder(args.out)
 
@@ -267,7 +268,7 @@ def serve_recording(args: argparse.Namespace, path: str) -> int:
 
     Returns 0 when stopped by Ctrl-C, 1 when the server failed (one line on stderr).
     """
-    from ..bench.recording import serve
+    from ..bench.viewing import serve
 
     def announce(line: str) -> None:
         print(line, flush=True)
@@ -299,7 +300,8 @@ def simulate_runs(configs, args: argparse.Namespace, timer: Timer):
 
 
 def _record(args: argparse.Namespace, records, timer: Timer) -> None:
-    from ..bench.recording import record_runs, view
+    from ..bench.recording import record_runs
+    from ..bench.viewing import view
 
     t0 = time.perf_counter()
     record_runs(records, args.rerun)

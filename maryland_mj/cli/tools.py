@@ -72,7 +72,7 @@ def cmd_model(args: argparse.Namespace) -> int:
 
 def cmd_view(args: argparse.Namespace) -> int:
     """Open a saved Rerun recording in the viewer, or serve it to a browser (--web)."""
-    from ..bench.recording import view
+    from ..bench.viewing import view
 
     if args.web:
         return serve_recording(args, args.file)
