@@ -1,4 +1,4 @@
-"""The model-based baselines: computed-torque control and linear ADRC.
+"""The model-based baselines: computed-torque control and linear ADRC (LQR: test_lqr.py).
 
 Each against an independent reference where one exists: the joint-space oracle CTC uses
 against MuJoCo's own inverse dynamics, the ESO against a plant whose disturbance is known;
@@ -24,7 +24,8 @@ from maryland_mj.physics.trajectories import get_trajectory, joint_reference
 
 def test_baselines_never_import_mujoco():
     code = (
-        "import sys, maryland_mj.controllers.ctc, maryland_mj.controllers.adrc; "
+        "import sys, maryland_mj.controllers.ctc, maryland_mj.controllers.adrc, "
+        "maryland_mj.controllers.lqr; "
         "assert 'mujoco' not in sys.modules; "
         "assert not [n for n in sys.modules if n.startswith('maryland_mj.') "
         "and not n.startswith('maryland_mj.controllers')]"

@@ -43,6 +43,7 @@ PUBLIC_MODULES = [
     "maryland_mj.controllers.design",
     "maryland_mj.controllers.presets",
     "maryland_mj.controllers.policy",
+    "maryland_mj.controllers.lqr",
 ]
 
 NUMPYDOC = [
@@ -62,6 +63,7 @@ NUMPYDOC = [
     "maryland_mj.physics.actuator.python_motor_callbacks",
     "maryland_mj.physics.linearize.linearize_home",
     "maryland_mj.physics.linearize.closed_loop_spectral_radius",
+    "maryland_mj.physics.linearize.linearize_joint_space",
     "maryland_mj.bench.runs.run_all",
     "maryland_mj.bench.metrics.compute_metrics",
     "maryland_mj.experiments.optimizers.pattern_search",
@@ -78,6 +80,8 @@ NUMPYDOC = [
     "maryland_mj.controllers.design.bode_ideal_loop",
     "maryland_mj.controllers.design.loop_margins",
     "maryland_mj.controllers.PolicyController",
+    "maryland_mj.controllers.lqr.LQR",
+    "maryland_mj.controllers.lqr.lqr_gain",
     "maryland_mj.controllers.policy.observation_vector",
     "maryland_mj.env.MarylandTrackingEnv",
     "maryland_mj.physics.trajectories.random_minimum_jerk",

@@ -11,7 +11,7 @@ suite=maryland-v1
 out=benchmarks/scores
 baselines=("$@")
 if [ ${#baselines[@]} -eq 0 ]; then
-  baselines=(stiff_pid model_based tuned_pid_position tuned_fopid_position ctc adrc)
+  baselines=(stiff_pid model_based tuned_pid_position tuned_fopid_position ctc adrc lqr)
 fi
 for controller in "${baselines[@]}"; do
   tmp=$(mktemp -d)

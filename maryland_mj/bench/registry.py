@@ -6,6 +6,8 @@ A controller spec is `NAME` or `NAME(key=value, ...)`:
   same plus the oracle's feed-forward voltage), `stiff_pid` (a position PID that tracks
   the paper trajectory: KP = 300, KI = 3000, KD = 10) and `model_based` (it plus the
   feed-forward), `tuned_{pid,fopid}_{speed,position}` (the committed fair tuning);
+- model-based baselines: `ctc` (computed torque), `adrc` (linear ADRC), `lqr` (discrete
+  LQR with integral action on the oracle's linearisation at home);
 - classes: `PID`, `FOPID` (keywords are their constructor arguments);
 - a user's class: `package.module:Class` or `path/to/file.py:Class`, a subclass of
   `maryland_mj.controllers.Controller`, with its constructor's keywords.
@@ -18,6 +20,7 @@ top level: `pid,fopid(method=gl),mymod:MyPD(kp=50)`.
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 import importlib
 import importlib.util
@@ -32,10 +35,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from maryland_mj.controllers import FOPID, PID, Controller, paper_fopid, paper_pid
 from maryland_mj.controllers.adrc import ADRC
 from maryland_mj.controllers.base import ERROR_SIGNALS
 from maryland_mj.controllers.ctc import ComputedTorque
+from maryland_mj.controllers.lqr import LQR
 
 from ..documents import read_document, shipped_file
 
@@ -68,6 +75,42 @@ def ctc(**overrides: Any) -> ComputedTorque:
 
     controller = ComputedTorque(**{"model": joint_space_voltage(), **overrides})
     controller.name = "ctc"
+    return controller
+
+
+@functools.cache
+def _home_joint_model() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(A, B) of `physics.linearize.linearize_joint_space` for `Params()` (computed once)."""
+    from ..physics.linearize import linearize_joint_space
+
+    plant = linearize_joint_space()
+    return np.array(plant.A), np.array(plant.B)
+
+
+def lqr(**overrides: Any) -> LQR:
+    """Discrete LQR tracking on the oracle's joint-space model of the nominal plant, at home.
+
+    The model is built here, outside `maryland_mj.controllers`: the joint-space oracle in
+    volts (`physics.dynamics.joint_space_voltage`, the model `ctc` uses and the one that
+    makes the feed-forward voltage) linearised about the home pose for `Params()`, on the
+    state (θ, θ̇) and the three voltages.
+    """
+    # Why this model and not `linearize_home` (MuJoCo's own, by mjd_transitionFD): the
+    # controller measures θ and θ̇ of the three input joints and commands their voltages.
+    # MuJoCo's linearisation has 39 states — every passive hinge's angle and speed and
+    # the three motor currents — that it does not see (state feedback on it would need
+    # an observer), its fast modes are the soft loop closures (a modelling choice, ~4 ms)
+    # and the electrics (−Ra/La ≈ −174 1/s), and it is sampled at implicitfast's 0.5 ms,
+    # not the control period. Its six slow poles are this model's to 1e-3, and the
+    # electrical pole lies about 4x beyond the loop's (|s| ≈ 40–45 1/s with the default
+    # weights), so steady electrics (V = Ra/Kt·T + Kv θ̇, the feed-forward's own
+    # convention) is a fair model: closed around MuJoCo's full linearisation the gain
+    # stays stable, damping 0.68 instead of the design's 0.74 (tests/test_lqr.py). The
+    # model keeps the joints' coupling (off-diagonal inertia, gravity's stiffness), so
+    # the gain is 3 x 9 (its cross-joint terms 0.1–5 % of the joint's own).
+    a, b = _home_joint_model()
+    controller = LQR(**{"model": (a, b), **overrides})
+    controller.name = "lqr"
     return controller
 
 
@@ -107,6 +150,7 @@ BUILTIN: dict[str, Callable[..., Controller]] = {
     "ctc": ctc,
     "ADRC": ADRC,
     "adrc": _named(ADRC, "adrc"),
+    "lqr": lqr,
 }
 
 

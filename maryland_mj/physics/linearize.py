@@ -1,10 +1,16 @@
-"""Linearisation of the MuJoCo plant about the home pose (for loop design checks).
+"""Linearisations about the home pose: of the MuJoCo plant, and of the joint-space oracle.
 
-`mujoco.mjd_transitionFD` differentiates one physics step — mechanism, loop closures,
-gravity and the DC motors with their current — at the equilibrium where each motor
-holds the oracle's static torque. The result is a discrete-time python-control
+`linearize_home`: `mujoco.mjd_transitionFD` differentiates one physics step — mechanism,
+loop closures, gravity and the DC motors with their current — at the equilibrium where
+each motor holds the oracle's static torque. The result is a discrete-time python-control
 `StateSpace` from the three voltages (V) to the three input angles (rad) and speeds
-(rad/s), limbs 1, 2, 3; python-control closes the loop around it.
+(rad/s), limbs 1, 2, 3; python-control closes the loop around it (for loop design checks).
+
+`linearize_joint_space`: the joint-space oracle in volts (`dynamics.joint_space_voltage`,
+steady electrics) differentiated at home: a continuous model on the state (θ, θ̇) alone,
+what a controller measures. Its six poles are the slow (mechanical) poles of
+`linearize_home`'s; the fast ones it leaves out are the motors' electrical poles
+(−Ra/La) and the soft loop closures'.
 """
 
 from __future__ import annotations
@@ -14,11 +20,18 @@ import mujoco
 import numpy as np
 
 from .actuator import python_motor_callbacks
+from .dynamics import joint_space_voltage
+from .kinematics import inverse
 from .layout import joint_layout
 from .model import load_model
 from .params import Params
 
-__all__ = ["LINEARIZATION", "closed_loop_spectral_radius", "linearize_home"]
+__all__ = [
+    "LINEARIZATION",
+    "closed_loop_spectral_radius",
+    "linearize_home",
+    "linearize_joint_space",
+]
 
 # The soft loop closures leave a residual acceleration of ~2e-3 (1e-7 m of sag) at home.
 _EQUILIBRIUM_QACC = 0.1
@@ -74,6 +87,51 @@ def linearize_home(params: Params | None = None, *, eps: float = 1e-6) -> contro
     c[np.arange(3), layout.input_dof] = 1.0
     c[np.arange(3, 6), model.nv + layout.input_dof] = 1.0
     return control.ss(a, b, c, np.zeros((6, model.nu)), dt=model.opt.timestep)
+
+
+def linearize_joint_space(params: Params | None = None, *, eps: float = 1e-6) -> control.StateSpace:
+    """The oracle's continuous linear model V → (θ, θ̇) about the home pose.
+
+    The oracle gives V = M_V(θ) θ̈ + h_V(θ, θ̇) (`dynamics.joint_space_voltage`: the load
+    and the rotor, back EMF, steady electrics). About home, at rest and with the holding
+    voltage, δV = M_V δθ̈ + (∂h_V/∂θ) δθ + (∂h_V/∂θ̇) δθ̇, so
+    ẋ = [[0, I], [−M_V⁻¹ ∂h_V/∂θ, −M_V⁻¹ ∂h_V/∂θ̇]] x + [[0], [M_V⁻¹]] δV on x = (δθ, δθ̇);
+    the derivatives are central differences (the velocity terms, quadratic in θ̇, cancel
+    in them exactly). Gravity makes home unstable at a held voltage: A has poles in the
+    right half plane.
+
+    Parameters
+    ----------
+    params : Params, optional
+        The plant (default: `Params()`).
+    eps : float
+        Finite-difference step (rad, rad/s).
+
+    Returns
+    -------
+    control.StateSpace
+        Continuous time; states and outputs 0–2: θ (rad), 3–5: θ̇ (rad/s); inputs: the
+        three voltages (V), limbs 1, 2, 3.
+    """
+    prm = Params() if params is None else params
+    model = joint_space_voltage(prm)
+    home = inverse(np.array([0.0, 0.0, prm.home_height]), prm)
+    rest = np.zeros(3)
+    inertia, _ = model(home, rest)
+    steps = eps * np.eye(3)
+    stiffness = np.column_stack(
+        [(model(home + d, rest)[1] - model(home - d, rest)[1]) / (2 * eps) for d in steps]
+    )
+    damping = np.column_stack([(model(home, d)[1] - model(home, -d)[1]) / (2 * eps) for d in steps])
+    inverse_inertia = np.linalg.inv(inertia)
+    a = np.block(
+        [
+            [np.zeros((3, 3)), np.eye(3)],
+            [-inverse_inertia @ stiffness, -inverse_inertia @ damping],
+        ]
+    )
+    b = np.vstack([np.zeros((3, 3)), inverse_inertia])
+    return control.ss(a, b, np.eye(6), np.zeros((6, 3)))
 
 
 def closed_loop_spectral_radius(controller, params: Params | None = None) -> float:
