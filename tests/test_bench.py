@@ -1,14 +1,21 @@
-"""The maryland-bench command: paper study, compare, outputs, failures, regression check."""
+"""The maryland-bench command: paper study, compare, outputs, failures, regression check.
+
+Outputs: one command's set, never a mix of two, no stale figure, a file kept whole through a
+kill. Failures: a failed run is reported as failed (exit 1), never as numbers. Regression
+check: a malformed baseline is one line, and the check can always fail."""
 
 import csv
 import json
 import shutil
+import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from maryland_mj import cli
-from maryland_mj.bench import baseline
+from maryland_mj.bench import baseline, runs
 from maryland_mj.bench.provenance import ENGINE_KEYS, versions
 from maryland_mj.bench.registry import build_controller, parse_spec, split_specs
 from maryland_mj.bench.runs import RunConfig, RunRecord
@@ -404,3 +411,159 @@ def test_an_interrupt_while_writing_leaves_no_empty_out(tmp_path, capsys, monkey
     assert cli.main([*argv, "--quiet", "--jobs", "1"]) == 130
     assert capsys.readouterr().err.strip().splitlines()[-1] == "maryland-bench: interrupted"
     assert list(tmp_path.iterdir()) == []  # neither folder it made
+
+
+# ----------------------------------------- a failed run; bad geometry found before the work
+
+
+def test_system_exit_in_a_controller_is_a_failed_run_in_process(
+    tmp_path, user_controllers, short_options
+):
+    out = tmp_path / "out"
+    rc = cli.main(
+        [
+            "compare",
+            "--controllers",
+            f"{user_controllers}:Exits",
+            "--trajectory",
+            "hold",
+            "--out",
+            str(out),
+            "--jobs",
+            "1",
+            *short_options,
+        ]
+    )
+    assert rc == 1
+    (run,) = json.loads((out / "metrics.json").read_text())["runs"]
+    assert run["status"] == "failed" and run["reason"] == "SystemExit: bye"
+
+
+def test_unreachable_geometry_fails_before_simulating(
+    tmp_path, capsys, monkeypatch, bad_input, never_called
+):
+    monkeypatch.setattr(runs, "simulate", never_called)
+    params = tmp_path / "p.toml"
+    params.write_text("a = 0.12\nb = 0.30\n")  # reaches home, not the paper's low end
+    out = tmp_path / "out"
+    bad_input(
+        capsys,
+        ["paper", "--params", str(params), "--out", str(out), "--quiet", "--jobs", "1"],
+        "trajectory 'paper' leaves the workspace at t=",
+        out,
+    )
+
+
+# --------------------------------------- a malformed baseline, a check that can always fail
+
+
+def _baseline(tmp_path, edit):
+    doc = json.loads((REPO / "benchmarks/baseline.json").read_text())
+    doc["runs"] = [r for r in doc["runs"] if r["name"] == "helix_stiff_pid_mujoco"]
+    edit(doc)
+    path = tmp_path / "b.json"
+    path.write_text(json.dumps(doc))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda d: d["runs"][0].pop("metrics"), "run 0 has no valid 'metrics'"),
+        (lambda d: d["runs"][0].pop("name"), "run 0 has no valid 'name'"),
+        (lambda d: d["runs"][0].pop("status"), "run 0 has no valid 'status'"),
+        (lambda d: d["tolerances"].update(sse_torque={"rtol": -1, "atol": 0}), "tolerance of"),
+        (lambda d: d["tolerances"].update(sse_torque="tight"), "tolerance of 'sse_torque'"),
+        (lambda d: d.update(runs=[]), "has no runs: a check of nothing cannot fail"),
+        (lambda d: d["runs"][0]["config"].update(colour="red"), "config is malformed"),
+    ],
+)
+def test_malformed_baseline_is_one_line(tmp_path, capsys, edit, message, bad_input):
+    path = _baseline(tmp_path, edit)
+    bad_input(capsys, ["check", "--baseline", str(path), "--quiet"], message)
+
+
+def test_a_metric_without_its_tolerance_is_still_checked(tmp_path, capsys):
+    def edit(doc):
+        doc["versions"]["mujoco"] = "0.0.0"  # another engine: the tolerances apply
+        del doc["tolerances"]["max_tilt_rad"]
+        doc["runs"][0]["metrics"]["max_tilt_rad"] *= 1.01
+        doc["runs"][0]["metrics"]["electrical_energy_j"][2] *= 1.01  # never had its own
+
+    path = _baseline(tmp_path, edit)
+    assert cli.main(["check", "--baseline", str(path), "--quiet"]) == 1
+    out = capsys.readouterr().out
+    assert "max_tilt_rad drifted" in out and "electrical_energy_j[motor 3] drifted" in out
+
+
+def test_a_metric_missing_from_the_baseline_is_a_problem(tmp_path, capsys):
+    path = _baseline(tmp_path, lambda d: d["runs"][0]["metrics"].pop("max_tilt_rad"))
+    assert cli.main(["check", "--baseline", str(path), "--quiet"]) == 1
+    assert "metric 'max_tilt_rad' not in the baseline" in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------- output hygiene
+
+
+def test_stale_figures_and_scratch_folders_are_removed(tmp_path, short_options):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "torque_decoupled.png").write_bytes(b"old figure")
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (out / f".figures-{dead.pid}-x").mkdir()
+    (out / ".figures-notapid").mkdir()  # not ours: left alone
+    rc = cli.main(
+        ["compare", "--controllers", "pid", "--out", str(out), "--duration", "0.2", "--quiet"]
+    )
+    assert rc == 0
+    assert not (out / "torque_decoupled.png").exists()
+    assert (out / "torque_mujoco.png").read_bytes()[:4] == b"\x89PNG"
+    assert not (out / f".figures-{dead.pid}-x").exists()
+    assert (out / ".figures-notapid").exists()
+    rc = cli.main(["compare", "--controllers", "pid", "--out", str(out), *short_options])
+    assert rc == 0 and not list(out.glob("*.png"))  # --no-figures: no stale figures either
+
+
+def test_non_finite_values_never_break_the_writer(tmp_path, user_controllers, short_options):
+    out = tmp_path / "out"
+    rc = cli.main(
+        [
+            "compare",
+            "--controllers",
+            f"{user_controllers}:NaNConfig",
+            "--out",
+            str(out),
+            "--trajectory",
+            "hold",
+            *short_options,
+        ]
+    )
+    assert rc == 0
+    (run,) = json.loads((out / "metrics.json").read_text())["runs"]
+    assert run["controller_config"]["gain"] == "nan"
+
+
+KILL_DURING_PLOT = """
+import os, signal, sys
+from pathlib import Path
+from matplotlib.figure import Figure
+from maryland_mj.bench.plots import plot_study
+
+def half_then_die(self, fname, **kw):
+    Path(fname).write_bytes(b"\\x89PNG half")
+    os.kill(os.getpid(), signal.SIGKILL)
+
+Figure.savefig = half_then_die
+rows = [{"x": "a", "controller": "pid", "mse_torque": 1.0, "mse_angle": 1.0,
+         "max_overshoot_deg": 0.0}]
+plot_study(rows, "x", "t", Path(sys.argv[1]))
+"""
+
+
+def test_sigkill_during_the_study_plot_leaves_the_old_png(tmp_path):
+    png = tmp_path / "study.png"
+    png.write_bytes(b"\x89PNG the old figure")
+    proc = subprocess.run([sys.executable, "-c", KILL_DURING_PLOT, str(png)], check=False)
+    assert proc.returncode == -signal.SIGKILL
+    assert png.read_bytes() == b"\x89PNG the old figure"

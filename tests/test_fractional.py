@@ -308,3 +308,24 @@ def test_an_oustaloup_order_without_a_finite_filter_is_refused(tmp_path, capsys,
         warnings.simplefilter("ignore", RuntimeWarning)
         with pytest.raises(ValueError, match=r"FOPID n=150: its oustaloup filter is not finite"):
             FOPID(kp=1, ki=1, kd=1, lam=0.5, mu=0.5, n=150).realisation(1e-3)
+
+
+# ------------------------------------------------- bad FOPID settings found before the work
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("FOPID(n=0)", "FOPID n must be an integer >= 1, got 0"),
+        ("FOPID(wb=10.0, wh=1.0)", "FOPID band must satisfy 0 < wb < wh"),
+        ("FOPID(memory=100000000, method=gl)", "exceeds the limit of 1000000"),
+        ("FOPID(lam=2.5)", "FOPID lam must lie in [0, 2)"),
+    ],
+)
+def test_bad_fopid_settings_fail_before_simulating(
+    tmp_path, capsys, spec, message, bad_input, short_options
+):
+    out = tmp_path / "out"
+    bad_input(
+        capsys, ["compare", "--controllers", spec, "--out", str(out), *short_options], message, out
+    )

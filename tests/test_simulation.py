@@ -1,10 +1,11 @@
+import json
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
-from maryland_mj import Params, SimulationDiverged, load_model, simulate
+from maryland_mj import Params, SimulationDiverged, cli, load_model, simulate
 from maryland_mj.controllers import PID, Controller, paper_fopid
 from maryland_mj.physics.dynamics import inverse_dynamics
 from maryland_mj.physics.trajectories import Circle
@@ -356,3 +357,63 @@ def test_a_run_too_long_for_memory_is_one_line_from_every_command(
     assert f"a run of {float(duration):g} s at 0.001 s control period needs about" in line
     assert line.endswith("over the limit of 4 GiB (set MARYLAND_MAX_RUN_GIB to change it)")
     assert not out.exists()
+
+
+def test_a_run_too_long_for_memory_is_refused(tmp_path, capsys, monkeypatch, bad_input):
+    out = tmp_path / "o"
+    bad_input(
+        capsys,
+        ["compare", "--controllers", "pid", "--out", str(out), "--quiet", "--duration", "1e6"],
+        "over the limit of 4 GiB (set MARYLAND_MAX_RUN_GIB",
+    )
+    monkeypatch.setenv("MARYLAND_MAX_RUN_GIB", "0.001")
+    bad_input(
+        capsys,
+        ["compare", "--controllers", "pid", "--out", str(out), "--quiet"],
+        "a run of 15 s at 0.001 s control period needs about",
+    )
+
+
+# ----------------------------------------------------- MuJoCo's messages, documented errors
+
+
+def test_mujoco_messages_go_to_the_reason_and_a_log_not_the_working_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    params = tmp_path / "p.toml"
+    params.write_text("[motor]\nv_max = 1e7\n")
+    out = tmp_path / "out"
+    rc = cli.main(
+        [
+            "compare",
+            "--controllers",
+            "PID(kp=1e4)",
+            "--params",
+            str(params),
+            "--trajectory",
+            "hold",
+            "--out",
+            str(out),
+            "--duration",
+            "0.5",
+            "--quiet",
+            "--no-figures",
+        ]
+    )
+    assert rc == 1
+    (run,) = json.loads((out / "metrics.json").read_text())["runs"]
+    assert run["status"] == "failed" and "The simulation is unstable" in run["reason"]
+    assert "The simulation is unstable" in (out / "mujoco.log").read_text()
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def test_simulate_raises_what_it_documents():
+    with pytest.raises(TypeError, match=r"params must be maryland_mj\.Params"):
+        simulate(PID(), "hold", params={"a": 0.2})
+    with pytest.raises(ValueError, match="control_period must be > 0 s and finite"):
+        simulate(PID(), "hold", control_period=float("inf"))
+    with pytest.raises(ValueError, match="duration must be a number of seconds"):
+        simulate(PID(), "hold", duration="long")
+    with pytest.raises(ValueError, match="unknown trajectory"):
+        simulate(PID(), ["hold"])
+    with pytest.raises(ValueError, match="PID kp must be a number, got 'a'"):
+        PID(kp="a")

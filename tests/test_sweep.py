@@ -1,4 +1,6 @@
-"""The sweep engine: executors agree bit for bit, failures are reported, sweeps resume."""
+"""The sweep engine and sweep files: executors agree bit for bit, failures are reported,
+sweeps resume (recomputing what other code computed), and a sweep file is checked before
+any case runs: bad input is one line on stderr, and destroys nothing."""
 
 import json
 
@@ -7,7 +9,7 @@ import pytest
 from maryland_mj import cli
 from maryland_mj.bench.report import summary_rows
 from maryland_mj.bench.runs import RunConfig
-from maryland_mj.experiments import sweep
+from maryland_mj.experiments import studies, sweep
 from maryland_mj.experiments.studies import STUDIES, load_sweep_file
 from maryland_mj.experiments.sweep import Case, CaseStore, run_sweep
 
@@ -440,3 +442,175 @@ def test_a_malformed_stored_entry_is_one_line_and_its_case_rerun(tmp_path, capsy
     rows = json.loads((out / "g" / "summary.json").read_text())["summary"]
     assert [r["status"] for r in rows] == ["ok", "ok"]
     assert rows[1]["sse_torque"] == sum(json.loads(second)["metrics"]["sse_torque"])
+
+
+# ----------------------------- resuming: stale results, --fresh, a lost worker, a torn line
+
+
+SWEEP = """name = "grid"
+trajectory = "hold"
+duration = 0.1
+controllers = ["stiff_pid"]
+[grid]
+"params.m_p" = {masses}
+"""
+
+
+def _sequential_sweep(path, out) -> list[str]:
+    """The command line of a quiet sweep run case by case in this process."""
+    quiet = ("--executor", "sequential", "--quiet", "--no-figures")
+    return ["sweep", str(path), "--out", str(out), *quiet]
+
+
+def test_resume_recomputes_what_other_code_computed(tmp_path, monkeypatch, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text(SWEEP.format(masses="[0.2, 0.3]"))
+    argv = _sequential_sweep(path, tmp_path / "o")
+    assert cli.main(argv) == 0
+    calls = []
+    real = sweep.run_case
+    monkeypatch.setattr(sweep, "run_case", lambda cfg: calls.append(cfg["name"]) or real(cfg))
+    # Adding a grid value computes only the new case: keys hold no position.
+    path.write_text(SWEEP.format(masses="[0.2, 0.25, 0.3]"))
+    assert cli.main(argv) == 0
+    assert calls == ["grid_params.m_p0.25_stiff_pid"]
+    assert "2 stored case(s) reused; 0 stored case(s) rerun" in capsys.readouterr().err
+    # Other code (a changed fingerprint): every stored case is recomputed, and it says so.
+    monkeypatch.setattr(sweep, "case_fingerprint", lambda spec: "other-code")
+    calls.clear()
+    assert cli.main(argv) == 0
+    assert len(calls) == 3
+    assert "0 stored case(s) reused; 3 stored case(s) rerun" in capsys.readouterr().err
+    entries = [json.loads(x) for x in (tmp_path / "o/grid/cases.jsonl").read_text().splitlines()]
+    assert {e["code"] for e in entries[-3:]} == {"other-code"}
+    assert all(e["version"] for e in entries)
+
+
+def test_fresh_with_a_typo_destroys_nothing(tmp_path, capsys, bad_input):
+    path = tmp_path / "s.toml"
+    path.write_text(SWEEP.format(masses="[0.2]"))
+    argv = _sequential_sweep(path, tmp_path / "o")
+    assert cli.main(argv) == 0
+    store = tmp_path / "o/grid/cases.jsonl"
+    kept = store.read_bytes()
+    path.write_text(SWEEP.format(masses="[0.2]").replace("stiff_pid", "stiff_pdi"))
+    bad_input(capsys, [*argv, "--fresh"], "unknown controller 'stiff_pdi'")
+    assert store.read_bytes() == kept
+
+
+def test_a_sweep_case_that_kills_its_worker_is_named_and_retried_on_resume(
+    tmp_path, user_controllers
+):
+    path = tmp_path / "s.toml"
+    path.write_text(
+        f'name = "k"\ntrajectory = "hold"\nduration = 0.1\n'
+        f'controllers = ["stiff_pid", "{user_controllers}:Killer", "pid"]\n'
+    )
+    argv = [
+        "sweep",
+        str(path),
+        "--out",
+        str(tmp_path / "o"),
+        "--jobs",
+        "2",
+        "--quiet",
+        "--no-figures",
+    ]
+    assert cli.main(argv) == 1
+    summary = json.loads((tmp_path / "o/k/summary.json").read_text())["summary"]
+    status = {row["name"]: (row["status"], row["reason"]) for row in summary}
+    assert status["k_stiff_pid"][0] == status["k_pid"][0] == "ok"
+    assert status["k_Killer"][0] == "failed" and "exited with status 3" in status["k_Killer"][1]
+    # A lost worker is no result: the next run tries the case again.
+    store = CaseStore(tmp_path / "o/k/cases.jsonl")
+    before = len(store.path.read_text().splitlines())
+    assert cli.main(argv) == 1
+    assert len(store.path.read_text().splitlines()) == before + 1
+
+
+def test_torn_line_does_not_swallow_the_next_entry(tmp_path):
+    store = CaseStore(tmp_path / "c.jsonl")
+    store.append({"key": "a", "status": "ok"})
+    with store.path.open("a") as fh:
+        fh.write('{"key": "b", "sta')  # a kill mid-write
+    store.repair()
+    store.append({"key": "c", "status": "ok"})
+    assert set(store.load()) == {"a", "c"}
+
+
+# ------------------------------------------------ a sweep file checked before any case runs
+
+
+@pytest.mark.parametrize("name", ["../../escape", "/tmp/escape", "a/b", ".hidden", ""])
+def test_sweep_name_must_be_a_plain_folder_name(tmp_path, capsys, name, bad_input):
+    path = tmp_path / "s.toml"
+    path.write_text(f'name = "{name}"\ncontrollers = ["pid"]\n')
+    out = tmp_path / "o"
+    bad_input(
+        capsys,
+        ["sweep", str(path), "--out", str(out), "--quiet"],
+        "name must be a plain folder name",
+        out,
+        tmp_path.parent / "escape",
+    )
+
+
+@pytest.mark.parametrize(
+    ("lines", "message"),
+    [
+        ('duration = "long"\ncontrollers = ["pid"]\n', "duration must be a number of seconds"),
+        ("controllers = [1, 2]\n", "every controller must be a spec string"),
+        ('controllers = "pid"\n', "'controllers' must be a list of controller specs"),
+        ('controllers = ["pid"]\nplant = 3\n', "plant must be a name"),
+        ('controllers = ["pid"]\n[grid]\n"noise.sigma" = [1.0]\n', "unknown noise setting(s)"),
+        ('controllers = ["pid"]\n[grid]\n"params.m_p" = ["heavy"]\n', "Params.m_p"),
+    ],
+)
+def test_wrong_types_in_a_sweep_file_are_one_line(tmp_path, capsys, lines, message, bad_input):
+    path = tmp_path / "s.toml"
+    path.write_text(lines)
+    out = tmp_path / "o"
+    bad_input(capsys, ["sweep", str(path), "--out", str(out), "--quiet"], message, out)
+
+
+def test_a_huge_grid_is_refused_before_it_is_built(
+    tmp_path, capsys, monkeypatch, bad_input, never_called
+):
+    monkeypatch.setattr(studies, "grid", never_called)
+    path = tmp_path / "s.toml"
+    axis = "[" + ", ".join(str(0.1 + i * 1e-4) for i in range(1000)) + "]"
+    path.write_text(f'controllers = ["pid"]\n[grid]\n"params.m_p" = {axis}\n"dt" = {axis}\n')
+    bad_input(
+        capsys,
+        ["sweep", str(path), "--out", str(tmp_path / "o"), "--quiet"],
+        "the grid has 1000000 cases, over the limit of 10000 (set MARYLAND_MAX_CASES",
+    )
+
+
+@pytest.mark.parametrize(
+    ("lines", "message"),
+    [
+        (
+            'disturbances = [{kind = "motor_torque", time = 0.1}]\n',
+            "missing disturbance key 'shape'",
+        ),
+        ("disturbances = 3\n", "disturbances must be a list of tables"),
+        ("sensors = {encoder_counts = -1}\n", "sensors encoder_counts must be a whole number >= 1"),
+        ('[grid]\n"sensors.delay" = [0.001, 0.0005]\n', "not a whole number of control periods"),
+        ('deviation_from = "twin"\n', "run deviation_from must be one of ['start', 'undisturbed']"),
+        (
+            '[grid]\n"disturbances.1.value" = [[0.1, 0, 0]]\n',
+            "grid key 'disturbances.1.value' must be disturbances.<1..0>.<key>",
+        ),
+        (
+            'disturbances = [{kind = "motor_torque", shape = "step", time = 0.1, '
+            'value = [0.1, 0, 0]}]\n[grid]\n"disturbances.1.colour" = ["red"]\n',
+            "grid key 'disturbances.1.colour' must be disturbances.<1..1>.<key>",
+        ),
+    ],
+)
+def test_bad_rig_settings_in_a_sweep_file_are_one_line(tmp_path, capsys, lines, message, bad_input):
+    path = tmp_path / "s.toml"
+    path.write_text('controllers = ["stiff_pid"]\nduration = 0.2\n' + lines)
+    out = tmp_path / "o"
+    bad_input(capsys, ["sweep", str(path), "--out", str(out), "--quiet"], message, out)

@@ -43,7 +43,8 @@ def test_derivatives_match_finite_differences(name):
     np.testing.assert_allclose((v_hi - v_lo) / (2 * h), a, atol=1e-5)
 
 
-@pytest.mark.parametrize("name", ["circle", "helix", "minjerk", "hold"])
+# Every trajectory but the paper's is smooth (TRAJECTORIES' docstring): a new one is tested.
+@pytest.mark.parametrize("name", sorted(set(TRAJECTORIES) - {"paper"}))
 def test_smooth_trajectories_start_at_rest_and_are_continuous(name):
     traj = get_trajectory(name)
     _, v, a = traj(np.array([0.0]))

@@ -418,6 +418,17 @@ def test_an_incomplete_gains_file_is_refused_before_any_run(
     assert not out.exists()
 
 
+def test_tuned_gains_with_a_key_missing_is_one_line(tmp_path, capsys, bad_input):
+    path = tmp_path / "tuned.json"
+    path.write_text(json.dumps({"protocol": {"error": "speed"}, "controllers": {"pid": {}}}))
+    bad_input(
+        capsys,
+        ["tuned", "--gains", str(path), "--out", str(tmp_path / "o")],
+        "is malformed: missing",
+        tmp_path / "o",
+    )
+
+
 def test_tuned_command_takes_the_rig_options_for_every_run(tmp_path, nested):
     gains = tmp_path / "tuned.json"
     gains.write_text(json.dumps(nested))

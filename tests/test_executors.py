@@ -1,0 +1,131 @@
+"""`maryland_mj.bench.executors`: runs in worker processes, where one crash takes only the
+guilty run down (reported failed, never as numbers), workers are spawned rather than forked
+once a deep-learning library is loaded, and no worker outlives a killed parent.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import types
+from pathlib import Path
+
+from maryland_mj import cli
+
+# ------------------------------------------------- one crash takes only the guilty run down
+
+
+def test_a_controller_that_kills_its_worker_fails_alone(
+    tmp_path, user_controllers, capsys, short_options
+):
+    out = tmp_path / "out"
+    specs = f"stiff_pid,{user_controllers}:Killer,{user_controllers}:Fine,{user_controllers}:Exits"
+    rc = cli.main(
+        [
+            "compare",
+            "--controllers",
+            specs,
+            "--trajectory",
+            "hold",
+            "--out",
+            str(out),
+            "--jobs",
+            "2",
+            *short_options,
+        ]
+    )
+    assert rc == 1
+    runs = {r["name"]: r for r in json.loads((out / "metrics.json").read_text())["runs"]}
+    assert runs["hold_stiff_pid_mujoco"]["status"] == "ok"
+    assert runs["hold_Fine_mujoco"]["status"] == "ok"
+    killer = runs["hold_Killer_mujoco"]
+    assert killer["status"] == "failed" and "exited with status 3" in killer["reason"]
+    assert killer["metrics"] == {}
+    assert runs["hold_Exits_mujoco"]["reason"] == "SystemExit: bye"
+    err = capsys.readouterr().err
+    assert "FAILED hold_Killer_mujoco" in err and "FAILED hold_Exits_mujoco" in err
+
+
+def test_workers_are_spawned_once_a_deep_learning_library_is_loaded(
+    tmp_path, user_controllers, monkeypatch, short_options
+):
+    """A forked child deadlocks in a thread pool its parent started (torch's, ...): with
+    such a library imported, the runs go to spawned workers, and still give their results."""
+    from maryland_mj.bench import executors
+
+    monkeypatch.setitem(sys.modules, "torch", types.ModuleType("torch"))
+    assert executors._context().get_start_method() == "spawn"
+    assert executors._context("fork").get_start_method() == "fork"
+    out = tmp_path / "out"
+    rc = cli.main(
+        [
+            "compare",
+            "--controllers",
+            f"stiff_pid,{user_controllers}:Fine",
+            "--trajectory",
+            "hold",
+            "--out",
+            str(out),
+            "--jobs",
+            "2",
+            *short_options,
+        ]
+    )
+    assert rc == 0
+    runs = json.loads((out / "metrics.json").read_text())["runs"]
+    assert [r["status"] for r in runs] == ["ok", "ok"]
+
+
+# ---------------------------------------------------------------------- no orphaned workers
+
+
+def test_workers_die_with_a_killed_parent(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "maryland_mj",
+            "compare",
+            "--controllers",
+            "pid,fopid",
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-figures",
+            "--jobs",
+            "2",
+        ],
+        start_new_session=True,
+    )
+    try:
+        deadline = time.time() + 30
+        children = []
+        while time.time() < deadline and len(children) < 2:
+            children = _children(proc.pid)
+            time.sleep(0.1)
+        assert len(children) >= 2, "the workers did not start"
+        proc.kill()
+        proc.wait()
+        deadline = time.time() + 10
+        while time.time() < deadline and any(_alive(c) for c in children):
+            time.sleep(0.1)
+        assert not [c for c in children if _alive(c)], "orphaned workers kept running"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True)
+    return [int(x) for x in out.stdout.split()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().split()[2]
+    except FileNotFoundError:
+        return False
+    return state != "Z"

@@ -1,0 +1,14 @@
+"""`maryland_mj.bench.provenance`: the fingerprint a stored case is kept under follows the
+code that computed it, a user's controller file included (a resume never reuses numbers
+of other code).
+"""
+
+from maryland_mj.bench import provenance
+
+
+def test_fingerprint_follows_the_user_controller_file(user_controllers, user_controllers_source):
+    before = provenance.case_fingerprint(f"{user_controllers}:Fine")
+    assert before == provenance.case_fingerprint(f"{user_controllers}:Fine(kp=1)")
+    user_controllers.write_text(user_controllers_source + "\n# edited\n")
+    assert provenance.case_fingerprint(f"{user_controllers}:Fine") != before
+    assert provenance.case_fingerprint("pid") == provenance.case_fingerprint("fopid")

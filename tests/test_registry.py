@@ -1,0 +1,86 @@
+"""`maryland_mj.bench.registry`: a controller spec's keywords are typed against the
+constructor it names, and a user's file or module that cannot load is one line on stderr,
+never a traceback (bad input: exit 2, nothing written).
+"""
+
+import json
+
+import pytest
+
+from maryland_mj import cli
+
+# --------------------------------------------------- keywords typed against the constructor
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("PID(anti_windup=false)(kp=1)", "expected NAME(key=value, ...)"),
+        ("pid(kp=1)(kd=2)", "expected NAME(key=value, ...)"),
+        ("PID(anti_windup=off)", "anti_windup must be true or false, got 'off'"),
+        ("PID(feedforward=off)", "feedforward must be true or false, got 'off'"),
+        ("PID(kp=1, kp=2)", "keyword 'kp' given twice"),
+        ("FOPID(n=1.5)", "n must be an integer, got 1.5"),
+        ("FOPID(memory=1000.0)", "memory must be an integer, got 1000.0"),
+        ("PID(kp=fast)", "kp must be a number, got 'fast'"),
+        ("PID(kp='a')", "kp must be a number, got 'a'"),
+        ("PID(kq=1)", "unknown keyword 'kq' for PID"),
+        ("stiff_pid(anti_windup=no)", "anti_windup must be true or false, got 'no'"),
+    ],
+)
+def test_controller_keywords_are_type_checked(
+    tmp_path, capsys, spec, message, bad_input, short_options
+):
+    out = tmp_path / "out"
+    bad_input(
+        capsys, ["compare", "--controllers", spec, "--out", str(out), *short_options], message, out
+    )
+
+
+def test_boolean_words_mean_what_they_say(tmp_path, short_options):
+    out = tmp_path / "out"
+    rc = cli.main(
+        [
+            "compare",
+            "--controllers",
+            "PID(kp=300, error=position, anti_windup=false)",
+            "--out",
+            str(out),
+            *short_options,
+        ]
+    )
+    assert rc == 0
+    (run,) = json.loads((out / "metrics.json").read_text())["runs"]
+    assert run["controller_config"]["anti_windup"] is False
+    assert run["controller_config"]["error"] == "position"
+
+
+# ------------------------------------------------- a user's code that cannot load: one line
+
+
+@pytest.mark.parametrize(
+    ("source", "message"),
+    [
+        ("def broken(:\n", "cannot load controller file"),
+        ("import no_such_module_at_all\n", "No module named 'no_such_module_at_all'"),
+        ("raise RuntimeError('boom at import')\n", "RuntimeError: boom at import"),
+    ],
+)
+def test_broken_user_file_is_one_line(tmp_path, capsys, source, message, bad_input, short_options):
+    path = tmp_path / "mine.py"
+    path.write_text(source)
+    out = tmp_path / "out"
+    bad_input(
+        capsys,
+        ["compare", "--controllers", f"{path}:X", "--out", str(out), *short_options],
+        message,
+        out,
+    )
+
+
+def test_relative_module_is_one_line(tmp_path, capsys, bad_input):
+    bad_input(
+        capsys,
+        ["compare", "--controllers", ".mod:Class", "--out", str(tmp_path / "o")],
+        "cannot import controller module '.mod'",
+    )
