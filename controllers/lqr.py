@@ -24,6 +24,7 @@ voltage is clipped, the integrals hold their values (conditional integration).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import ClassVar
 
 import control
@@ -133,7 +134,8 @@ class LQR(Controller):
         by one factor leaves the gain unchanged: the search space fixes r and varies
         the other three.
     model : tuple of array_like
-        (A (6, 6), B (6, 3)): the continuous model ẋ = A x + B V on x = (θ, θ̇) (required;
+        (A (6, 6), B (6, 3)), or {"a": A, "b": B} as `describe` records it: the
+        continuous model ẋ = A x + B V on x = (θ, θ̇) (required;
         the registry's ``lqr`` preset passes the oracle's, linearised at home).
 
     Raises
@@ -178,6 +180,8 @@ class LQR(Controller):
         self.q_integral, self.r = float(q_integral), float(r)
         if model is None:
             raise ValueError("LQR needs a model (A, B): the `lqr` preset gives the oracle's")
+        if isinstance(model, Mapping) and set(model) == {"a", "b"}:
+            model = (model["a"], model["b"])  # as `describe` records it
         try:
             a, b = model
         except (TypeError, ValueError):

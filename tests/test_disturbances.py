@@ -333,7 +333,7 @@ def test_payload_that_leaves_no_mass_is_refused():
 
 def test_run_configs_and_sweep_files_carry_disturbances_and_sensors(tmp_path):
     from maryland_mj.bench.runs import RunConfig, execute
-    from maryland_mj.experiments.studies import load_sweep_file
+    from maryland_mj.experiments.sweep_file import load_sweep_file
 
     config = RunConfig.of(
         "stiff_pid",
@@ -365,7 +365,7 @@ def test_run_configs_and_sweep_files_carry_disturbances_and_sensors(tmp_path):
 
 def test_a_sweep_varies_a_disturbance_and_the_linear_loop_answers_in_proportion(tmp_path):
     from maryland_mj.bench.runs import run_all
-    from maryland_mj.experiments.studies import load_sweep_file
+    from maryland_mj.experiments.sweep_file import load_sweep_file
 
     path = tmp_path / "s.toml"
     path.write_text(

@@ -24,6 +24,11 @@ PUBLIC_MODULES = [
     "maryland_mj.physics.trajectories",
     "maryland_mj.physics.linearize",
     "maryland_mj.simulation",
+    "maryland_mj.simulation.settings",
+    "maryland_mj.simulation.plants",
+    "maryland_mj.simulation.references",
+    "maryland_mj.simulation.loop",
+    "maryland_mj.simulation.result",
     "maryland_mj.env",
     "maryland_mj.bench.registry",
     "maryland_mj.bench.runs",
@@ -34,6 +39,7 @@ PUBLIC_MODULES = [
     "maryland_mj.bench.viewing",
     "maryland_mj.experiments.sweep",
     "maryland_mj.experiments.studies",
+    "maryland_mj.experiments.sweep_file",
     "maryland_mj.experiments.tuning",
     "maryland_mj.experiments.optimizers",
     "maryland_mj.controllers",
@@ -87,6 +93,8 @@ NUMPYDOC = [
     "maryland_mj.env.MarylandTrackingEnv",
     "maryland_mj.physics.trajectories.random_minimum_jerk",
     "maryland_mj.simulation.ClosedLoop",
+    "maryland_mj.simulation.simulate",
+    "maryland_mj.batch.simulate_batch",
 ]
 
 

@@ -134,7 +134,7 @@ def test_lqr_tracks_the_circle():
     7.3e-4 N²·m² (ctc 6.4e-4; the start dominates it, the currents starting at 0). Half
     the gain gives 0.162 mm and 3.0e-7 rad², a flipped integral sign 11 mm and 1.4e-3 rad²
     and 1.5e-3 N²·m², a flipped speed sign 160 mm: the bounds below catch each."""
-    run = execute(RunConfig(controller="lqr", trajectory="circle", duration=1.5))
+    run = execute(RunConfig.of("lqr", "circle", duration=1.5))
     assert run.status == "ok", run.reason
     m = run.metrics
     assert m["platform_rms_error_m"] < 0.1e-3
@@ -149,7 +149,7 @@ def test_lqr_rejects_a_constant_load_to_zero_error():
     to 6.3e-8 rad at 2.5 s; ctc, without integral action, keeps 9.9 mrad. The bound,
     1e-5 rad, is 1/450 of the deviation and 150 times the measured end value."""
     load = [{"kind": "motor_torque", "shape": "step", "time": 0.5, "value": [0.2, -0.1, 0.0]}]
-    run = execute(RunConfig(controller="lqr", trajectory="hold", duration=2.5, disturbances=load))
+    run = execute(RunConfig.of("lqr", "hold", duration=2.5, disturbances=load))
     assert run.status == "ok", run.reason
     error = run.result.theta_des - run.result.theta
     assert np.abs(error[:, 0]).max() > 3e-3  # the load acted

@@ -115,14 +115,14 @@ def test_every_plant_holds_the_home_pose_under_the_model_based_reference(plant):
     """The stiff PID plus the oracle's feed-forward holds the pose from the first period
     (about 4 mrad of sag in 0.1 s on either plant; 20 mrad without the feed-forward)."""
     assert isinstance(PLANTS[plant], str) and PLANTS[plant]  # its line of --help
-    config = RunConfig("model_based", trajectory="hold", plant=plant, duration=SHORT)
+    config = RunConfig.of("model_based", "hold", plant=plant, duration=SHORT)
     config.validate()
     record = execute(config)
     assert record.status == "ok", record.reason
     result = record.result
     assert result.plant == plant
     for series in (result.theta, result.omega, result.voltage, result.current, result.torque):
-        assert series.shape == (round(SHORT / config.control_period) + 1, 3)
+        assert series.shape == (round(SHORT / config.settings.control_period) + 1, 3)
         assert np.isfinite(series).all()
     assert np.abs(result.theta - result.theta_des).max() < 1e-2  # rad: it holds
     numbers = list(_numbers(record.to_json()["metrics"]))
@@ -180,7 +180,7 @@ def _short(make):
     """The study as `maryland-bench study NAME --duration D` builds it, D the shortest run
     in which every case's disturbances act: (the full study, the short one, D)."""
     full = make()
-    times = [d["time"] for c in full.cases for d in (c.config.disturbances or ())]
+    times = [d["time"] for c in full.cases for d in c.config.settings.disturbances]
     duration = max([SHORT, *(time + SHORT for time in times)])
     return full, make(duration=duration), duration
 
@@ -216,7 +216,7 @@ def test_every_study_is_valid_at_a_short_duration_and_its_first_case_runs(name):
     and panel the study's table and plot name."""
     full, study, duration = _short(STUDIES[name])
     assert [c.labels for c in study.cases] == [c.labels for c in full.cases]
-    assert {c.config.duration for c in study.cases} == {duration}
+    assert {c.config.settings.duration for c in study.cases} == {duration}
     validate_cases(study.cases)
     case = study.cases[0]
     record = execute(case.config)

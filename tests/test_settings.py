@@ -19,7 +19,7 @@ from maryland_mj import cli, simulate
 from maryland_mj.batch import simulate_batch
 from maryland_mj.bench.runs import RunConfig, execute
 from maryland_mj.controllers import PID
-from maryland_mj.experiments import studies
+from maryland_mj.experiments import sweep_file
 from maryland_mj.experiments.tuning import Protocol
 from maryland_mj.physics.params import Params
 from maryland_mj.simulation import ClosedLoop, RunSettings
@@ -157,7 +157,7 @@ def test_sweep_files_take_every_field(tmp_path, name):
     ]
     path = tmp_path / "sweep.toml"
     path.write_text("\n".join(lines) + "\n")
-    (case,) = studies.load_sweep_file(path).cases
+    (case,) = sweep_file.load_sweep_file(path).cases
     _same(case.config.settings, name)
 
 

@@ -9,9 +9,10 @@ import pytest
 from maryland_mj import cli
 from maryland_mj.bench.report import summary_rows
 from maryland_mj.bench.runs import RunConfig
-from maryland_mj.experiments import studies, sweep
-from maryland_mj.experiments.studies import STUDIES, load_sweep_file
+from maryland_mj.experiments import sweep, sweep_file
+from maryland_mj.experiments.studies import STUDIES
 from maryland_mj.experiments.sweep import Case, CaseStore, run_sweep
+from maryland_mj.experiments.sweep_file import load_sweep_file
 
 KILLER = '''
 import os
@@ -580,7 +581,7 @@ def test_wrong_types_in_a_sweep_file_are_one_line(tmp_path, capsys, lines, messa
 def test_a_huge_grid_is_refused_before_it_is_built(
     tmp_path, capsys, monkeypatch, bad_input, never_called
 ):
-    monkeypatch.setattr(studies, "grid", never_called)
+    monkeypatch.setattr(sweep_file, "grid", never_called)
     path = tmp_path / "s.toml"
     axis = "[" + ", ".join(str(0.1 + i * 1e-4) for i in range(1000)) + "]"
     path.write_text(f'controllers = ["pid"]\n[grid]\n"params.m_p" = {axis}\n"dt" = {axis}\n')

@@ -236,7 +236,7 @@ def cmd_study(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """A user's sweep described in a TOML file."""
-    from ..experiments.studies import load_sweep_file
+    from ..experiments.sweep_file import load_sweep_file
 
     return run_study(load_sweep_file(args.file), args, source=args.file)
 

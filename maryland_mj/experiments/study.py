@@ -1,7 +1,7 @@
 """A study: a named set of cases, how its rows are summed up, printed and plotted.
 
 The base of every built-in study (`studies.STUDIES`), of a user's sweep file
-(`sweepfile.load_sweep_file`) and of the convergence study (`convergence`).
+(`sweep_file.load_sweep_file`) and of the convergence study (`convergence`).
 """
 
 from __future__ import annotations
