@@ -21,11 +21,11 @@ from maryland_mj.physics.model import VARIANTS
 def raw_step_rate(model: mujoco.MjModel, steps: int = 20000, repeats: int = 3) -> float:
     """Best-of-`repeats` rate of `steps` bare mj_step calls (steps/s)."""
     data = mujoco.MjData(model)
-    prm = model_params(model)
+    params = model_params(model)
     best = float("inf")
     for _ in range(repeats):
         mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
-        data.ctrl[:] = inverse_dynamics(np.array(prm.home), np.zeros(3), np.zeros(3), prm)
+        data.ctrl[:] = inverse_dynamics(np.array(params.home), np.zeros(3), np.zeros(3), params)
         start = time.perf_counter()
         for _ in range(steps):
             mujoco.mj_step(model, data)

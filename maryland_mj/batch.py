@@ -168,7 +168,7 @@ def _shared_models(plants: list[MujocoPlant]) -> list[mujoco.MjModel]:
     """
     by_params: dict[Any, mujoco.MjModel] = {}
     return [
-        p.model if p.disturbances is not None else by_params.setdefault(p.prm, p.model)
+        p.model if p.disturbances is not None else by_params.setdefault(p.params, p.model)
         for p in plants
     ]
 
@@ -322,7 +322,7 @@ class _Lockstep:
         for row, p in enumerate(plants):
             p.attach(rows, row)
         distinct = {
-            id(model): (model, p.prm.motor) for model, p in zip(models, plants, strict=True)
+            id(model): (model, p.params.motor) for model, p in zip(models, plants, strict=True)
         }
         hook = (
             batch_motor_callbacks(*zip(*distinct.values(), strict=True))

@@ -42,27 +42,27 @@ def _position_pid(ki):
     return PID(kp=300.0, ki=ki, kd=10.0, error="position")
 
 
-def _static_angles(theta_des, load, prm, kp):
+def _static_angles(theta_des, load, params, kp):
     """θ where the P loop's torque Kt·KP/Ra·(θ_d − θ) plus the load holds the mechanism's
     gravity load (the oracle's holding torque at FK(θ)), solved exactly."""
-    m = prm.motor
+    m = params.motor
     stiffness = m.kt * kp / m.ra
 
     def residual(theta):
-        hold = inverse_dynamics(forward(theta, prm), np.zeros(3), np.zeros(3), prm)
+        hold = inverse_dynamics(forward(theta, params), np.zeros(3), np.zeros(3), params)
         return stiffness * (theta_des - theta) + load - hold
 
     return optimize.fsolve(residual, theta_des, xtol=1e-13)
 
 
 def test_p_only_load_shift_matches_static_stiffness_and_mechanism():
-    prm = Params()
+    params = Params()
     r = simulate(_position_pid(0.0), "hold", duration=1.3, disturbances=[_step(LOAD)])
     k0 = round(T_LOAD / r.control_period)
     before, after = r.theta[k0], r.theta[-1]
     theta_des = r.theta_des[-1]
-    predicted = _static_angles(theta_des, np.array(LOAD), prm, 300.0) - _static_angles(
-        theta_des, np.zeros(3), prm, 300.0
+    predicted = _static_angles(theta_des, np.array(LOAD), params, 300.0) - _static_angles(
+        theta_des, np.zeros(3), params, 300.0
     )
     shift = after - before
     # The loop alone (Kt·KP/Ra) would give LOAD/stiffness; the mechanism's gravity
@@ -73,17 +73,17 @@ def test_p_only_load_shift_matches_static_stiffness_and_mechanism():
     assert miss <= 0.01 * np.linalg.norm(predicted)
     # the static stiffness alone (no gravity stiffness of the mechanism) misses by ~3 %:
     # the test tells the two apart
-    naive = np.array(LOAD) / (prm.motor.kt * 300.0 / prm.motor.ra)
+    naive = np.array(LOAD) / (params.motor.kt * 300.0 / params.motor.ra)
     assert np.linalg.norm(shift - naive) > 5 * miss
 
 
 def test_decoupled_plant_load_shift_is_load_over_stiffness():
-    prm = Params()
+    params = Params()
     r = simulate(
         _position_pid(0.0), "hold", plant="decoupled", duration=1.3, disturbances=[_step(LOAD)]
     )
     k0 = round(T_LOAD / r.control_period)
-    stiffness = prm.motor.kt * 300.0 / prm.motor.ra
+    stiffness = params.motor.kt * 300.0 / params.motor.ra
     np.testing.assert_allclose(r.theta[-1] - r.theta[k0], np.array(LOAD) / stiffness, rtol=1e-4)
 
 
@@ -254,10 +254,10 @@ def test_deviation_reference_is_checked():
 @pytest.mark.parametrize("ratio, holds", [(0.8, True), (0.99, True), (1.1, False), (1.5, False)])
 def test_coulomb_friction_holds_below_breakaway_and_not_above(ratio, holds):
     friction = 0.05  # N·m at each motor shaft
-    prm = Params(g=0.0).replace(motor={"friction": friction})
+    params = Params(g=0.0).replace(motor={"friction": friction})
     load = ratio * friction
     r = simulate(
-        Zero(), "hold", params=prm, duration=0.8, disturbances=[_step([load] * 3, time=0.0)]
+        Zero(), "hold", params=params, duration=0.8, disturbances=[_step([load] * 3, time=0.0)]
     )
     travel = np.abs(r.theta[-1] - r.theta[0])
     if holds:
@@ -265,14 +265,14 @@ def test_coulomb_friction_holds_below_breakaway_and_not_above(ratio, holds):
     else:
         # sliding: the shafts reach the speed where the net torque meets the damping
         # (Bm plus the shorted armature's back-EMF, Kv·Kt/Ra)
-        speed = (load - friction) / prm.motor.effective_damping
+        speed = (load - friction) / params.motor.effective_damping
         np.testing.assert_allclose(r.omega[-1], speed, rtol=0.05)
 
 
 def test_without_friction_the_same_load_slides():
-    prm = Params(g=0.0)
+    params = Params(g=0.0)
     r = simulate(
-        Zero(), "hold", params=prm, duration=0.3, disturbances=[_step([0.04] * 3, time=0.0)]
+        Zero(), "hold", params=params, duration=0.3, disturbances=[_step([0.04] * 3, time=0.0)]
     )
     assert np.abs(r.theta[-1] - r.theta[0]).min() > 1e-3
 

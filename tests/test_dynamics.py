@@ -64,10 +64,10 @@ def test_oracle_equals_mujoco_inverse_dynamics(model, name):
 
 
 def test_oracle_equals_mujoco_with_custom_params():
-    prm = Params(a=0.22, b=0.37, m_p=0.5, i_m=1e-4, g=9.7)
+    params = Params(a=0.22, b=0.37, m_p=0.5, i_m=1e-4, g=9.7)
     p, v, a = TRAJECTORIES["helix"]
-    oracle = inverse_dynamics(p, v, a, prm)
-    mj = mujoco_inverse_dynamics(load_model(prm), p, v, a)
+    oracle = inverse_dynamics(p, v, a, params)
+    mj = mujoco_inverse_dynamics(load_model(params), p, v, a)
     assert np.abs(mj - oracle).max() / np.abs(oracle).max() < 1e-7
 
 
@@ -77,7 +77,7 @@ def test_static_symmetric_pose_by_virtual_work():
     Virtual work: 3 τ_p δθ = (m_p + 3 m_b) g δz gives τ_p = M g / (3 dθ/dz), plus the
     input link's and the knee masses' own gravity torque (m_a/2 + m_b) g a cos θ.
     """
-    prm = Params()
+    params = Params()
     z = 0.3
     tau = inverse_dynamics(np.array([0, 0, z]), np.zeros(3), np.zeros(3))
     assert tau[0] == pytest.approx(tau[1], rel=1e-13) and tau[1] == pytest.approx(tau[2], rel=1e-13)
@@ -86,25 +86,25 @@ def test_static_symmetric_pose_by_virtual_work():
         2 * eps
     )
     theta = inverse(np.array([0, 0, z]))[0]
-    hand = prm.moving_mass * prm.g / (3 * dtheta_dz) + (
-        prm.m_a / 2 + prm.m_b
-    ) * prm.g * prm.a * np.cos(theta)
+    hand = params.moving_mass * params.g / (3 * dtheta_dz) + (
+        params.m_a / 2 + params.m_b
+    ) * params.g * params.a * np.cos(theta)
     assert tau[0] == pytest.approx(hand, rel=1e-8)
 
 
 def test_multipliers_balance_platform():
-    prm = Params()
+    params = Params()
     p, v, a = TRAJECTORIES["helix"]
     res = lagrangian(p, v, a)
     assert res.multipliers.shape == p.shape
     # Power balance: Σ τ θ̇ = d/dt(kinetic + potential energy) along the motion.
     power = np.sum(res.torque * res.theta_dot, axis=-1)
-    dke = prm.moving_mass * np.sum(v * a, -1) + prm.input_inertia * np.sum(
+    dke = params.moving_mass * np.sum(v * a, -1) + params.input_inertia * np.sum(
         res.theta_dot * res.theta_ddot, -1
     )
-    dpe = prm.moving_mass * prm.g * v[:, 2] + (prm.m_a / 2 + prm.m_b) * prm.g * prm.a * np.sum(
-        np.cos(res.theta) * res.theta_dot, -1
-    )
+    dpe = params.moving_mass * params.g * v[:, 2] + (
+        params.m_a / 2 + params.m_b
+    ) * params.g * params.a * np.sum(np.cos(res.theta) * res.theta_dot, -1)
     np.testing.assert_allclose(power, dke + dpe, rtol=1e-10, atol=1e-12)
 
 

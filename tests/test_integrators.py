@@ -137,25 +137,25 @@ def reference_run(trajectory, duration, control_period=1e-3):
     """The same loop (stiff PID, voltage held per period) on the oracle's forward dynamics
     (`forward_dynamics`, the lumped plant, rigid closures) integrated by DOP853 at rtol
     1e-10: θ (rad) and i (A) at the control instants."""
-    prm = Params()
-    m = prm.motor
+    params = Params()
+    m = params.motor
 
     def rhs(t, y, volt):
         p, v, i = y[:3], y[3:6], y[6:]
-        speed = limb_state(p, v, None, prm).theta_dot
-        acc = forward_dynamics(p, v, m.kt * i, prm)
+        speed = limb_state(p, v, None, params).theta_dot
+        acc = forward_dynamics(p, v, m.kt * i, params)
         return np.concatenate([v, acc, (volt - m.ra * i - m.kv * speed) / m.la])
 
     traj = get_trajectory(trajectory)
     t = np.arange(round(duration / control_period) + 1) * control_period
-    theta_d, omega_d, alpha_d = joint_reference(traj, t, prm)
+    theta_d, omega_d, alpha_d = joint_reference(traj, t, params)
     y = np.concatenate([traj(t[:1])[0][0], np.zeros(6)])  # at rest, no current: as simulate
     controller = stiff_pid()
     controller.reset(control_period, m.v_max)
     obs = Observation()
     theta, current = np.empty((t.size, 3)), np.empty((t.size, 3))
     for k in range(t.size):
-        state = limb_state(y[:3], y[3:6], None, prm)
+        state = limb_state(y[:3], y[3:6], None, params)
         theta[k], current[k] = state.theta, y[6:]
         obs.t, obs.theta, obs.omega = t[k], state.theta, state.theta_dot
         obs.theta_des, obs.omega_des, obs.alpha_des = theta_d[k], omega_d[k], alpha_d[k]

@@ -30,10 +30,10 @@ def test_fk_inverts_ik_over_workspace():
 
 def test_ik_home_matches_closed_form():
     # Symmetric pose: c = (r - h, 0, z) in every limb frame.
-    prm = Params()
+    params = Params()
     theta = inverse(np.array([0.0, 0.0, 0.35]))
-    cx, cz = prm.r - prm.h, 0.35
-    k = (cx**2 + cz**2 + prm.a**2 - prm.b**2) / (2 * prm.a)
+    cx, cz = params.r - params.h, 0.35
+    k = (cx**2 + cz**2 + params.a**2 - params.b**2) / (2 * params.a)
     expected = np.arctan2(cz, cx) - np.arccos(k / np.hypot(cx, cz))
     np.testing.assert_allclose(theta, expected, atol=1e-15)
     # Elbow outward: the knee lies radially outside A_i.
@@ -87,7 +87,7 @@ def test_unreachable_pose_names_point_and_limb():
 
 
 def test_model_sites_equal_analytical_points(model):
-    prm = Params()
+    params = Params()
     data = mujoco.MjData(model)
     rot = kinematics.limb_rotations()
     for p in paper_workspace(4):
@@ -101,15 +101,17 @@ def test_model_sites_equal_analytical_points(model):
                 data.site(f"limb{i + 1}_knee_site").xpos, knees[i], atol=1e-9
             )
             y = rot[i][:, 1]
-            c = p + prm.r * rot[i][:, 0]
+            c = p + params.r * rot[i][:, 0]
             for side, s in (("a", 1), ("b", -1)):
                 np.testing.assert_allclose(
                     data.site(f"limb{i + 1}_platform_{side}_site").xpos,
-                    c + s * prm.w * y,
+                    c + s * params.w * y,
                     atol=1e-9,
                 )
                 np.testing.assert_allclose(
-                    data.site(f"limb{i + 1}_rod_{side}_tip_site").xpos, c + s * prm.w * y, atol=1e-9
+                    data.site(f"limb{i + 1}_rod_{side}_tip_site").xpos,
+                    c + s * params.w * y,
+                    atol=1e-9,
                 )
 
 

@@ -36,35 +36,37 @@ CUSTOM = Params(
 ).replace(motor={"jm": 0.005, "bm": 0.05})
 
 
-@pytest.mark.parametrize("prm", [Params(), CUSTOM], ids=["default", "custom"])
-def test_compiled_model_equals_params(prm):
-    m = load_model(prm)
-    assert model_params(m) == prm
+@pytest.mark.parametrize("params", [Params(), CUSTOM], ids=["default", "custom"])
+def test_compiled_model_equals_params(params):
+    m = load_model(params)
+    assert model_params(m) == params
     for i in (1, 2, 3):
         link, bar = m.body(body_name(i, "input")), m.body(body_name(i, "bar"))
         rod_a, rod_b = m.body(body_name(i, "rod_a")), m.body(body_name(i, "rod_b"))
-        np.testing.assert_allclose(np.linalg.norm(link.pos), prm.h, atol=1e-12)
-        np.testing.assert_allclose(bar.pos, [prm.a, 0, 0], atol=1e-12)
-        np.testing.assert_allclose(m.site(f"limb{i}_rod_a_tip_site").pos, [prm.b, 0, 0], atol=1e-12)
-        np.testing.assert_allclose(rod_a.pos, [0, prm.w, 0], atol=1e-12)
-        np.testing.assert_allclose(rod_b.pos, [0, -prm.w, 0], atol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(link.pos), params.h, atol=1e-12)
+        np.testing.assert_allclose(bar.pos, [params.a, 0, 0], atol=1e-12)
+        np.testing.assert_allclose(
+            m.site(f"limb{i}_rod_a_tip_site").pos, [params.b, 0, 0], atol=1e-12
+        )
+        np.testing.assert_allclose(rod_a.pos, [0, params.w, 0], atol=1e-12)
+        np.testing.assert_allclose(rod_b.pos, [0, -params.w, 0], atol=1e-12)
         c = m.site(f"limb{i}_platform_a_site").pos
-        assert np.hypot(*c[:2]) == pytest.approx(np.hypot(prm.r, prm.w), abs=1e-12)
-        assert link.mass[0] == pytest.approx(prm.m_a, abs=1e-15)
-        assert rod_a.mass[0] == pytest.approx(prm.m_b, abs=1e-15)
+        assert np.hypot(*c[:2]) == pytest.approx(np.hypot(params.r, params.w), abs=1e-12)
+        assert link.mass[0] == pytest.approx(params.m_a, abs=1e-15)
+        assert rod_a.mass[0] == pytest.approx(params.m_b, abs=1e-15)
         assert bar.mass[0] < 1e-8
         # Input link: uniform rod, m_a a²/3 about the hinge.
         i_hinge = link.inertia[1] + link.mass[0] * link.ipos[0] ** 2
-        assert i_hinge == pytest.approx(prm.m_a * prm.a**2 / 3, rel=1e-12)
+        assert i_hinge == pytest.approx(params.m_a * params.a**2 / 3, rel=1e-12)
         # Lumped rod: two point masses m_b/2 at the ends.
-        assert rod_a.inertia[2] == pytest.approx(prm.m_b * prm.b**2 / 4, rel=1e-12)
-        assert rod_a.ipos[0] == pytest.approx(prm.b / 2)
+        assert rod_a.inertia[2] == pytest.approx(params.m_b * params.b**2 / 4, rel=1e-12)
+        assert rod_a.ipos[0] == pytest.approx(params.b / 2)
         jnt = m.joint(joint_name(i, "input"))
-        assert jnt.armature[0] == pytest.approx(prm.motor.jm + prm.i_m)
-        assert jnt.damping[0] == pytest.approx(prm.motor.bm)
-    assert m.body("platform").mass[0] == pytest.approx(prm.m_p)
-    np.testing.assert_allclose(m.opt.gravity, [0, 0, -prm.g])
-    total = prm.m_p + 3 * (prm.m_a + 2 * prm.m_b)
+        assert jnt.armature[0] == pytest.approx(params.motor.jm + params.i_m)
+        assert jnt.damping[0] == pytest.approx(params.motor.bm)
+    assert m.body("platform").mass[0] == pytest.approx(params.m_p)
+    np.testing.assert_allclose(m.opt.gravity, [0, 0, -params.g])
+    total = params.m_p + 3 * (params.m_a + 2 * params.m_b)
     assert m.body_subtreemass[0] == pytest.approx(total, abs=1e-8)
 
 
@@ -131,21 +133,21 @@ def test_names_options_and_keyframe(model):
 
 @pytest.mark.parametrize("motor", ["torque", "python", "native"])
 def test_home_key_holds_the_pose_with_every_motor(motor):
-    prm = Params()
-    model = load_model(prm, motor=motor)
+    params = Params()
+    model = load_model(params, motor=motor)
     key = model.key("home")
-    hold = inverse_dynamics(np.array(prm.home), np.zeros(3), np.zeros(3), prm)
+    hold = inverse_dynamics(np.array(params.home), np.zeros(3), np.zeros(3), params)
     if motor == "torque":
         np.testing.assert_allclose(key.ctrl, hold, rtol=1e-12)
-        np.testing.assert_allclose(model.actuator_ctrlrange[:, 1], prm.motor.stall_torque)
+        np.testing.assert_allclose(model.actuator_ctrlrange[:, 1], params.motor.stall_torque)
     else:
-        np.testing.assert_allclose(key.act, hold / prm.motor.kt, rtol=1e-12)
-        np.testing.assert_allclose(key.ctrl, prm.motor.ra * hold / prm.motor.kt, rtol=1e-12)
-        np.testing.assert_allclose(model.actuator_ctrlrange[:, 1], prm.motor.v_max)
+        np.testing.assert_allclose(key.act, hold / params.motor.kt, rtol=1e-12)
+        np.testing.assert_allclose(key.ctrl, params.motor.ra * hold / params.motor.kt, rtol=1e-12)
+        np.testing.assert_allclose(model.actuator_ctrlrange[:, 1], params.motor.v_max)
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, key.id)
     hook = (
-        python_motor_callbacks(model, data, prm.motor)
+        python_motor_callbacks(model, data, params.motor)
         if motor == "python"
         else contextlib.nullcontext()
     )
@@ -154,21 +156,21 @@ def test_home_key_holds_the_pose_with_every_motor(motor):
             mujoco.mj_step(model, data)
     layout = joint_layout(model)
     p = data.qpos[layout.platform_qpos : layout.platform_qpos + 3]
-    assert np.abs(p - prm.home).max() < 1e-6
+    assert np.abs(p - params.home).max() < 1e-6
 
 
 @pytest.mark.parametrize("scene", [False, True], ids=["model", "scene"])
 @pytest.mark.parametrize("motor", ["torque", "python", "native"])
 def test_model_steps_under_random_controls_without_warnings(scene, motor):
     """Menagerie's model test: compile, step 1 s under random controls, no MuJoCo warning."""
-    prm = Params()
-    model = load_model(prm, scene=scene, motor=motor)
+    params = Params()
+    model = load_model(params, scene=scene, motor=motor)
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
     rng = np.random.default_rng(0)
     lo, hi = model.actuator_ctrlrange.T
     hook = (
-        python_motor_callbacks(model, data, prm.motor)
+        python_motor_callbacks(model, data, params.motor)
         if motor == "python"
         else contextlib.nullcontext()
     )
@@ -194,11 +196,13 @@ def test_variants():
     assert set(VARIANTS) == {"lumped", "uniform", "massive_bars"}
     uni = load_model(variant="uniform")
     assert model_variant(uni) == "uniform"
-    prm = Params()
-    assert uni.body(body_name(1, "rod_a")).inertia[2] == pytest.approx(prm.m_b * prm.b**2 / 12)
+    params = Params()
+    assert uni.body(body_name(1, "rod_a")).inertia[2] == pytest.approx(
+        params.m_b * params.b**2 / 12
+    )
     heavy = load_model(variant="massive_bars")
-    assert heavy.body(body_name(2, "bar")).mass[0] == pytest.approx(prm.bar_mass)
-    assert heavy.body("platform").mass[0] == pytest.approx(prm.m_p + 3 * prm.bar_mass)
+    assert heavy.body(body_name(2, "bar")).mass[0] == pytest.approx(params.bar_mass)
+    assert heavy.body("platform").mass[0] == pytest.approx(params.m_p + 3 * params.bar_mass)
     with pytest.raises(ValueError, match=r"unknown model variant 'steel'"):
         load_model(variant="steel")
     with pytest.raises(TypeError, match=r"params must be maryland_mj\.Params"):

@@ -65,13 +65,13 @@ def test_stiff_position_pid_tracks_paper_trajectory(paper_run):
 
 def test_torque_des_is_oracle_plus_rotor(paper_run):
     r = paper_run
-    prm = Params()
+    params = Params()
     p, v, a = (np.array(x) for x in _paper_samples(r.t[::500]))
     tau = inverse_dynamics(p, v, a)
     from maryland_mj.physics.kinematics import limb_state
 
     ls = limb_state(p, v, a)
-    expected = tau + prm.motor.jm * ls.theta_ddot + prm.motor.bm * ls.theta_dot
+    expected = tau + params.motor.jm * ls.theta_ddot + params.motor.bm * ls.theta_dot
     np.testing.assert_allclose(r.torque_des[::500], expected, rtol=1e-12)
 
 
@@ -189,9 +189,9 @@ class Runaway(Controller):
 
 
 def test_divergence_is_reported_with_time_and_reason():
-    prm = Params().replace(motor={"v_max": 1e6})
+    params = Params().replace(motor={"v_max": 1e6})
     with pytest.raises(SimulationDiverged, match=r"diverged at t=\d+\.\d+ s: ") as info:
-        simulate(Runaway(), "hold", duration=2.0, params=prm)
+        simulate(Runaway(), "hold", duration=2.0, params=params)
     assert 0.0 < info.value.time < 2.0
     assert info.value.reason
 

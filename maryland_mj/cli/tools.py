@@ -48,9 +48,9 @@ def cmd_model(args: argparse.Namespace) -> int:
 
     params = Params.from_file(args.params) if args.params else Params()
     model = load_model(params, variant=args.variant)
-    prm = model_params(model)
+    params = model_params(model)
     p, v, a = PaperTrajectory()(np.linspace(0.0, 15.0, 61))
-    oracle = inverse_dynamics(p, v, a, prm)
+    oracle = inverse_dynamics(p, v, a, params)
     mj = mujoco_inverse_dynamics(model, p, v, a)
     rel = np.abs(mj - oracle).max() / np.abs(oracle).max()
     print(f"maryland-mj {__version__}, mujoco {mujoco.__version__}")

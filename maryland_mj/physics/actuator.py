@@ -77,11 +77,11 @@ CALLBACK_MOTORS = {"python": True, "python_interpreted": False}
 """The motors realised by `current_slope` in an mjcb_act_dyn callback: compiled or not."""
 
 
-def add_motors(spec: mujoco.MjSpec, motor: MotorParams, kind: str) -> None:
-    """Make the spec's actuators (one per input joint) motors of `kind` with `motor`'s constants.
+def add_motors(mjspec: mujoco.MjSpec, motor: MotorParams, kind: str) -> None:
+    """Make the MjSpec's actuators (one per input joint) motors of `kind` with `motor`'s constants.
 
     "torque" keeps a torque actuator, limited to the stall torque Kt·V_max/Ra (N·m).
-    The python motors follow the spec's integrator (``spec.option.integrator``, set it
+    The python motors follow the mjspec's integrator (``mjspec.option.integrator``, set it
     first): actearly with Euler-type integrators, not with RK4 (module docstring).
 
     Raises
@@ -91,9 +91,9 @@ def add_motors(spec: mujoco.MjSpec, motor: MotorParams, kind: str) -> None:
     """
     if kind not in MOTORS:
         raise ValueError(f"unknown motor {kind!r}; choose one of {sorted(MOTORS)}")
-    check_integrator(kind, spec.option.integrator)
-    rk4 = spec.option.integrator == mujoco.mjtIntegrator.mjINT_RK4
-    for act in spec.actuators:
+    check_integrator(kind, mjspec.option.integrator)
+    rk4 = mjspec.option.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    for act in mjspec.actuators:
         _configure(act, motor, kind, rk4)
 
 
@@ -623,15 +623,15 @@ def rotor_model(
     """
     motor = MotorParams() if motor is None else motor
     check_integrator(kind, integrator)
-    spec = mujoco.MjSpec()
-    spec.option.timestep = timestep
-    spec.option.integrator = integrator
-    spec.option.gravity = [0.0, 0.0, 0.0]
-    body = spec.worldbody.add_body(name="rotor")
+    mjspec = mujoco.MjSpec()
+    mjspec.option.timestep = timestep
+    mjspec.option.integrator = integrator
+    mjspec.option.gravity = [0.0, 0.0, 0.0]
+    body = mjspec.worldbody.add_body(name="rotor")
     body.mass, body.inertia = 1e-9, [1e-12, 1e-12, 1e-12]
     joint = body.add_joint(name="rotor", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1])
     joint.armature = motor.jm
     joint.damping = [motor.bm, 0.0, 0.0]
-    act = spec.add_actuator(name="motor", target="rotor", trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    act = mjspec.add_actuator(name="motor", target="rotor", trntype=mujoco.mjtTrn.mjTRN_JOINT)
     _configure(act, motor, kind, integrator == mujoco.mjtIntegrator.mjINT_RK4)
-    return spec.compile()
+    return mjspec.compile()

@@ -75,22 +75,22 @@ def lagrangian(
     -------
     InverseDynamics
     """
-    prm = Params() if params is None else params
+    params = Params() if params is None else params
     p = np.asarray(p, dtype=float)
     v = np.broadcast_to(np.asarray(v, dtype=float), p.shape)
     a = np.broadcast_to(np.asarray(a, dtype=float), p.shape)
     force = np.zeros(p.shape) if external_force is None else np.asarray(external_force, float)
-    ls = limb_state(p, v, a, prm)
+    ls = limb_state(p, v, a, params)
     theta, c, u = ls.theta, ls.geometry.c, ls.geometry.u
     dgamma_dp = 2.0 * to_world(u)  # (..., limb, xyz)
-    dgamma_dtheta = 2.0 * prm.a * (c[..., 0] * np.sin(theta) - c[..., 2] * np.cos(theta))
-    gravity = np.array([0.0, 0.0, prm.g])
-    rhs = force - prm.moving_mass * (a + gravity)
+    dgamma_dtheta = 2.0 * params.a * (c[..., 0] * np.sin(theta) - c[..., 2] * np.cos(theta))
+    gravity = np.array([0.0, 0.0, params.g])
+    rhs = force - params.moving_mass * (a + gravity)
     # Σ_i λ_i ∂Γ_i/∂p = rhs: columns of the 3×3 matrix are ∂Γ_i/∂p.
     lam = np.linalg.solve(np.swapaxes(dgamma_dp, -1, -2), rhs[..., None])[..., 0]
     tau = (
-        prm.input_inertia * ls.theta_ddot
-        + (0.5 * prm.m_a + prm.m_b) * prm.g * prm.a * np.cos(theta)
+        params.input_inertia * ls.theta_ddot
+        + (0.5 * params.m_a + params.m_b) * params.g * params.a * np.cos(theta)
         + lam * dgamma_dtheta
     )
     return InverseDynamics(
@@ -151,7 +151,7 @@ def forward_dynamics(
     ndarray, shape (..., 3)
         Platform acceleration p̈ (m/s²).
     """
-    prm = Params() if params is None else params
+    params = Params() if params is None else params
     p = np.asarray(p, dtype=float)
     v = np.broadcast_to(np.asarray(v, dtype=float), p.shape)
     torque = np.broadcast_to(np.asarray(motor_torque, dtype=float), p.shape)
@@ -161,9 +161,9 @@ def forward_dynamics(
         np.broadcast_to(p[..., None, :], shape),
         np.broadcast_to(v[..., None, :], shape),
         np.broadcast_to(probes, shape),
-        prm,
+        params,
     )
-    motor = prm.motor
+    motor = params.motor
     total = oracle.torque + motor.jm * oracle.theta_ddot + motor.bm * oracle.theta_dot
     bias = total[..., 0, :]
     # Row j of `gain` is the torque's response to a unit acceleration along axis j.
@@ -227,7 +227,7 @@ def mujoco_inverse_dynamics(
     RuntimeError
         The closure Jacobian does not leave exactly 3 degrees of freedom.
     """
-    prm = model_params(model)
+    params = model_params(model)
     p = np.asarray(p, dtype=float)
     shape = p.shape
     p = p.reshape(-1, 3)
@@ -250,7 +250,10 @@ def mujoco_inverse_dynamics(
                 raise RuntimeError(f"closure Jacobian has a {null.shape[1]}-dim null space, not 3")
             tau = np.linalg.solve(null.T @ select, null.T @ data.qfrc_inverse)
             if not include_motor:
-                tau -= prm.motor.jm * qacc[layout.input_dof] + prm.motor.bm * qvel[layout.input_dof]
+                tau -= (
+                    params.motor.jm * qacc[layout.input_dof]
+                    + params.motor.bm * qvel[layout.input_dof]
+                )
             out[n] = tau
     finally:
         model.opt.disableflags = saved
@@ -289,17 +292,17 @@ def joint_space_model(
     """
     from .kinematics import forward, jacobian
 
-    prm = Params() if params is None else params
+    params = Params() if params is None else params
     theta_dot = np.asarray(theta_dot, dtype=float)
-    p = forward(np.asarray(theta, dtype=float), prm)
-    v = np.linalg.solve(jacobian(p, prm), theta_dot)
+    p = forward(np.asarray(theta, dtype=float), params)
+    v = np.linalg.solve(jacobian(p, params), theta_dot)
     probes = np.concatenate([np.zeros((1, 3)), np.eye(3)])  # p̈ = 0, e_x, e_y, e_z
-    oracle = lagrangian(np.broadcast_to(p, (4, 3)), np.broadcast_to(v, (4, 3)), probes, prm)
+    oracle = lagrangian(np.broadcast_to(p, (4, 3)), np.broadcast_to(v, (4, 3)), probes, params)
     # Row j: the response to a unit platform acceleration along axis j.
     accel_gain = oracle.theta_ddot[1:] - oracle.theta_ddot[0]
     torque_gain = oracle.torque[1:] - oracle.torque[0]
     load_inertia = np.linalg.solve(accel_gain, torque_gain).T  # A G⁻¹
-    motor = prm.motor
+    motor = params.motor
     inertia = load_inertia + motor.jm * np.eye(3)
     bias = oracle.torque[0] - load_inertia @ oracle.theta_ddot[0] + motor.bm * theta_dot
     return inertia, bias
@@ -335,12 +338,12 @@ def joint_space_voltage(params: Params | None = None):
     callable
         (θ, θ̇) → (inertia (3, 3) in V·s²/rad, bias (3,) in V), pure NumPy.
     """
-    prm = Params() if params is None else params
-    motor = prm.motor
+    params = Params() if params is None else params
+    motor = params.motor
     scale = motor.ra / motor.kt
 
     def model(theta, theta_dot):
-        inertia, bias = joint_space_model(theta, theta_dot, prm)
+        inertia, bias = joint_space_model(theta, theta_dot, params)
         return scale * inertia, scale * bias + motor.kv * np.asarray(theta_dot, dtype=float)
 
     return model

@@ -71,10 +71,10 @@ def _params(params: Params | None) -> Params:
 
 def limb_vectors(p: ArrayLike, params: Params | None = None) -> NDArray[np.float64]:
     """c_i = C_i − A_i in limb frame i (eq. 3 with the sign fixed), shape (..., 3 limbs, 3)."""
-    prm = _params(params)
+    params = _params(params)
     p = np.asarray(p, dtype=float)
     c = to_limb_frames(p)
-    c[..., 0] += prm.r - prm.h
+    c[..., 0] += params.r - params.h
     return c
 
 
@@ -89,22 +89,22 @@ def _unreachable(p: NDArray, bad: NDArray, what: str) -> ValueError:
     )
 
 
-def _solve_inverse(p: NDArray[np.float64], prm: Params) -> tuple[NDArray, NDArray]:
+def _solve_inverse(p: NDArray[np.float64], params: Params) -> tuple[NDArray, NDArray]:
     """θ (..., 3) and c_i (..., 3, 3) for a checked position array p (m)."""
     if p.shape[-1:] != (3,):
         raise ValueError(f"platform position must have shape (..., 3), got {p.shape}")
     if not np.all(np.isfinite(p)):
         raise ValueError("platform position contains NaN or inf")
-    c = limb_vectors(p, prm)
+    c = limb_vectors(p, params)
     cx, cz = c[..., 0], c[..., 2]
-    k = (np.sum(c * c, axis=-1) + prm.a**2 - prm.b**2) / (2.0 * prm.a)
+    k = (np.sum(c * c, axis=-1) + params.a**2 - params.b**2) / (2.0 * params.a)
     rho = np.hypot(cx, cz)
     with np.errstate(divide="ignore", invalid="ignore"):
         cosine = k / rho
     bad = ~(np.abs(cosine) <= 1.0 - _REACH_EPS)
     if np.any(bad):
         raise _unreachable(
-            p, bad, f"|C_i - B_i| = b = {prm.b} m has no solution for the input angle"
+            p, bad, f"|C_i - B_i| = b = {params.b} m has no solution for the input angle"
         )
     return np.arctan2(cz, cx) - np.arccos(cosine), c
 
@@ -139,10 +139,11 @@ def inverse(p: ArrayLike, params: Params | None = None) -> NDArray[np.float64]:
 
 def knee_positions(theta: ArrayLike, params: Params | None = None) -> NDArray[np.float64]:
     """B_i in world coordinates (m), shape (..., 3 limbs, 3)."""
-    prm = _params(params)
+    params = _params(params)
     theta = np.asarray(theta, dtype=float)
     local = np.stack(
-        [prm.h + prm.a * np.cos(theta), np.zeros_like(theta), prm.a * np.sin(theta)], axis=-1
+        [params.h + params.a * np.cos(theta), np.zeros_like(theta), params.a * np.sin(theta)],
+        axis=-1,
     )
     return to_world(local)
 
@@ -178,12 +179,12 @@ def forward(
     ndarray, shape (..., 3)
         Platform position p (m).
     """
-    prm = _params(params)
+    params = _params(params)
     theta = np.asarray(theta, dtype=float)
     if theta.shape[-1:] != (3,):
         raise ValueError(f"input angles must have shape (..., 3), got {theta.shape}")
     # Shift each knee inward by r: then |p − centre_i| = b.
-    centres = knee_positions(theta, prm) - prm.r * _ROT[:, :, 0]
+    centres = knee_positions(theta, params) - params.r * _ROT[:, :, 0]
     c1, c2, c3 = centres[..., 0, :], centres[..., 1, :], centres[..., 2, :]
     ex = c2 - c1
     d = np.linalg.norm(ex, axis=-1, keepdims=True)
@@ -195,7 +196,7 @@ def forward(
     ez = np.cross(ex, ey)
     x = d / 2.0
     y = (i**2 + j**2 - 2.0 * i * x) / (2.0 * j)
-    z2 = prm.b**2 - x**2 - y**2
+    z2 = params.b**2 - x**2 - y**2
     bad = ~(z2 >= 0)
     if np.any(bad):
         if invalid == "raise":
@@ -208,8 +209,8 @@ def forward(
     good = ~bad[..., 0]
     for _ in range(max_iter):
         diff = p[..., None, :] - centres
-        resid = 0.5 * (np.sum(diff * diff, axis=-1) - prm.b**2)
-        if not np.any(good) or np.max(np.abs(resid[good])) < tol * prm.b:
+        resid = 0.5 * (np.sum(diff * diff, axis=-1) - params.b**2)
+        if not np.any(good) or np.max(np.abs(resid[good])) < tol * params.b:
             break
         diff = np.where(good[..., None, None], diff, np.eye(3))
         resid = np.where(good[..., None], resid, 0.0)
@@ -240,12 +241,12 @@ class LimbGeometry:
 
 def limb_geometry(p: ArrayLike, params: Params | None = None) -> LimbGeometry:
     """θ, c, e, e′ and u of every limb at platform position p (m), shape (..., 3)."""
-    prm = _params(params)
-    theta, c = _solve_inverse(np.asarray(p, dtype=float), prm)
+    params = _params(params)
+    theta, c = _solve_inverse(np.asarray(p, dtype=float), params)
     zero = np.zeros_like(theta)
     e = np.stack([np.cos(theta), zero, np.sin(theta)], axis=-1)
     de = np.stack([-np.sin(theta), zero, np.cos(theta)], axis=-1)
-    return LimbGeometry(theta=theta, c=c, e=e, de=de, u=c - prm.a * e)
+    return LimbGeometry(theta=theta, c=c, e=e, de=de, u=c - params.a * e)
 
 
 def jacobian(p: ArrayLike, params: Params | None = None) -> NDArray[np.float64]:
@@ -263,10 +264,10 @@ def jacobian(p: ArrayLike, params: Params | None = None) -> NDArray[np.float64]:
     ndarray, shape (..., 3, 3)
         J (rad/m); row i maps ṗ to θ̇_i.
     """
-    prm = _params(params)
-    g = limb_geometry(p, prm)
+    params = _params(params)
+    g = limb_geometry(p, params)
     # u·ċ = a θ̇ (u·e'), ċ = R_iᵀ ṗ  =>  row i of J is R_i u_i / (a u_i·e'_i).
-    return to_world(g.u) / (prm.a * np.sum(g.u * g.de, axis=-1))[..., None]
+    return to_world(g.u) / (params.a * np.sum(g.u * g.de, axis=-1))[..., None]
 
 
 @dataclass(frozen=True)
@@ -315,24 +316,24 @@ def limb_state(
     LimbState
         Arrays of shape (..., 3 limbs).
     """
-    prm = _params(params)
+    params = _params(params)
     p = np.asarray(p, dtype=float)
     v = np.zeros_like(p) if v is None else np.broadcast_to(np.asarray(v, dtype=float), p.shape)
     acc = np.zeros_like(p) if a is None else np.broadcast_to(np.asarray(a, dtype=float), p.shape)
-    g = limb_geometry(p, prm)
+    g = limb_geometry(p, params)
     theta, e, de, u = g.theta, g.e, g.de, g.u
     cd = to_limb_frames(v)
     cdd = to_limb_frames(acc)
-    ude = prm.a * np.sum(u * de, axis=-1)
+    ude = params.a * np.sum(u * de, axis=-1)
     thd = np.sum(u * cd, axis=-1) / ude
-    ud = cd - prm.a * de * thd[..., None]
+    ud = cd - params.a * de * thd[..., None]
     thdd = (
         np.sum(ud * ud, axis=-1)
         + np.sum(u * cdd, axis=-1)
-        + prm.a * thd**2 * np.sum(u * e, axis=-1)
+        + params.a * thd**2 * np.sum(u * e, axis=-1)
     ) / ude
-    udd = cdd - prm.a * de * thdd[..., None] + prm.a * e * (thd**2)[..., None]
-    d, dd, ddd = u / prm.b, ud / prm.b, udd / prm.b
+    udd = cdd - params.a * de * thdd[..., None] + params.a * e * (thd**2)[..., None]
+    d, dd, ddd = u / params.b, ud / params.b, udd / params.b
     # ψ = atan2(d_z, d_x)
     s = d[..., 0] ** 2 + d[..., 2] ** 2
     n = d[..., 0] * dd[..., 2] - d[..., 2] * dd[..., 0]

@@ -147,11 +147,11 @@ def state_from_platform(
     ValueError
         p is not one position, or is unreachable.
     """
-    prm = model_params(model)
+    params = model_params(model)
     p = np.asarray(p, dtype=float)
     if p.shape != (3,):
         raise ValueError(f"state_from_platform takes one position of shape (3,), got {p.shape}")
-    ls = limb_state(p, v, a, prm)
+    ls = limb_state(p, v, a, params)
     v = np.zeros(3) if v is None else np.asarray(v, dtype=float)
     a = np.zeros(3) if a is None else np.asarray(a, dtype=float)
     layout = joint_layout(model)

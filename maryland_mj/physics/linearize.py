@@ -62,12 +62,12 @@ def linearize_home(params: Params | None = None, *, eps: float = 1e-6) -> contro
     RuntimeError
         The home pose held by the oracle's torques is not an equilibrium.
     """
-    prm = Params() if params is None else params
+    params = Params() if params is None else params
     # mjd_transitionFD differentiates one mj_step and refuses RK4: the linear model is
     # implicitfast's at 0.5 ms (the dynamics it samples are the same; the step is short
     # against every time constant of the plant).
     integrator, timestep = LINEARIZATION
-    model = load_model(prm, motor="python", integrator=integrator, timestep=timestep)
+    model = load_model(params, motor="python", integrator=integrator, timestep=timestep)
     data = mujoco.MjData(model)
     layout = joint_layout(model)
     # The home key holds the pose: ctrl = holding voltage, act = holding current.
@@ -75,7 +75,7 @@ def linearize_home(params: Params | None = None, *, eps: float = 1e-6) -> contro
     nx = 2 * model.nv + model.na
     a = np.zeros((nx, nx))
     b = np.zeros((nx, model.nu))
-    with python_motor_callbacks(model, data, prm.motor):
+    with python_motor_callbacks(model, data, params.motor):
         mujoco.mj_forward(model, data)
         if np.abs(data.qacc).max() > _EQUILIBRIUM_QACC:
             raise RuntimeError(
@@ -113,9 +113,9 @@ def linearize_joint_space(params: Params | None = None, *, eps: float = 1e-6) ->
         Continuous time; states and outputs 0–2: θ (rad), 3–5: θ̇ (rad/s); inputs: the
         three voltages (V), limbs 1, 2, 3.
     """
-    prm = Params() if params is None else params
-    model = joint_space_voltage(prm)
-    home = inverse(np.array([0.0, 0.0, prm.home_height]), prm)
+    params = Params() if params is None else params
+    model = joint_space_voltage(params)
+    home = inverse(np.array([0.0, 0.0, params.home_height]), params)
     rest = np.zeros(3)
     inertia, _ = model(home, rest)
     steps = eps * np.eye(3)

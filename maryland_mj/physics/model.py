@@ -132,83 +132,85 @@ def _axisangle(axis: tuple[float, float, float], angle: float) -> list[float]:
     return [*axis, float(angle)]
 
 
-def _write_limb(spec: mujoco.MjSpec, i: int, limb: int, prm: Params, home: LimbState, variant: str):
+def _write_limb(
+    mjspec: mujoco.MjSpec, i: int, limb: int, params: Params, home: LimbState, variant: str
+):
     """Frames, bodies, hinges, inertias, geoms and sites of limb `limb` (index i)."""
     phi = float(LIMB_ANGLES[i])
-    a, b, w = prm.a, prm.b, prm.w
+    a, b, w = params.a, params.b, params.w
     for frame in (f"limb{limb}_frame", f"limb{limb}_base_frame", f"limb{limb}_platform_frame"):
-        spec.frame(frame).alt.euler = [0.0, 0.0, phi]
-    spec.geom(f"limb{limb}_motor_visual").pos = [prm.h, 0.0, 0.0]
+        mjspec.frame(frame).alt.euler = [0.0, 0.0, phi]
+    mjspec.geom(f"limb{limb}_motor_visual").pos = [params.h, 0.0, 0.0]
 
-    link = spec.body(body_name(limb, "input"))
-    link.pos = [prm.h, 0.0, 0.0]
+    link = mjspec.body(body_name(limb, "input"))
+    link.pos = [params.h, 0.0, 0.0]
     link.alt.axisangle = _axisangle((0, -1, 0), home.theta[i])
-    link.mass, link.ipos = prm.m_a, [a / 2.0, 0.0, 0.0]
-    link.inertia = [_AXIAL_INERTIA, prm.m_a * a**2 / 12.0, prm.m_a * a**2 / 12.0]
-    joint = spec.joint(joint_name(limb, "input"))
+    link.mass, link.ipos = params.m_a, [a / 2.0, 0.0, 0.0]
+    link.inertia = [_AXIAL_INERTIA, params.m_a * a**2 / 12.0, params.m_a * a**2 / 12.0]
+    joint = mjspec.joint(joint_name(limb, "input"))
     joint.ref = float(home.theta[i])
     # Rotor inertia Jm (plus any extra I_m) and motor damping Bm on the input axis.
-    joint.armature = prm.motor.jm + prm.i_m
-    joint.damping = [prm.motor.bm, 0.0, 0.0]
+    joint.armature = params.motor.jm + params.i_m
+    joint.damping = [params.motor.bm, 0.0, 0.0]
     # Coulomb friction at the shaft; MuJoCo adds a friction-loss constraint only when > 0.
-    _set_friction(joint, prm.motor.friction)
-    spec.geom(f"limb{limb}_input_visual").fromto = [0, 0, 0, a, 0, 0]
-    spec.site(f"limb{limb}_knee_site").pos = [a, 0.0, 0.0]
+    _set_friction(joint, params.motor.friction)
+    mjspec.geom(f"limb{limb}_input_visual").fromto = [0, 0, 0, a, 0, 0]
+    mjspec.site(f"limb{limb}_knee_site").pos = [a, 0.0, 0.0]
 
-    bar = spec.body(body_name(limb, "bar"))
+    bar = mjspec.body(body_name(limb, "bar"))
     bar.pos = [a, 0.0, 0.0]
     bar.alt.axisangle = _axisangle((0, -1, 0), home.bar[i])
-    spec.joint(joint_name(limb, "bar")).ref = float(home.bar[i])
-    _set_friction(spec.joint(joint_name(limb, "bar")), prm.passive_friction)
-    spec.geom(f"limb{limb}_bar_visual").fromto = [0, -w, 0, 0, w, 0]
+    mjspec.joint(joint_name(limb, "bar")).ref = float(home.bar[i])
+    _set_friction(mjspec.joint(joint_name(limb, "bar")), params.passive_friction)
+    mjspec.geom(f"limb{limb}_bar_visual").fromto = [0, -w, 0, 0, w, 0]
     if variant == "massive_bars":
-        bar.mass = prm.bar_mass
-        across = prm.bar_mass * (2 * w) ** 2 / 12.0
+        bar.mass = params.bar_mass
+        across = params.bar_mass * (2 * w) ** 2 / 12.0
         bar.inertia = [across, _AXIAL_INERTIA, across]
     else:
         bar.mass, bar.inertia = _GHOST_MASS, [_GHOST_INERTIA] * 3
 
-    rod_transverse = prm.m_b * b**2 / (4.0 if variant == "lumped" else 12.0)
+    rod_transverse = params.m_b * b**2 / (4.0 if variant == "lumped" else 12.0)
     for side, sign in (("a", 1.0), ("b", -1.0)):
-        rod = spec.body(body_name(limb, f"rod_{side}"))
+        rod = mjspec.body(body_name(limb, f"rod_{side}"))
         rod.pos = [0.0, sign * w, 0.0]
         rod.alt.axisangle = _axisangle((0, 0, 1), home.rod[i])
-        spec.joint(joint_name(limb, f"rod_{side}")).ref = float(home.rod[i])
-        _set_friction(spec.joint(joint_name(limb, f"rod_{side}")), prm.passive_friction)
-        rod.mass, rod.ipos = prm.m_b, [b / 2.0, 0.0, 0.0]
+        mjspec.joint(joint_name(limb, f"rod_{side}")).ref = float(home.rod[i])
+        _set_friction(mjspec.joint(joint_name(limb, f"rod_{side}")), params.passive_friction)
+        rod.mass, rod.ipos = params.m_b, [b / 2.0, 0.0, 0.0]
         rod.inertia = [_AXIAL_INERTIA, rod_transverse, rod_transverse]
-        spec.geom(f"limb{limb}_rod_{side}_visual").fromto = [0, 0, 0, b, 0, 0]
-        spec.site(f"limb{limb}_rod_{side}_tip_site").pos = [b, 0.0, 0.0]
-        spec.site(f"limb{limb}_platform_{side}_site").pos = [prm.r, sign * w, 0.0]
+        mjspec.geom(f"limb{limb}_rod_{side}_visual").fromto = [0, 0, 0, b, 0, 0]
+        mjspec.site(f"limb{limb}_rod_{side}_tip_site").pos = [b, 0.0, 0.0]
+        mjspec.site(f"limb{limb}_platform_{side}_site").pos = [params.r, sign * w, 0.0]
 
 
-def platform_mass(prm: Params, variant: str = "lumped") -> float:
+def platform_mass(params: Params, variant: str = "lumped") -> float:
     """Mass of the model's platform body (kg): m_p, plus the bars in "massive_bars".
 
     The platform-side bars are rigid with the platform: their mass rides on it.
     """
-    return prm.m_p + (3.0 * prm.bar_mass if variant == "massive_bars" else 0.0)
+    return params.m_p + (3.0 * params.bar_mass if variant == "massive_bars" else 0.0)
 
 
-def _write_platform(spec: mujoco.MjSpec, prm: Params, variant: str) -> None:
-    platform = spec.body(PLATFORM_BODY)
-    platform.pos = list(prm.home)
-    platform.mass = platform_mass(prm, variant)
-    radius_sq = (prm.r + prm.w) ** 2  # a disk of radius r + w, reaching the rods' far ends
+def _write_platform(mjspec: mujoco.MjSpec, params: Params, variant: str) -> None:
+    platform = mjspec.body(PLATFORM_BODY)
+    platform.pos = list(params.home)
+    platform.mass = platform_mass(params, variant)
+    radius_sq = (params.r + params.w) ** 2  # a disk of radius r + w, reaching the rods' far ends
     platform.inertia = [platform.mass * radius_sq / 4.0] * 2 + [platform.mass * radius_sq / 2.0]
-    spec.geom("platform_visual").size = [prm.r + prm.w, _PLATE_HALF_THICKNESS, 0.0]
-    spec.geom("base_visual").size = [prm.h + _BASE_MARGIN, _PLATE_HALF_THICKNESS, 0.0]
+    mjspec.geom("platform_visual").size = [params.r + params.w, _PLATE_HALF_THICKNESS, 0.0]
+    mjspec.geom("base_visual").size = [params.h + _BASE_MARGIN, _PLATE_HALF_THICKNESS, 0.0]
 
 
-def _write_home_key(spec: mujoco.MjSpec, prm: Params, home: LimbState, motor: str) -> None:
+def _write_home_key(mjspec: mujoco.MjSpec, params: Params, home: LimbState, motor: str) -> None:
     """The home pose, and the controls (and motor currents) that hold it there."""
-    key = spec.key("home")
+    key = mjspec.key("home")
     qpos = []
     for i in range(len(LIMBS)):
         qpos += [home.theta[i], home.bar[i], home.rod[i], home.rod[i]]
-    key.qpos = [*qpos, *prm.home, 1.0, 0.0, 0.0, 0.0]
-    hold = inverse_dynamics(np.array(prm.home), np.zeros(3), np.zeros(3), prm)
-    ctrl, act = holding_controls(prm.motor, motor, hold)
+    key.qpos = [*qpos, *params.home, 1.0, 0.0, 0.0, 0.0]
+    hold = inverse_dynamics(np.array(params.home), np.zeros(3), np.zeros(3), params)
+    ctrl, act = holding_controls(params.motor, motor, hold)
     key.ctrl = ctrl.tolist()
     if act is not None:
         key.act = act.tolist()
@@ -227,9 +229,9 @@ def load_mjspec(
 
     Takes the same arguments as `load_model`, which compiles it.
     """
-    prm = Params() if params is None else params
-    if not isinstance(prm, Params):
-        raise TypeError(f"params must be maryland_mj.Params, got {type(prm).__name__}")
+    params = Params() if params is None else params
+    if not isinstance(params, Params):
+        raise TypeError(f"params must be maryland_mj.Params, got {type(params).__name__}")
     if motor not in MOTORS:
         raise ValueError(f"unknown motor {motor!r}; choose one of {sorted(MOTORS)}")
     if variant not in VARIANTS:
@@ -237,23 +239,25 @@ def load_mjspec(
     default_integrator, default_step = default_physics(motor)
     timestep = default_step if timestep is None else timestep
     option = integrator_option(default_integrator if integrator is None else integrator)
-    spec = mujoco.MjSpec.from_file(str(model_file("scene.xml" if scene else "maryland.xml")))
+    mjspec = mujoco.MjSpec.from_file(str(model_file("scene.xml" if scene else "maryland.xml")))
     if not timestep > 0:
         raise ValueError(f"timestep must be > 0 s, got {timestep!r}")
-    spec.option.timestep = float(timestep)
+    mjspec.option.timestep = float(timestep)
     # Before the motors: how they integrate their current depends on it.
-    spec.option.integrator = option
-    for closure in spec.equalities:  # critically damped, time constant from the params
-        closure.solref = [prm.closure_time_constant, 1.0]
-    spec.option.gravity = [0.0, 0.0, -prm.g]
-    home = limb_state(np.array(prm.home), params=prm)
+    mjspec.option.integrator = option
+    for closure in mjspec.equalities:  # critically damped, time constant from the params
+        closure.solref = [params.closure_time_constant, 1.0]
+    mjspec.option.gravity = [0.0, 0.0, -params.g]
+    home = limb_state(np.array(params.home), params=params)
     for i, limb in enumerate(LIMBS):
-        _write_limb(spec, i, limb, prm, home, variant)
-    _write_platform(spec, prm, variant)
-    add_motors(spec, prm.motor, motor)
-    _write_home_key(spec, prm, home, motor)
-    spec.add_text(name=PARAMS_TEXT, data=json.dumps({"params": prm.to_dict(), "variant": variant}))
-    return spec
+        _write_limb(mjspec, i, limb, params, home, variant)
+    _write_platform(mjspec, params, variant)
+    add_motors(mjspec, params.motor, motor)
+    _write_home_key(mjspec, params, home, motor)
+    mjspec.add_text(
+        name=PARAMS_TEXT, data=json.dumps({"params": params.to_dict(), "variant": variant})
+    )
+    return mjspec
 
 
 def load_model(
@@ -302,7 +306,7 @@ def load_model(
         Unknown variant, motor or integrator, a non-positive timestep, or the native
         motor with RK4.
     """
-    spec = load_mjspec(
+    mjspec = load_mjspec(
         params, variant=variant, scene=scene, timestep=timestep, motor=motor, integrator=integrator
     )
-    return spec.compile()
+    return mjspec.compile()

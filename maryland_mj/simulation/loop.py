@@ -177,7 +177,7 @@ class ClosedLoop:
         settings = RunSettings.of(settings, **overrides)
         self.trajectory = traj = get_trajectory(trajectory)
         self.settings = settings = settings.for_duration(traj.duration)
-        self.params = prm = settings.params
+        self.params = params = settings.params
         self.n_sub, dt = settings.steps_per_period, settings.dt
         control_period = settings.control_period
         self.disturbances, self.sensors = settings.checked_disturbances, settings.checked_sensors
@@ -185,12 +185,12 @@ class ClosedLoop:
         self.integrator = settings.integrator if settings.mujoco else EXACT
         self.plant_name, self.motor, self.variant = settings.plant, settings.motor, settings.variant
         self.t = sample_times(self.duration, control_period)
-        check_reachable(traj, physics_times(self.t.size, self.n_sub, dt), prm)
-        self.ref = reference(traj, self.t, prm)
+        check_reachable(traj, physics_times(self.t.size, self.n_sub, dt), params)
+        self.ref = reference(traj, self.t, params)
         nominal = settings.nominal_params
         nominal = self.ref if nominal is None else reference(traj, self.t, nominal)
         self.view = _ControllerView(self.ref, nominal, settings.noise, self.sensors, control_period)
-        self.v_max = prm.motor.v_max
+        self.v_max = params.motor.v_max
         bits = self.sensors.get("pwm_bits")
         self.pwm_step = voltage_step(self.v_max, bits) if bits else None
         pushes = schedule(self.disturbances, self.t, control_period) if self.disturbances else None
@@ -198,10 +198,17 @@ class ClosedLoop:
         self.started = time.perf_counter()
         self.plant = (
             self.mujoco_plant(
-                prm, self.ref, self.n_sub, dt, self.motor, self.variant, settings.integrator, pushes
+                params,
+                self.ref,
+                self.n_sub,
+                dt,
+                self.motor,
+                self.variant,
+                settings.integrator,
+                pushes,
             )
             if settings.mujoco
-            else DecoupledPlant(prm, self.ref, traj, self.n_sub, dt, pushes)
+            else DecoupledPlant(params, self.ref, traj, self.n_sub, dt, pushes)
         )
         self.voltage = np.empty((self.t.size, 3))
         self.messages: list[str] = []

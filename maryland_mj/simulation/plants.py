@@ -112,7 +112,7 @@ class MujocoPlant:
 
     def __init__(
         self,
-        prm: Params,
+        params: Params,
         ref: Reference,
         n_sub: int,
         dt: float,
@@ -121,9 +121,9 @@ class MujocoPlant:
         integrator: str = DEFAULT_INTEGRATOR,
         disturbances: DisturbanceSchedule | None = None,
     ):
-        self.prm, self.t, self.n_sub, self.motor = prm, ref.t, n_sub, motor
+        self.params, self.t, self.n_sub, self.motor = params, ref.t, n_sub, motor
         self.model = load_model(
-            prm, variant=variant, motor=motor, timestep=dt, integrator=integrator
+            params, variant=variant, motor=motor, timestep=dt, integrator=integrator
         )
         # After an RK4 step MuJoCo's efc_pos belongs to the last Runge-Kutta stage, not to
         # the state reached: the residual is recomputed at the logged state then. Decided
@@ -165,7 +165,7 @@ class MujocoPlant:
         if self._hook is None:
             compiled = CALLBACK_MOTORS[self.motor]
             self._hook = python_motor_callbacks(
-                self.model, self.data, self.prm.motor, compiled=compiled
+                self.model, self.data, self.params.motor, compiled=compiled
             )
         return self._hook
 
@@ -260,16 +260,16 @@ class MujocoPlant:
             "theta": self.qpos_log[:, layout.input_qpos],
             "omega": self.qvel_log[:, layout.input_dof],
             "current": self.current,
-            "torque": self.prm.motor.kt * self.current,
+            "torque": self.params.motor.kt * self.current,
             "platform": pose[:, :3].copy(),
             "closure_violation": np.abs(self.residual).max(axis=1),
             "tilt": tilt,
         }
 
 
-def _motor_discretisation(prm: Params, dt: float) -> tuple[NDArray, NDArray]:
+def _motor_discretisation(params: Params, dt: float) -> tuple[NDArray, NDArray]:
     """Exact ZOH matrices of x = (i, ω, θ), u = (V, τ_load): x⁺ = Ad x + Bd u (eq. 17)."""
-    m = prm.motor
+    m = params.motor
     a = np.array(
         [
             [-m.ra / m.la, -m.kv / m.la, 0.0],
@@ -287,15 +287,15 @@ class DecoupledPlant:
 
     def __init__(
         self,
-        prm: Params,
+        params: Params,
         ref: Reference,
         traj: Trajectory,
         n_sub: int,
         dt: float,
         disturbances: DisturbanceSchedule | None = None,
     ):
-        self.prm = prm
-        ad, bd = _motor_discretisation(prm, dt)
+        self.params = params
+        ad, bd = _motor_discretisation(params, dt)
         n = ref.t.size
         # One control period at once: x_{k+1} = Φ x_k + Γ V_k + w_k, with Φ = Ad^n, Γ the
         # voltage column summed over the n steps, and w_k the load torque's effect — the
@@ -307,7 +307,7 @@ class DecoupledPlant:
         gamma_tau = np.stack([powers[n_sub - 1 - j] @ bd[:, 1] for j in range(n_sub)])
         fine = np.arange((n - 1) * n_sub + 1) * dt
         p, v, a = traj(fine)
-        load = inverse_dynamics(p, v, a, prm)[:-1].reshape(n - 1, n_sub, 3)
+        load = inverse_dynamics(p, v, a, params)[:-1].reshape(n - 1, n_sub, 3)
         self.w = np.einsum("kjl,js->kls", load, gamma_tau)  # (period, joint, state)
         if disturbances is not None:  # a load torque on the shaft: minus the load, held
             self.w -= np.einsum("kl,s->kls", disturbances.motor_torque, gamma_tau.sum(axis=0))
@@ -349,8 +349,8 @@ class DecoupledPlant:
             "theta": theta,
             "omega": omega,
             "current": current,
-            "torque": self.prm.motor.kt * current,
-            "platform": forward(theta, self.prm, invalid="nan"),
+            "torque": self.params.motor.kt * current,
+            "platform": forward(theta, self.params, invalid="nan"),
             "closure_violation": np.zeros(n),
             "tilt": np.zeros(n),
         }

@@ -27,12 +27,12 @@ class Reference:
     voltage_ff: NDArray[np.float64]
 
 
-def reference(traj: Trajectory, t: NDArray, prm: Params) -> Reference:
+def reference(traj: Trajectory, t: NDArray, params: Params) -> Reference:
     """The trajectory at the instants `t` (s): platform path, the oracle's joint motion,
-    the desired motor torque (N·m) and feed-forward voltage (V) for the parameters `prm`."""
+    the desired motor torque (N·m) and feed-forward voltage (V) for the parameters `params`."""
     p, v, a = traj(t)
-    oracle = lagrangian(p, v, a, prm)  # the joint motion comes with it
-    motor = prm.motor
+    oracle = lagrangian(p, v, a, params)  # the joint motion comes with it
+    motor = params.motor
     torque_des = oracle.torque + motor.jm * oracle.theta_ddot + motor.bm * oracle.theta_dot
     voltage_ff = motor.ra * torque_des / motor.kt + motor.kv * oracle.theta_dot
     return Reference(
