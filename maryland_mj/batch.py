@@ -52,7 +52,7 @@ from .simulation.settings import option_names
 
 __all__ = ["PER_RUN", "SHARED", "simulate_batch"]
 
-SHARED = ("plant", "motor", "variant", "dt", "control_period", "integrator")
+SHARED = ("plant", "motor", "variant", "dt", "control_period", "integrator", "solver")
 """`RunSettings` fields every run of a batch shares (one model layout, one step count)."""
 
 PER_RUN = ("trajectory", *(name for name in option_names() if name not in SHARED))
@@ -89,7 +89,7 @@ def simulate_batch(
         Threads that step the MuJoCo plants, the calling one included (default 1).
     **overrides
         `RunSettings` fields that replace those of `settings` for every run: the
-        `SHARED` ones (plant, motor, variant, dt, control_period, integrator) and the
+        `SHARED` ones (plant, motor, variant, dt, control_period, integrator, solver) and the
         `PER_RUN` ones (duration in s, params, nominal_params, noise, disturbances,
         sensors).
 

@@ -33,6 +33,7 @@ VALUES = {
     "duration": 0.04,
     "dt": 0.0005,
     "integrator": "implicitfast",
+    "solver": "CG",
     "control_period": 0.002,
     "params": HEAVY,
     "nominal_params": HEAVY,
@@ -66,6 +67,19 @@ def pid():
 
 def test_every_field_has_a_value():
     assert sorted(VALUES) == sorted(FIELDS)
+
+
+def test_the_solver_reaches_mujoco():
+    """An option is a field plus its physics: the constraint solver ends up in the model."""
+    import mujoco
+
+    loop = ClosedLoop("hold", duration=0.01, solver="PGS")
+    assert loop.plant.model.opt.solver == mujoco.mjtSolver.mjSOL_PGS
+    assert ClosedLoop("hold", duration=0.01).plant.model.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON
+    with pytest.raises(ValueError, match="unknown solver 'LU'"):
+        RunSettings(solver="LU")
+    with pytest.raises(ValueError, match="solver applies to the MuJoCo plant only"):
+        RunSettings(plant="decoupled", solver="CG")
 
 
 def test_defaults_and_resolution():

@@ -2,7 +2,8 @@
 # Regenerates the committed baseline scores on the frozen suite (docs/metrics.md, "Scores"):
 # every baseline at full durations, then `score --check` of each. Run from the repository
 # root in the locked environment (requirements/lock.txt); about 3 min per controller on
-# 2 cores for the PID-like ones, about 3x that for ctc (its model is evaluated in Python).
+# 2 cores for the PID-like ones, about 3x that for ctc (its model is evaluated in Python);
+# then the leaderboard of them all, benchmarks/scores/LEADERBOARD.md.
 #
 #   bash benchmarks/scores/make_scores.sh            # all baselines
 #   bash benchmarks/scores/make_scores.sh adrc ctc   # some
@@ -24,3 +25,4 @@ done
 for controller in "${baselines[@]}"; do
   maryland-bench score --check "$out/$controller.json"
 done
+maryland-bench leaderboard --scores "$out" > "$out/LEADERBOARD.md"

@@ -236,12 +236,23 @@ def _physics(table: Any) -> dict[str, Any]:
     }
 
 
+DIGESTED_KEYS = (
+    *("controller", "trajectory", "plant", "motor", "variant", "duration", "dt"),
+    *("integrator", "control_period", "params", "name", "nominal_params", "noise"),
+    *("disturbances", "sensors", "deviation_from"),
+)
+"""The run-config keys maryland-v1's digest was made of (version 0.2's `RunConfig.to_dict`)."""
+
+
 def tasks_digest(tasks: tuple[Task, ...] | list[Task]) -> str:
     """A hash of what the tasks compute: every resolved run configuration (for a fixed
     controller) and the waypoints of the random trajectories."""
-    items = []
+    items, defaults = [], RunConfig("-").to_dict()
     for task in tasks:
         entry = task.config("-").to_dict()
+        # A run option added after a suite was frozen computes nothing new at its default:
+        # it enters the hash only when a task sets it.
+        entry = {k: v for k, v in entry.items() if k in DIGESTED_KEYS or v != defaults[k]}
         trajectory = get_trajectory(task.trajectory)
         if isinstance(trajectory, MinimumJerk):
             entry["waypoints"] = [list(p) for p in trajectory.waypoints]

@@ -137,8 +137,18 @@ def cmd_score(args: argparse.Namespace) -> int:
     return 1 if doc["failed"] else 0
 
 
+def cmd_leaderboard(args: argparse.Namespace) -> int:
+    """Rank every stored score of a suite version (a Markdown table on stdout)."""
+    from ..bench.leaderboard import leaderboard, read_scores
+    from ..bench.suite import load_suite
+
+    suite = load_suite(args.suite, check_reachable=False)
+    print(leaderboard(read_scores(args.scores), suite))
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add score to the subcommands."""
+    """Add score and leaderboard to the subcommands."""
     from ..bench.suite import DEFAULT_SUITE
 
     p = sub.add_parser(
@@ -169,3 +179,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_jobs_option(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_score)
+
+    p = sub.add_parser(
+        "leaderboard",
+        help="rank the stored scores of a suite version (a Markdown table)",
+        formatter_class=FORMATTER,
+    )
+    p.add_argument(
+        "--scores", default=str(DEFAULT_SCORES), help="folder of score files (score.json form)"
+    )
+    p.add_argument("--suite", default=DEFAULT_SUITE, help="a shipped suite or a suite file")
+    p.set_defaults(func=cmd_leaderboard)

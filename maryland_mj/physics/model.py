@@ -27,12 +27,14 @@ __all__ = [
     "DEFAULT_TIMESTEP",
     "INTEGRATORS",
     "NATIVE_MOTOR_PHYSICS",
+    "SOLVERS",
     "VARIANTS",
     "default_physics",
     "integrator_option",
     "load_mjspec",
     "load_model",
     "model_file",
+    "solver_option",
 ]
 
 VARIANTS = {
@@ -49,6 +51,13 @@ INTEGRATORS = {
     "RK4": "explicit 4th-order Runge-Kutta of positions, velocities and motor currents (default)",
 }
 """MuJoCo's integrators, by their MJCF names, offered by `load_model(integrator=...)`."""
+
+SOLVERS = {
+    "Newton": "exact Newton on the constraint problem (MuJoCo's default)",
+    "CG": "nonlinear conjugate gradient on the same problem",
+    "PGS": "projected Gauss-Seidel on the dual problem",
+}
+"""MuJoCo's constraint solvers (the loop closures), by their MJCF names (`load_model`)."""
 
 DEFAULT_INTEGRATOR = "RK4"
 """The integrator of every run with the python motor unless told (`default_physics`)."""
@@ -104,6 +113,24 @@ def _set_friction(joint: mujoco.MjsJoint, torque: float) -> None:
         joint.solimp_friction = _FRICTION_SOLIMP
 
 
+def _enum_option(what: str, name: str, names: dict, enum: type, prefix: str):
+    """MuJoCo's enum member `prefix` + NAME of a name in the registry `names`."""
+    if not isinstance(name, str) or name not in names:
+        raise ValueError(f"unknown {what} {name!r}; choose one of {list(names)}")
+    return getattr(enum, f"{prefix}{name.upper()}")
+
+
+def solver_option(name: str) -> mujoco.mjtSolver:
+    """MuJoCo's enum of a constraint solver named as in `SOLVERS` (MJCF spelling).
+
+    Raises
+    ------
+    ValueError
+        Not one of `SOLVERS` (named, with the choices).
+    """
+    return _enum_option("solver", name, SOLVERS, mujoco.mjtSolver, "mjSOL_")
+
+
 def integrator_option(name: str) -> mujoco.mjtIntegrator:
     """MuJoCo's enum of an integrator named as in `INTEGRATORS` (MJCF spelling).
 
@@ -112,9 +139,7 @@ def integrator_option(name: str) -> mujoco.mjtIntegrator:
     ValueError
         Not one of `INTEGRATORS` (named, with the choices).
     """
-    if not isinstance(name, str) or name not in INTEGRATORS:
-        raise ValueError(f"unknown integrator {name!r}; choose one of {list(INTEGRATORS)}")
-    return getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}")
+    return _enum_option("integrator", name, INTEGRATORS, mujoco.mjtIntegrator, "mjINT_")
 
 
 def model_file(name: str = "maryland.xml") -> Path:
@@ -224,6 +249,7 @@ def load_mjspec(
     timestep: float | None = None,
     motor: str = "torque",
     integrator: str | None = None,
+    solver: str | None = None,
 ) -> mujoco.MjSpec:
     """The model as an editable `mujoco.MjSpec`, with `params` written in.
 
@@ -245,6 +271,8 @@ def load_mjspec(
     mjspec.option.timestep = float(timestep)
     # Before the motors: how they integrate their current depends on it.
     mjspec.option.integrator = option
+    if solver is not None:
+        mjspec.option.solver = solver_option(solver)
     for closure in mjspec.equalities:  # critically damped, time constant from the params
         closure.solref = [params.closure_time_constant, 1.0]
     mjspec.option.gravity = [0.0, 0.0, -params.g]
@@ -268,6 +296,7 @@ def load_model(
     timestep: float | None = None,
     motor: str = "torque",
     integrator: str | None = None,
+    solver: str | None = None,
 ) -> mujoco.MjModel:
     """Compile the manipulator for a parameter set.
 
@@ -293,6 +322,8 @@ def load_model(
         One of `INTEGRATORS`; default the motor's, `default_physics`. "RK4" also
         integrates the python motor's current by RK4 (`actuator.add_motors`); the
         native motor refuses it.
+    solver : str, optional
+        MuJoCo's constraint solver, one of `SOLVERS`; default MuJoCo's (Newton).
 
     Returns
     -------
@@ -307,6 +338,12 @@ def load_model(
         motor with RK4.
     """
     mjspec = load_mjspec(
-        params, variant=variant, scene=scene, timestep=timestep, motor=motor, integrator=integrator
+        params,
+        variant=variant,
+        scene=scene,
+        timestep=timestep,
+        motor=motor,
+        integrator=integrator,
+        solver=solver,
     )
     return mjspec.compile()

@@ -197,16 +197,7 @@ class ClosedLoop:
         self.disturbance_starts = pushes.start if pushes is not None else ()
         self.started = time.perf_counter()
         self.plant = (
-            self.mujoco_plant(
-                params,
-                self.ref,
-                self.n_sub,
-                dt,
-                self.motor,
-                self.variant,
-                settings.integrator,
-                pushes,
-            )
+            self.mujoco_plant(settings, self.ref, pushes)
             if settings.mujoco
             else DecoupledPlant(params, self.ref, traj, self.n_sub, dt, pushes)
         )

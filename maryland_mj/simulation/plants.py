@@ -25,11 +25,12 @@ from ..physics.disturbances import DisturbanceSchedule
 from ..physics.dynamics import inverse_dynamics
 from ..physics.kinematics import forward
 from ..physics.layout import joint_layout, state_from_platform
-from ..physics.model import DEFAULT_INTEGRATOR, load_model
+from ..physics.model import load_model
 from ..physics.params import Params
 from ..physics.trajectories import Trajectory
 from .references import Reference
 from .result import SimulationDiverged
+from .settings import RunSettings
 
 __all__ = [
     "CHECK_EVERY",
@@ -112,18 +113,20 @@ class MujocoPlant:
 
     def __init__(
         self,
-        params: Params,
+        settings: RunSettings,
         ref: Reference,
-        n_sub: int,
-        dt: float,
-        motor: str,
-        variant: str,
-        integrator: str = DEFAULT_INTEGRATOR,
         disturbances: DisturbanceSchedule | None = None,
     ):
-        self.params, self.t, self.n_sub, self.motor = params, ref.t, n_sub, motor
+        params, motor, integrator = settings.params, settings.motor, settings.integrator
+        self.params, self.t, self.motor = params, ref.t, motor
+        self.n_sub = settings.steps_per_period
         self.model = load_model(
-            params, variant=variant, motor=motor, timestep=dt, integrator=integrator
+            params,
+            variant=settings.variant,
+            motor=motor,
+            timestep=settings.dt,
+            integrator=integrator,
+            solver=settings.solver,
         )
         # After an RK4 step MuJoCo's efc_pos belongs to the last Runge-Kutta stage, not to
         # the state reached: the residual is recomputed at the logged state then. Decided

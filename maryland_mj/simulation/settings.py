@@ -25,11 +25,13 @@ from ..physics import actuator
 from ..physics.disturbances import check_disturbances, check_payload, noise_bytes
 from ..physics.model import (
     INTEGRATORS,
+    SOLVERS,
     VARIANTS,
     default_physics,
     integrator_option,
     load_model,
     platform_mass,
+    solver_option,
 )
 from ..physics.params import Params
 from ..physics.sensors import check_sensors
@@ -348,6 +350,13 @@ class RunSettings:
             choices=INTEGRATORS,
         ),
     )
+    solver: str | None = field(
+        default=None,
+        metadata=_option(
+            "MuJoCo's constraint solver of the loop closures (default: MuJoCo's, Newton)",
+            choices=SOLVERS,
+        ),
+    )
     control_period: float = field(
         default=DEFAULT_CONTROL_PERIOD,
         metadata=_option("controller period, a whole multiple of dt", unit="s"),
@@ -407,6 +416,13 @@ class RunSettings:
         setattr_("integrator", integrator)
         setattr_("dt", dt)
         check_integrator(integrator, plant=self.plant, motor=self.motor)
+        if self.solver is not None:
+            solver_option(self.solver)
+            if not self.mujoco:
+                raise ValueError(
+                    "solver applies to the MuJoCo plant only; the decoupled "
+                    "plant has no constraints"
+                )
         if self.duration is not None:
             setattr_("duration", _positive_seconds("duration", self.duration))
         check_noise(self.noise)
