@@ -30,6 +30,11 @@ options are `simulate`'s. A trained policy comes back into the benchmark as a
   diverges (the runner's rules), ``truncated`` at the trajectory's end. ``info`` holds the
   time, the running SSE of the angle and torque errors per motor, and at the end the
   full metrics (``info["metrics"]``; ``env.unwrapped.result()`` is the whole run).
+- **A suite's training distribution** (``conditions="maryland-v1"``, with
+  ``trajectory="random"``): each episode draws one of the suite's conditions (ideal,
+  realistic rig, payload, load step, push, plant mismatch; uniformly, from ``np_random``)
+  and runs it on a random trajectory — never on one of the suite's own, so that a policy
+  is not trained on the tasks it is scored on. ``info["condition"]`` names it.
 """
 
 from __future__ import annotations
@@ -104,6 +109,9 @@ class MarylandTrackingEnv(gymnasium.Env):
         "rgb_array" renders the mechanism with MuJoCo's renderer (needs OpenGL).
     width, height : int
         Rendered image size (pixels).
+    conditions : str, optional
+        A suite (``"maryland-v1"`` or a suite file) whose conditions the episodes draw
+        from, one per episode, on ``trajectory="random"`` (see the module docstring).
     **overrides
         `RunSettings` fields that replace those of `settings` (``plant="decoupled"``,
         ``duration=2.0``, ...), so that ``gymnasium.make(ENV_ID, duration=2.0)`` works.
@@ -130,6 +138,7 @@ class MarylandTrackingEnv(gymnasium.Env):
         render_mode: str | None = None,
         width: int = 480,
         height: int = 360,
+        conditions: str | None = None,
         **overrides: Any,
     ) -> None:
         if trajectory not in TRAJECTORY_CHOICES:
@@ -141,6 +150,15 @@ class MarylandTrackingEnv(gymnasium.Env):
         self.trajectory_name = trajectory
         self.settings = RunSettings.of(settings, **overrides)
         self.params = self.settings.params
+        self._conditions, self._held_out = None, ()
+        self.condition: str | None = None  # the episode's, when drawn from a suite
+        if conditions is not None:
+            if trajectory != "random":
+                raise ValueError(
+                    "conditions draw the suite's training distribution: trajectory must be "
+                    f"'random' (a named one is one of its held-out tasks), got {trajectory!r}"
+                )
+            self._conditions, self._held_out = _suite_distribution(conditions, self.settings)
         self.feedforward = check_flag("MarylandTrackingEnv", "feedforward", feedforward)
         self.normalize = check_flag("MarylandTrackingEnv", "normalize", normalize)
         owner = "MarylandTrackingEnv"
@@ -167,18 +185,26 @@ class MarylandTrackingEnv(gymnasium.Env):
             trajectory = random_minimum_jerk(np.random.default_rng(0), self.params)
         else:
             trajectory = get_trajectory(self.trajectory_name)
-        ClosedLoop(trajectory, self.settings)
+        for settings in (self._conditions or {"": self.settings}).values():
+            ClosedLoop(trajectory, settings)
 
     # ------------------------------------------------------------------ gymnasium API
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start an episode at rest at the trajectory's start; (observation, info)."""
         super().reset(seed=seed)
+        settings, self.condition = self.settings, None
+        if self._conditions is not None:
+            names = list(self._conditions)
+            self.condition = names[int(self.np_random.integers(len(names)))]
+            settings = self._conditions[self.condition]
         if self.trajectory_name == "random":
             trajectory = random_minimum_jerk(self.np_random, self.params)
+            while any(np.array_equal(trajectory.waypoints, w) for w in self._held_out):
+                trajectory = random_minimum_jerk(self.np_random, self.params)
         else:
             trajectory = get_trajectory(self.trajectory_name)
-        self._loop = ClosedLoop(trajectory, self.settings)
+        self._loop = ClosedLoop(trajectory, settings)
         self._sse_angle, self._sse_torque = np.zeros(3), np.zeros(3)
         self._diverged = None
         with self._loop.running():
@@ -288,6 +314,8 @@ class MarylandTrackingEnv(gymnasium.Env):
         }
         if self._diverged is not None:
             info["diverged"] = self._diverged
+        if self.condition is not None:
+            info["condition"] = self.condition
         return info
 
     def _render_target(self):
@@ -299,6 +327,30 @@ class MarylandTrackingEnv(gymnasium.Env):
             model = load_model(self.params, variant=self.settings.variant, scene=True)
             self._renderer = (mujoco.Renderer(model, self.height, self.width), mujoco.MjData(model))
         return self._renderer
+
+
+def _suite_distribution(
+    suite_name: str, base: RunSettings
+) -> tuple[dict[str, RunSettings], tuple[np.ndarray, ...]]:
+    """A suite's conditions as settings over `base` (its plant, rig and disturbances), and
+    the waypoints of its random trajectories (which an episode must not draw)."""
+    from .bench.suite import load_suite
+    from .physics.trajectories import MinimumJerk
+    from .simulation.settings import read_tables
+
+    suite = load_suite(suite_name, check_reachable=False)
+    keys = ("params", "nominal_params", "sensors", "disturbances")
+    conditions = {}
+    for task in suite.tasks:
+        if task.condition not in conditions:
+            own = {k: task.settings[k] for k in keys if k in task.settings}
+            conditions[task.condition] = base.replace(**read_tables(own))
+    held_out = tuple(
+        np.asarray(trajectory.waypoints)
+        for trajectory in (get_trajectory(t.trajectory) for t in suite.tasks)
+        if isinstance(trajectory, MinimumJerk)
+    )
+    return conditions, held_out
 
 
 if ENV_ID not in gymnasium.registry:

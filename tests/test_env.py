@@ -17,6 +17,8 @@ from maryland_mj import cli, simulate
 from maryland_mj.bench.metrics import compute_metrics
 from maryland_mj.controllers import PID, PolicyController
 from maryland_mj.controllers.policy import observation_vector
+from maryland_mj.physics.params import Params
+from maryland_mj.physics.trajectories import get_trajectory
 
 STIFF = {"kp": 300.0, "ki": 3000.0, "kd": 10.0, "error": "position"}
 
@@ -282,3 +284,36 @@ def test_random_episodes_check_rig_times_against_their_own_length():
     assert env._loop is not None
     with pytest.raises(ValueError, match=r"time 10.2 s is outside the run \[0, 10\) s"):
         menv.MarylandTrackingEnv("random", disturbances=[{**late, "time": 10.2}])
+
+
+def test_episodes_draw_the_suites_conditions_never_its_tasks():
+    from maryland_mj.bench.suite import load_suite
+
+    suite = load_suite(check_reachable=False)
+    env = menv.MarylandTrackingEnv("random", conditions="maryland-v1", duration=3.5)
+    seen = {}
+    for seed in range(24):
+        _, info = env.reset(seed=seed)
+        loop = env.unwrapped._loop
+        seen.setdefault(info["condition"], loop.settings)
+        held_out = [
+            get_trajectory(t.trajectory).waypoints
+            for t in suite.tasks
+            if t.trajectory.startswith("random:")
+        ]
+        assert not any(np.array_equal(loop.trajectory.waypoints, w) for w in held_out)
+    assert set(seen) == set(suite.conditions)  # 24 draws of 7: every one (seeded)
+    assert seen["rig"].sensors == {"encoder_counts": 4096, "delay": 0.001, "pwm_bits": 12}
+    assert seen["payload2x"].params.m_p == 2 * Params().m_p
+    assert seen["mismatch_weak"].nominal_params == Params()
+    assert seen["load_step"].disturbances[0]["kind"] == "motor_torque"
+    assert seen["ideal"] == env.unwrapped.settings
+    again = menv.MarylandTrackingEnv("random", conditions="maryland-v1", duration=3.5)
+    _, info = again.reset(seed=5)
+    _, first = env.reset(seed=5)
+    assert info["condition"] == first["condition"]  # seeded
+
+
+def test_a_suites_conditions_need_random_trajectories():
+    with pytest.raises(ValueError, match="trajectory must be 'random'"):
+        menv.MarylandTrackingEnv("paper", conditions="maryland-v1")
