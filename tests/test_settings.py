@@ -212,7 +212,7 @@ COMMANDS = {
 @pytest.mark.parametrize("command", COMMANDS)
 @pytest.mark.parametrize("name", FIELDS)
 def test_every_command_offers_every_field(tmp_path, command, name):
-    from maryland_mj.cli.common import run_settings
+    from maryland_mj.cli.options import run_settings
 
     if command == "paper" and name == "plant":
         pytest.skip("the paper's study runs both plants")

@@ -15,7 +15,8 @@ from collections.abc import Sequence
 
 from .. import __version__, signals
 from . import experiments, runs, score, tools
-from .common import FORMATTER, Failed
+from .common import Failed
+from .options import FORMATTER
 
 __all__ = ["build_parser", "main"]
 

@@ -16,16 +16,8 @@ from ..experiments.optimizers import OPTIMIZERS
 from ..experiments.studies import STUDIES, Study
 from ..experiments.tuning import COSTS, HELDOUT, RANDOM_HELDOUT
 from ..physics.trajectories import TRAJECTORIES
-from .common import (
-    FORMATTER,
-    Failed,
-    Timer,
-    WritingFailed,
-    add_jobs_option,
-    add_run_options,
-    print_random_heldout,
-    run_settings,
-)
+from .common import Failed, Timer, WritingFailed, print_random_heldout
+from .options import FORMATTER, add_jobs_option, add_run_options, run_settings
 
 
 def _protocol(args: argparse.Namespace):

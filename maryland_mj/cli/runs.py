@@ -10,22 +10,17 @@ from ..bench.provenance import engine_note
 from ..bench.runs import PAPER_PLANTS
 from ..physics.trajectories import TRAJECTORIES
 from ..simulation import PLANTS
-from .common import (
+from .common import Timer, check_targets, finish, print_random_heldout, report_check, simulate_runs
+from .options import (
     CONTROLLER_HELP,
     FORMATTER,
     PLANT_HELP,
-    Timer,
     add_deviation_option,
     add_jobs_option,
     add_output_options,
     add_run_options,
-    check_targets,
-    finish,
-    print_random_heldout,
-    report_check,
     run_overrides,
     run_settings,
-    simulate_runs,
 )
 
 DEFAULT_BASELINE = Path("benchmarks") / "baseline.json"

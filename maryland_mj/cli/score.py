@@ -6,14 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from .common import (
-    CONTROLLER_HELP,
-    FORMATTER,
-    Timer,
-    WritingFailed,
-    add_jobs_option,
-    report_check,
-)
+from .common import Timer, WritingFailed, report_check
+from .options import CONTROLLER_HELP, FORMATTER, add_jobs_option
 
 DEFAULT_SCORES = Path("benchmarks") / "scores"
 """The committed baselines' scores (`benchmarks/scores/*.json`), drawn next to a new one."""

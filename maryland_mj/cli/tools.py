@@ -8,7 +8,8 @@ import time
 import numpy as np
 
 from ..physics.model import VARIANTS
-from .common import FORMATTER, add_serve_options, serve_recording
+from .common import serve_recording
+from .options import FORMATTER, add_serve_options
 
 ORACLE_AGREEMENT = 1e-5
 """`model` fails when MuJoCo's inverse dynamics of the lumped model is further off."""
