@@ -166,18 +166,14 @@ class LQR(Controller):
         *,
         model: tuple[ArrayLike, ArrayLike] | None = None,
     ) -> None:
-        for key, value, low in (
-            ("q_angle", q_angle, 0.0),
-            ("q_speed", q_speed, 0.0),
-            ("q_integral", q_integral, 0.0),
-            ("r", r, 0.0),
-        ):
-            check_number("LQR", key, value, low=low)
-        for key, value in (("q_angle", q_angle), ("q_integral", q_integral), ("r", r)):
-            if value <= 0:
-                raise ValueError(f"LQR {key} must be > 0, got {value!r}")
-        self.q_angle, self.q_speed = float(q_angle), float(q_speed)
-        self.q_integral, self.r = float(q_integral), float(r)
+        weights = {"q_angle": q_angle, "q_speed": q_speed, "q_integral": q_integral, "r": r}
+        for key, value in weights.items():
+            weights[key] = check_number("LQR", key, value, low=0.0)
+        for key in ("q_angle", "q_integral", "r"):  # q_speed may be 0
+            if weights[key] <= 0:
+                raise ValueError(f"LQR {key} must be > 0, got {weights[key]!r}")
+        self.q_angle, self.q_speed = weights["q_angle"], weights["q_speed"]
+        self.q_integral, self.r = weights["q_integral"], weights["r"]
         if model is None:
             raise ValueError("LQR needs a model (A, B): the `lqr` preset gives the oracle's")
         if isinstance(model, Mapping) and set(model) == {"a", "b"}:

@@ -63,7 +63,13 @@ from .physics.trajectories import (
     get_trajectory,
     random_minimum_jerk,
 )
-from .simulation import ClosedLoop, RunSettings, SimulationDiverged, SimulationResult
+from .simulation import (
+    ClosedLoop,
+    RunSettings,
+    SimulationDiverged,
+    SimulationResult,
+    reachable_run_times,
+)
 
 __all__ = ["ENV_ID", "TRAJECTORY_CHOICES", "MarylandTrackingEnv", "random_minimum_jerk"]
 
@@ -185,8 +191,9 @@ class MarylandTrackingEnv(gymnasium.Env):
             trajectory = random_minimum_jerk(np.random.default_rng(0), self.params)
         else:
             trajectory = get_trajectory(self.trajectory_name)
-        for settings in (self._conditions or {"": self.settings}).values():
-            ClosedLoop(trajectory, settings)
+        ClosedLoop(trajectory, self.settings)
+        for settings in (self._conditions or {}).values():  # their times and workspace
+            reachable_run_times(trajectory, settings.for_duration(trajectory.duration))
 
     # ------------------------------------------------------------------ gymnasium API
 
@@ -335,21 +342,16 @@ def _suite_distribution(
     """A suite's conditions as settings over `base` (its plant, rig and disturbances), and
     the waypoints of its random trajectories (which an episode must not draw)."""
     from .bench.suite import load_suite
-    from .physics.trajectories import MinimumJerk
-    from .simulation.settings import read_tables
+    from .physics.trajectories import RANDOM_PREFIX
+    from .simulation.settings import option_names, read_tables
 
     suite = load_suite(suite_name, check_reachable=False)
-    keys = ("params", "nominal_params", "sensors", "disturbances")
-    conditions = {}
-    for task in suite.tasks:
-        if task.condition not in conditions:
-            own = {k: task.settings[k] for k in keys if k in task.settings}
-            conditions[task.condition] = base.replace(**read_tables(own))
-    held_out = tuple(
-        np.asarray(trajectory.waypoints)
-        for trajectory in (get_trajectory(t.trajectory) for t in suite.tasks)
-        if isinstance(trajectory, MinimumJerk)
-    )
+    conditions = {
+        name: base.replace(**read_tables({k: v for k, v in table.items() if k in option_names()}))
+        for name, table in suite.condition_settings.items()
+    }
+    random_ones = {t.trajectory for t in suite.tasks if t.trajectory.startswith(RANDOM_PREFIX)}
+    held_out = tuple(np.asarray(get_trajectory(name).waypoints) for name in sorted(random_ones))
     return conditions, held_out
 
 

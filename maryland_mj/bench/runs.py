@@ -7,25 +7,23 @@ status "ok" (metrics and the result) or "failed" (the reason; no numbers).
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
-from ..physics.trajectories import check_reachable, get_trajectory
+from ..physics.trajectories import get_trajectory
 from ..signals import STOP
 from ..simulation import (
     RunSettings,
     SimulationDiverged,
     SimulationResult,
-    physics_times,
-    sample_times,
+    reachable_run_times,
     simulate,
 )
-from ..simulation.settings import read_tables
+from ..simulation.settings import read_tables, split_settings
 from .executors import WorkerDied, default_jobs, run_isolated
 from .metrics import DEVIATION_REFERENCES, compute_metrics
 from .outputs import json_safe
@@ -87,11 +85,6 @@ class RunConfig:
             raise ValueError(f"run {name!r}: {exc}" if name else str(exc)) from None
         return cls(controller, trajectory, run, name, deviation_from)
 
-    def replace(self, **changes: Any) -> RunConfig:
-        """A copy with `changes`: config fields and `RunSettings` fields alike."""
-        own = {k: changes.pop(k) for k in _CONFIG_KEYS if k in changes}
-        return dataclasses.replace(self, settings=self.settings.replace(**changes), **own)
-
     def validate(self) -> None:
         """Raise ValueError now for anything that would make the run fail to start.
 
@@ -110,10 +103,7 @@ class RunConfig:
             )
         build_controller(self.controller)
         trajectory = get_trajectory(self.trajectory)
-        settings = self.settings.for_duration(trajectory.duration)
-        samples = sample_times(settings.duration, settings.control_period).size
-        times = physics_times(samples, settings.steps_per_period, settings.dt)
-        check_reachable(trajectory, times, settings.params)
+        reachable_run_times(trajectory, self.settings.for_duration(trajectory.duration))
 
     def to_dict(self) -> dict[str, Any]:
         """The config as a flat JSON-ready dict; `from_dict` rebuilds it."""
@@ -136,13 +126,8 @@ class RunConfig:
         """
         if not isinstance(data, dict) or "controller" not in data:
             raise ValueError(f"a run config must be a table with a controller, got {data!r}")
-        own = {k: data[k] for k in ("controller", *_CONFIG_KEYS) if k in data}
-        settings = RunSettings.from_dict({k: v for k, v in data.items() if k not in own})
+        own, settings = split_settings(data, (f.name for f in fields(cls)))
         return cls(settings=settings, **own)
-
-
-_CONFIG_KEYS = ("trajectory", "name", "deviation_from")
-"""RunConfig's own fields besides the controller (the rest are `RunSettings`')."""
 
 
 def default_run_name(config: RunConfig) -> str:

@@ -96,6 +96,8 @@ class Suite:
     tasks: tuple[Task, ...]
     conditions: dict[str, str]
     """Condition name → its description, in the file's order."""
+    condition_settings: dict[str, dict[str, Any]]
+    """Condition name → the `RunConfig` fields it sets (plant, rig, disturbances)."""
     reference_controller: str
     reference_rms_mm: dict[str, float]
     """Per task name, the reference controller's platform RMS error (mm); empty while the
@@ -370,6 +372,7 @@ def _build(path: Path, doc: dict[str, Any], check_reachable: bool) -> Suite:
         path=path,
         tasks=tasks,
         conditions=conditions,
+        condition_settings=settings_of,
         reference_controller=reference,
         reference_rms_mm=rms,
         digest=digest,

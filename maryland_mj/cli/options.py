@@ -90,20 +90,20 @@ def add_run_options(p: argparse.ArgumentParser, *, skip: tuple[str, ...] = ()) -
         default = f.default if f.default is not dataclasses.MISSING else None
         if default not in (None, ()):
             help += f" (default: {default})"
-        flag = "--" + f.name.replace("_", "-")
-        kind = meta["cli"]
+        flag, kind = _flag(f), meta["cli"]
         if kind == "sensors":
             add_sensor_options(p)
-        elif kind == "json":
+        elif kind in ("json", "json_list"):
+            many = kind == "json_list"
             p.add_argument(
-                "--disturbance" if f.name == "disturbances" else flag,
-                action="append" if f.name == "disturbances" else "store",
+                flag,
+                action="append" if many else "store",
                 dest=f.name,
                 default=None,
                 metavar="JSON",
                 help=help
                 + ": JSON text, or a .json/.toml file holding it"
-                + (" (repeatable)" if f.name == "disturbances" else ""),
+                + (" (repeatable)" if many else ""),
             )
         elif kind == "file":
             p.add_argument(flag, default=None, metavar="FILE", help=help)
@@ -113,6 +113,11 @@ def add_run_options(p: argparse.ArgumentParser, *, skip: tuple[str, ...] = ()) -
             p.add_argument(
                 flag, default=None, type=float if numeric else str, choices=choices, help=help
             )
+
+
+def _flag(f: dataclasses.Field) -> str:
+    """The option of a `RunSettings` field: its metadata's, else ``--field-name``."""
+    return f.metadata["flag"] or "--" + f.name.replace("_", "-")
 
 
 def run_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -131,10 +136,13 @@ def run_overrides(args: argparse.Namespace) -> dict[str, Any]:
             continue
         if kind == "file":
             value = Params.from_file(value)
-        elif kind == "json" and f.name == "disturbances":
-            value = [d for text in value for d in _json_tables(text, "--disturbance")]
+        elif kind == "json_list":
+            value = [d for text in value for d in _json_tables(text, _flag(f))]
         elif kind == "json":
-            (value,) = _json_tables(value, "--" + f.name.replace("_", "-"))
+            tables = _json_tables(value, _flag(f))
+            if len(tables) != 1:
+                raise ValueError(f"{_flag(f)} takes one table, got {len(tables)}")
+            (value,) = tables
         out[f.name] = value
     return out
 

@@ -53,6 +53,7 @@ from ..physics.params import Params
 from ..physics.sensors import quantises
 from ..physics.trajectories import RANDOM_PREFIX, get_trajectory
 from ..simulation import RunSettings, SimulationDiverged, simulate
+from ..simulation.settings import split_settings
 from .optimizers import OPTIMIZERS, SearchResult
 
 __all__ = [
@@ -301,9 +302,7 @@ class Protocol:
         ValueError, TypeError
             An unknown key or a setting `RunSettings` refuses.
         """
-        own = {f.name for f in fields(cls)} - {"settings"}
-        settings = RunSettings.from_dict({k: v for k, v in data.items() if k not in own})
-        values = {k: data[k] for k in own if k in data}
+        values, settings = split_settings(data, (f.name for f in fields(cls)))
         if "heldout" in values:
             values["heldout"] = tuple(values["heldout"])
         return cls(**values, settings=settings)

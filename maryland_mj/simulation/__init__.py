@@ -22,7 +22,7 @@ pushes on the platform, payload steps; `physics.disturbances`) and sensors (enco
 measurement delay, PWM levels; `physics.sensors`). Coulomb friction comes with `Params`.
 """
 
-from .loop import ClosedLoop, check_controller, clip_voltage, simulate
+from .loop import ClosedLoop, check_controller, clip_voltage, reachable_run_times, simulate
 from .plants import CLOSURE_LIMIT_M, DecoupledPlant, MujocoPlant, Plant, mujoco_messages
 from .result import SimulationDiverged, SimulationResult
 from .settings import (
@@ -66,6 +66,7 @@ __all__ = [
     "clip_voltage",
     "mujoco_messages",
     "physics_times",
+    "reachable_run_times",
     "resolve_physics",
     "sample_times",
     "simulate",

@@ -28,7 +28,7 @@ from .references import Reference, reference
 from .result import SimulationDiverged, SimulationResult
 from .settings import EXACT, RunSettings, physics_times, sample_times
 
-__all__ = ["ClosedLoop", "check_controller", "clip_voltage", "simulate"]
+__all__ = ["ClosedLoop", "check_controller", "clip_voltage", "reachable_run_times", "simulate"]
 
 
 class _ControllerView:
@@ -178,22 +178,18 @@ class ClosedLoop:
         self.trajectory = traj = get_trajectory(trajectory)
         self.settings = settings = settings.for_duration(traj.duration)
         self.params = params = settings.params
+        self.control_period = control_period = settings.control_period
         self.n_sub, dt = settings.steps_per_period, settings.dt
-        control_period = settings.control_period
-        self.disturbances, self.sensors = settings.checked_disturbances, settings.checked_sensors
-        self.duration, self.dt, self.control_period = float(settings.duration), dt, control_period
-        self.integrator = settings.integrator if settings.mujoco else EXACT
-        self.plant_name, self.motor, self.variant = settings.plant, settings.motor, settings.variant
-        self.t = sample_times(self.duration, control_period)
-        check_reachable(traj, physics_times(self.t.size, self.n_sub, dt), params)
+        sensors, disturbances = settings.checked_sensors, settings.checked_disturbances
+        self.t = reachable_run_times(traj, settings)
         self.ref = reference(traj, self.t, params)
         nominal = settings.nominal_params
         nominal = self.ref if nominal is None else reference(traj, self.t, nominal)
-        self.view = _ControllerView(self.ref, nominal, settings.noise, self.sensors, control_period)
+        self.view = _ControllerView(self.ref, nominal, settings.noise, sensors, control_period)
         self.v_max = params.motor.v_max
-        bits = self.sensors.get("pwm_bits")
+        bits = sensors.get("pwm_bits")
         self.pwm_step = voltage_step(self.v_max, bits) if bits else None
-        pushes = schedule(self.disturbances, self.t, control_period) if self.disturbances else None
+        pushes = schedule(disturbances, self.t, control_period) if disturbances else None
         self.disturbance_starts = pushes.start if pushes is not None else ()
         self.started = time.perf_counter()
         self.plant = (
@@ -263,8 +259,7 @@ class ClosedLoop:
         """The finished run (its logs; the controller named in it)."""
         if not self.finished:
             raise RuntimeError(f"the run is at sample {self.k} of {self.t.size}: not finished")
-        ref, traj = self.ref, self.trajectory
-        mujoco_plant = self.plant_name == "mujoco"
+        ref, traj, settings = self.ref, self.trajectory, self.settings
         return SimulationResult(
             t=self.t,
             theta_des=ref.theta,
@@ -275,23 +270,39 @@ class ClosedLoop:
             controller=controller.name,
             controller_config=controller.describe(),
             trajectory=traj.name,
-            plant=self.plant_name,
-            motor=self.motor if mujoco_plant else "decoupled",
-            variant=self.variant if mujoco_plant else "lumped",
-            dt=self.dt,
+            plant=settings.plant,
+            motor=settings.motor if settings.mujoco else "decoupled",
+            variant=settings.variant if settings.mujoco else "lumped",
+            dt=settings.dt,
             control_period=self.control_period,
             params=self.params,
-            switch_times=tuple(s for s in traj.switch_times if s <= self.duration),
+            switch_times=tuple(s for s in traj.switch_times if s <= settings.duration),
             physics_steps=self.last * self.n_sub,
             **self.plant.series(),
             messages=tuple(self.messages),
             wall_time_s=time.perf_counter() - self.started,
-            integrator=self.integrator,
-            disturbances=self.disturbances,
+            integrator=settings.integrator if settings.mujoco else EXACT,
+            disturbances=settings.checked_disturbances,
             disturbance_starts=self.disturbance_starts,
-            sensors=self.sensors,
-            settings=self.settings,
+            sensors=settings.checked_sensors,
+            settings=settings,
         )
+
+
+def reachable_run_times(trajectory: Trajectory, settings: RunSettings) -> NDArray[np.float64]:
+    """The control instants of a run (s), once its trajectory is checked to stay inside
+    the workspace at every physics step (`settings` with its duration set).
+
+    Raises
+    ------
+    ValueError
+        The trajectory leaves the workspace of `settings.params` (`check_reachable`).
+    """
+    t = sample_times(settings.duration, settings.control_period)
+    check_reachable(
+        trajectory, physics_times(t.size, settings.steps_per_period, settings.dt), settings.params
+    )
+    return t
 
 
 def check_controller(controller: Any) -> None:

@@ -14,7 +14,7 @@ import dataclasses
 import functools
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,6 +51,7 @@ __all__ = [
     "physics_times",
     "resolve_physics",
     "sample_times",
+    "split_settings",
     "steps_per_period",
 ]
 
@@ -263,12 +264,21 @@ def check_run_size(
 # ----------------------------------------------------------------------------- RunSettings
 
 
-def _option(help: str, *, unit: str | None = None, choices=None, cli: str = "value") -> dict:
+def _option(
+    help: str,
+    *,
+    unit: str | None = None,
+    choices=None,
+    cli: str = "value",
+    flag: str | None = None,
+) -> dict:
     """A field's metadata: what it means (`help`, `unit`), the names it may take
     (`choices`: the registry itself, never a copy), and how the command line reads it
-    (`cli`: "value" for a plain option, "file" for a parameter file, "json" for JSON
-    text or a .json/.toml file, "sensors" for one option per `SENSOR_KEYS` entry)."""
-    return {"help": help, "unit": unit, "choices": choices, "cli": cli}
+    (`cli`: "value" for a plain option, "file" for a parameter file, "json" for one table
+    as JSON text or a .json/.toml file, "json_list" for tables of those, repeatable,
+    "sensors" for one option per `SENSOR_KEYS` entry; `flag`: the option's name where it
+    is not the field's)."""
+    return {"help": help, "unit": unit, "choices": choices, "cli": cli, "flag": flag}
 
 
 def _default_physics_help() -> str:
@@ -385,7 +395,8 @@ class RunSettings:
         metadata=_option(
             "load torques on the motors (N·m), forces on the platform (N, N·s), payload "
             "steps (kg): tables {kind, shape, time, value, ...} (physics.disturbances)",
-            cli="json",
+            cli="json_list",
+            flag="--disturbance",
         ),
     )
     sensors: dict[str, Any] | None = field(
@@ -544,6 +555,20 @@ class RunSettings:
             return cls(**read_tables(data))
         except TypeError as exc:
             raise ValueError(str(exc)) from None
+
+
+def split_settings(data: Mapping[str, Any], own: Iterable[str]) -> tuple[dict, RunSettings]:
+    """A flat table of a file (a run config, a tuning protocol): the keys in `own`, and
+    the rest read as `RunSettings` (`RunSettings.from_dict`).
+
+    Raises
+    ------
+    ValueError
+        A remaining key that is no `RunSettings` field, or a setting it refuses.
+    """
+    own = set(own)
+    mine = {k: v for k, v in data.items() if k in own}
+    return mine, RunSettings.from_dict({k: v for k, v in data.items() if k not in own})
 
 
 def option_names(kind: str | None = None) -> tuple[str, ...]:
