@@ -133,6 +133,7 @@ class LinearBatch(BatchUpdate):
         self._z_and_e = np.stack([c._z_and_e for c in self.controllers])
         self._z_spare = np.empty_like(self._z_and_e)
         self._vmax = np.array([[c.v_max] for c in self.controllers])
+        self._vmax_min = float(self._vmax.min())
 
     def update(self, obs: Observation) -> NDArray[np.float64]:
         e = self.error(obs)
@@ -142,7 +143,9 @@ class LinearBatch(BatchUpdate):
         z_next = np.matmul(z_and_e, self._next, out=self._z_spare)
         if self.feedforward:
             u = u + obs.voltage_ff
-        if self.anti_windup:
+        # Nothing beyond the smallest ±vmax (and no NaN, which fails the comparison): no
+        # clamping, decided in two NumPy calls instead of the row-wise rule's dozen.
+        if self.anti_windup and not np.abs(u).max() <= self._vmax_min:
             held = windup_held(u, e, self._vmax)
             if held.any():
                 i = self._integ
@@ -157,6 +160,7 @@ class LinearBatch(BatchUpdate):
         self.members = [i for i, k in zip(self.members, mask, strict=True) if k]
         for name in ("_next", "_out", "_z_and_e", "_z_spare", "_vmax"):
             setattr(self, name, getattr(self, name)[mask])
+        self._vmax_min = float(self._vmax.min()) if self._vmax.size else np.inf
 
     def finish(self) -> None:
         for c, z in zip(self.controllers, self._z_and_e, strict=True):

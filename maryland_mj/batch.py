@@ -48,6 +48,7 @@ from .simulation import (
     mujoco_messages,
     simulate,
 )
+from .simulation.plants import CHECK_EVERY
 from .simulation.settings import option_names
 
 __all__ = ["PER_RUN", "SHARED", "simulate_batch"]
@@ -358,9 +359,9 @@ class _PhysicsBatch:
         self.sites = self.rows = self.batch = self._hook = None
         gc.collect()
 
-    def position_stage(self, rows: NDArray) -> None:
-        """The position stage of `rows` at their state, as simulate's mj_fwdPosition: the
-        sites, without the trace of the checks that come with it.
+    def position_stage(self, rows: NDArray | None) -> None:
+        """The position stage of `rows` (None: every row) at their state, as simulate's
+        mj_fwdPosition: the sites, without the trace of the checks that come with it.
 
         A Batch computes a stage as mj_step1 does, after mj_checkPos and mj_checkVel of
         the state. Those checks are the next mj_step's own first ones (simulate meets
@@ -370,11 +371,12 @@ class _PhysicsBatch:
         them again, where simulate does.
         """
         batch = self.batch
-        before = batch.warning[rows].copy()
+        at = slice(None) if rows is None else rows
+        before = batch.warning[at].copy()
         seen = len(self.messages)
         batch.forward(rows, stage=int(mujoco.mjtStage.mjSTAGE_POS))
-        if len(self.messages) > seen or not np.array_equal(batch.warning[rows], before):
-            batch.warning[rows] = before
+        if len(self.messages) > seen or not np.array_equal(batch.warning[at], before):
+            batch.warning[at] = before
             del self.messages[seen:]
 
     def _closures(self, model: mujoco.MjModel, sites: NDArray) -> None:
@@ -398,14 +400,20 @@ class _PhysicsBatch:
         out = self.residual.reshape(self.sites.shape[0], -1, 3)
         np.subtract(self.sites[:, self.site1], self.sites[:, self.site2], out=out)
 
-    def step(self, rows: NDArray, n_sub: int, remeasure: bool, who: Sequence) -> set[int]:
-        """One control period of physics for `rows` (`remeasure`: their residuals at the
-        state reached, not one substep behind); the rows MuJoCo raised for, which stop
-        there. The period's new MuJoCo messages go to `who` (one object with a `messages`
-        list per row, `attribute`). Call it with `hook()` and `mujoco_messages(messages)`
-        entered."""
+    def step(self, rows: NDArray | None, n_sub: int, remeasure: bool, who: Sequence) -> set[int]:
+        """One control period of physics for `rows` (None: every row; `remeasure`: their
+        residuals at the state reached, not one substep behind); the rows MuJoCo raised
+        for, which stop there. The period's new MuJoCo messages go to `who` (one object
+        with a `messages` list per row stepped, `attribute`). Call it with `hook()` and
+        `mujoco_messages(messages)` entered.
+
+        None spares MuJoCo's check of a row list (sorted, unique, in range) on each of
+        the period's two calls, which cost as much as a run's Python work in a batch of
+        ten (measured).
+        """
         batch, failed = self.batch, set()
-        counts = batch.warning[rows, :, 1].copy()
+        at = slice(None) if rows is None else rows
+        counts = batch.warning[at, :, 1].copy()
         seen = len(self.messages)
         try:
             batch.step(rows, nstep=n_sub)
@@ -414,11 +422,12 @@ class _PhysicsBatch:
         except SimulationError as exc:  # MuJoCo raised for some runs: those stop there
             failed = set(exc.ids.tolist())
             if remeasure:  # the others stepped: their residuals at the state reached
-                self.position_stage(rows[~np.isin(rows, exc.ids)])
+                stepped = np.arange(batch.nsim, dtype=np.int32) if rows is None else rows
+                self.position_stage(stepped[~np.isin(stepped, exc.ids)])
         self.measure_closures()
         if len(self.messages) > seen:
             new = self.messages[seen:]
-            self.attribute(who, counts, batch.warning[rows, :, 1], new)
+            self.attribute(who, counts, batch.warning[at, :, 1], new)
         return failed
 
     @staticmethod
@@ -573,12 +582,33 @@ class _Vectorised:
             for name, view in _SHOWN.items()
         }
         self.t = loops[0].view.t  # lockstep: every run has the same instants
-        self.theta_cols = plants[0].layout.input_qpos
-        self.omega_cols = plants[0].layout.input_dof
+        # Slices where evenly spaced, as the plant's own (a view of the log, not a copy).
+        self.theta_cols, self.omega_cols = plants[0]._theta, plants[0]._omega
         self.v_max = np.array([[loop.v_max] for loop in loops])
         self.state = {name: batch.bind(name) for name in ("qpos", "qvel", "act", "ctrl")}
         # The batch row of member i is i (`_Lockstep._batch`).
         self.position = {id(m): i for i, m in enumerate(self.members)}
+        self.residuals = lockstep.physics.residual
+        self._plan(self.members)
+
+    def _plan(self, going: list[_Member]) -> None:
+        """Each controller batch's members still going and where their rows are: a slice
+        of every row while all members of the batch go on in row order (views, no
+        copies), else their row numbers. Called when a run stops, not every period."""
+        ids = {id(m) for m in going}
+        plan = []
+        for number, (update, chosen) in enumerate(self.controllers.batches):
+            keep = [id(m) in ids for m in chosen]
+            if not all(keep):
+                update.keep(np.array(keep, dtype=bool))
+                chosen = [m for m, kept in zip(chosen, keep, strict=True) if kept]
+                self.controllers.batches[number] = (update, chosen)
+            if not chosen:
+                continue
+            at = np.array([self.position[id(m)] for m in chosen])
+            everyone = len(chosen) == len(self.members) and (at == np.arange(at.size)).all()
+            plan.append((update, slice(None) if everyone else at, Observation()))
+        self.plan = plan
 
     @staticmethod
     def applies(members: list[_Member], controllers: _Controllers) -> bool:
@@ -593,30 +623,57 @@ class _Vectorised:
         )
 
     def run(self, n_sub: int, remeasure: bool) -> None:
-        going, done = list(self.members), []
+        """Period by period: log, update, check the voltages, step, check for divergence.
+
+        While every run goes on, each of these is one NumPy operation on whole arrays
+        (slices, no row lists) and one physics call on every row; a member's own loop
+        object is touched only when it stops, fails or needs its own `apply`.
+        """
+        lockstep, physics = self.lockstep, self.lockstep.physics
+        going, rows = list(self.members), None  # rows None: every member, in row order
+        done: list[_Member] = []
         last = going[0].loop.last
+        k = going[0].loop.k
         while going:
-            k = going[0].loop.k
-            rows = np.array([self.position[id(m)] for m in going])
-            self._record(k, rows)
-            volts = self._update(k, {id(m) for m in going})
-            stepping = []
+            at = slice(None) if rows is None else rows
+            self._record(k, at)
+            volts = self._update(k)
             if k == last:  # the run's own apply: its last check, and its result
                 done = [m for m in going if self._apply_alone(m, k, volts[self.position[id(m)]])]
                 break
-            u = volts[rows]
-            fine = ((u <= self.v_max[rows]) & (u >= -self.v_max[rows])).all(axis=1)
-            self.voltage[rows[fine], k] = u[fine]
-            self.state["ctrl"][rows[fine]] = u[fine]
-            for m, ok in zip(going, fine.tolist(), strict=True):
-                if ok:
-                    m.loop.k = k + 1
-                    stepping.append(m)
-                elif self._apply_alone(m, k, volts[self.position[id(m)]]):
-                    stepping.append(m)
-            if stepping:
-                self.lockstep._step(self.batch, stepping, n_sub, remeasure)
-            going = [m for m in stepping if m.outcome is None]
+            u = volts[at]
+            fine = (np.abs(u) <= self.v_max[at]).all(axis=1)  # NaN is not fine
+            stepping = going
+            if fine.all():
+                self.voltage[at, k] = u
+                self.state["ctrl"][at] = u
+            else:
+                stepping = []
+                for m, ok in zip(going, fine.tolist(), strict=True):
+                    i = self.position[id(m)]
+                    if ok:
+                        self.voltage[i, k] = self.state["ctrl"][i] = volts[i]
+                        stepping.append(m)
+                    elif self._apply_alone(m, k, volts[i]):
+                        stepping.append(m)
+                if len(stepping) < len(going):
+                    going, rows = self._regroup(stepping)
+                    if not going:
+                        break
+            failed = physics.step(rows, n_sub, remeasure, going)
+            for m in going:
+                if self.position[id(m)] in failed:
+                    lockstep._fail(m, mujoco.FatalError(self.batch.error(self.position[id(m)])))
+            if k % CHECK_EVERY == 0:  # `MujocoPlant.stepped` of period k, run by run
+                for m in going:
+                    if m.outcome is None:
+                        try:
+                            m.loop.plant.check(k)
+                        except Exception as exc:
+                            lockstep._fail(m, exc)
+            k += 1
+            if failed or any(m.outcome is not None for m in going):
+                going, rows = self._regroup([m for m in going if m.outcome is None])
         for m in done:  # results of their own, not views of the batch's arrays
             plant = m.loop.plant
             plant.qpos_log, plant.qvel_log = plant.qpos_log.copy(), plant.qvel_log.copy()
@@ -624,38 +681,50 @@ class _Vectorised:
             m.loop.voltage = m.loop.voltage.copy()
             m.outcome = m.loop.result(m.controller)
 
-    def _record(self, k: int, rows: NDArray) -> None:
-        """`MujocoPlant.record` of sample k for every run going on (rows)."""
-        state = self.state
-        self.qpos[rows, k] = state["qpos"][rows]
-        self.qvel[rows, k] = state["qvel"][rows]
-        self.current[rows, k] = state["act"][rows]
-        self.residual[rows, k] = self.lockstep.physics.residual[rows]
+    def _regroup(self, going: list[_Member]) -> tuple[list[_Member], NDArray | None]:
+        """The members going on and their rows (None while that is every member)."""
+        self._plan(going)
+        if len(going) == len(self.members):
+            return going, None
+        return going, np.array([self.position[id(m)] for m in going], dtype=np.int32)
 
-    def _update(self, k: int, going: set[int]) -> NDArray:
-        """Every batch's voltages of sample k, as rows of one (n, 3) array by member."""
+    def _record(self, k: int, at: slice | NDArray) -> None:
+        """`MujocoPlant.record` of sample k for every run going on (rows `at`)."""
+        state = self.state
+        self.qpos[at, k] = state["qpos"][at]
+        self.qvel[at, k] = state["qvel"][at]
+        self.current[at, k] = state["act"][at]
+        self.residual[at, k] = self.residuals[at]
+
+    def _update(self, k: int) -> NDArray:
+        """Every batch's voltages of sample k, as rows of one (n, 3) array by member row
+        (rows of members that have stopped hold nothing of meaning)."""
+        plan = self.plan
+        if len(plan) == 1 and plan[0][1] == slice(None):  # one batch of every member
+            return self._batch_update(k, *plan[0])
         volts = np.zeros((len(self.members), 3))
-        for number, (update, chosen) in enumerate(self.controllers.batches):
-            if not all(id(m) in going for m in chosen):
-                keep = np.array([id(m) in going for m in chosen])
-                update.keep(keep)
-                chosen = [m for m, kept in zip(chosen, keep, strict=True) if kept]
-                self.controllers.batches[number] = (update, chosen)
-            if not chosen:
-                continue
-            at = np.array([self.position[id(m)] for m in chosen])
-            obs = Observation(t=self.t[k])
-            obs.theta = self.qpos[at, k][:, self.theta_cols]
-            obs.omega = self.qvel[at, k][:, self.omega_cols]
-            for name, shown in self.shown.items():
-                setattr(obs, name, shown[at, k])
-            volts[at] = update.update(obs)
+        for update, at, obs in plan:
+            volts[at] = self._batch_update(k, update, at, obs)
         return volts
+
+    def _batch_update(self, k: int, update: BatchUpdate, at, obs: Observation) -> NDArray:
+        """One controller batch's voltages of sample k, its observation filled first."""
+        obs.t = self.t[k]
+        obs.theta = self.qpos[at, k][:, self.theta_cols]
+        obs.omega = self.qvel[at, k][:, self.omega_cols]
+        shown = self.shown
+        obs.theta_des = shown["theta_des"][at, k]
+        obs.omega_des = shown["omega_des"][at, k]
+        obs.alpha_des = shown["alpha_des"][at, k]
+        obs.torque_des = shown["torque_des"][at, k]
+        obs.voltage_ff = shown["voltage_ff"][at, k]
+        return update.update(obs)
 
     def _apply_alone(self, member: _Member, k: int, volt: NDArray) -> bool:
         """The run's own `ClosedLoop.apply` of sample k (its observation filled first, as
         `clip_voltage` reads it); False when the run failed there."""
         loop, i = member.loop, self.position[id(member)]
+        loop.k = k  # the shared sample: a member's own counter is set only when used
         loop.theta = self.qpos[i, k][loop.plant._theta]
         loop.view.observe(loop.obs, k, loop.theta, self.qvel[i, k][loop.plant._omega])
         try:

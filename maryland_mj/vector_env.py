@@ -116,7 +116,8 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
         then each one's divergence checks, as its own plant would run them."""
         physics = self._physics
         loops = [self.envs[i]._loop for i in going]
-        rows = np.array(going, dtype=np.int32)
+        # None while every member steps: the batch then skips its check of a row list.
+        rows = None if len(going) == self.num_envs else np.array(going, dtype=np.int32)
         plant = loops[0].plant
         with mujoco_messages(physics.messages), physics.hook():
             failed = physics.step(rows, plant.n_sub, plant.remeasure, loops)
