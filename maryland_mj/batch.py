@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from maryland_mj.controllers.base import BatchUpdate, Controller, Observation
 
 from .physics.actuator import batch_motor_callbacks
+from .physics.trajectories import get_trajectory
 from .simulation import (
     ClosedLoop,
     MujocoPlant,
@@ -51,7 +52,7 @@ from .simulation import (
 from .simulation.plants import CHECK_EVERY
 from .simulation.settings import option_names
 
-__all__ = ["PER_RUN", "SHARED", "simulate_batch"]
+__all__ = ["PER_RUN", "SHARED", "lockstep_key", "simulate_batch"]
 
 SHARED = ("plant", "motor", "variant", "dt", "control_period", "integrator", "solver")
 """`RunSettings` fields every run of a batch shares (one model layout, one step count)."""
@@ -125,6 +126,50 @@ def simulate_batch(
             _simulate_alone(c, settings, kw) for c, kw in zip(controllers, per_run, strict=True)
         ]
     return _Lockstep(controllers, per_run, settings, motor, threads).run()
+
+
+def lockstep_key(
+    controller: type[Controller], trajectory: Any, settings: RunSettings
+) -> tuple | None:
+    """What runs must share to go through one `simulate_batch` as whole-batch NumPy
+    operations (`_Vectorised`), or None for a run that would not.
+
+    Such a run is on the MuJoCo plant with a batched motor, has ideal sensors, no
+    noise and no disturbances, and a controller class that updates batches
+    (`Controller.batch`); runs with equal keys also share the `SHARED` settings and
+    their length. Any other grouping gives the same results, more slowly: a batch of
+    other runs is stepped run by run (~2x the Python work of `simulate` per period,
+    measured), so callers that group runs (`bench.runs.execute_many`) batch these only.
+
+    Parameters
+    ----------
+    controller : type
+        The run's controller class.
+    trajectory : str or Trajectory
+        The run's trajectory (its duration, where the settings set none).
+    settings : RunSettings
+        The run's settings.
+
+    Returns
+    -------
+    tuple or None
+        Hashable; equal for runs that can share a batch.
+    """
+    if (
+        not settings.mujoco
+        or settings.motor not in _BATCHED_MOTORS
+        or not _ideal(settings)
+        or getattr(controller.batch, "__func__", None) is Controller.batch.__func__
+    ):
+        return None
+    duration = settings.for_duration(get_trajectory(trajectory).duration).duration
+    return (*(getattr(settings, name) for name in SHARED), duration)
+
+
+def _ideal(settings: RunSettings) -> bool:
+    """No noise, sensor rig, PWM or disturbances: nothing of a run's own between its
+    plant and its controller, so the batch logs and shows all runs at once."""
+    return not (settings.noise or settings.checked_sensors or settings.checked_disturbances)
 
 
 def _per_run_settings(controllers, trajectory, runs, overrides) -> list[dict[str, Any]]:
@@ -614,12 +659,7 @@ class _Vectorised:
     def applies(members: list[_Member], controllers: _Controllers) -> bool:
         samples = members[0].loop.t.size
         return not controllers.alone and all(
-            m.loop.t.size == samples
-            and m.loop.view.noise_theta is None
-            and not m.loop.view.rig
-            and m.loop.pwm_step is None
-            and m.loop.plant.disturbances is None
-            for m in members
+            m.loop.t.size == samples and _ideal(m.loop.settings) for m in members
         )
 
     def run(self, n_sub: int, remeasure: bool) -> None:

@@ -17,7 +17,7 @@ import textwrap
 import pytest
 
 from maryland_mj import cli, signals
-from maryland_mj.bench import runs
+from maryland_mj.bench import executors, runs
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork, prctl")
 
@@ -153,9 +153,11 @@ def test_sigterm_in_an_in_process_run_is_no_failed_run(monkeypatch, tmp_path, ca
         raise AssertionError("the signal should have stopped the run")
 
     monkeypatch.setattr(runs, "_simulate", terminated_once)
-    monkeypatch.setattr(runs, "run_isolated", _in_process)
+    monkeypatch.setattr(executors, "run_isolated", _in_process)
     out = tmp_path / "o"
+    # Two jobs: the two PIDs (which could share a batch) go one per task, through `execute`.
     argv = ["compare", "--controllers", "stiff_pid,pid", "--out", str(out), "--quiet"]
+    argv += ["--jobs", "2"]
     assert cli.main(argv) == 143
     assert capsys.readouterr().err.strip().splitlines() == ["maryland-bench: terminated"]
     assert calls == ["paper_stiff_pid_mujoco"]  # the second run never started

@@ -102,10 +102,12 @@ def test_interrupted_sweep_resumes_without_recomputing(tmp_path, monkeypatch):
         run_sweep(cases, store, executor="sequential", progress=stop_after_two)
     assert len(CaseStore(store).load()) == 2  # kept what finished
     calls = []
-    real = sweep.run_case
-    monkeypatch.setattr(sweep, "run_case", lambda cfg: calls.append(cfg["name"]) or real(cfg))
+    real = sweep.run_cases  # what the sequential executor computes, batch by batch
+    monkeypatch.setattr(
+        sweep, "run_cases", lambda cfgs: calls.extend(c["name"] for c in cfgs) or real(cfgs)
+    )
     out = run_sweep(cases, store, executor="sequential")
-    assert calls == [cases[2].config.name, cases[3].config.name]
+    assert sorted(calls) == sorted([cases[2].config.name, cases[3].config.name])
     assert [e["index"] for e in out] == [0, 1, 2, 3]
     with store.open("a") as fh:  # a torn last line (crash mid-write) is ignored
         fh.write('{"key": "abc", "ind')
@@ -264,6 +266,9 @@ class _Client:
 
     def cancel(self, futures):
         pass
+
+    def nthreads(self):
+        return {"tcp://127.0.0.1:1": 1}
 
 
 def test_a_case_whose_dask_worker_died_is_rerun_on_resume(tmp_path, monkeypatch):
@@ -473,8 +478,10 @@ def test_resume_recomputes_what_other_code_computed(tmp_path, monkeypatch, capsy
     argv = _sequential_sweep(path, tmp_path / "o")
     assert cli.main(argv) == 0
     calls = []
-    real = sweep.run_case
-    monkeypatch.setattr(sweep, "run_case", lambda cfg: calls.append(cfg["name"]) or real(cfg))
+    real = sweep.run_cases  # what the sequential executor computes, batch by batch
+    monkeypatch.setattr(
+        sweep, "run_cases", lambda cfgs: calls.extend(c["name"] for c in cfgs) or real(cfgs)
+    )
     # Adding a grid value computes only the new case: keys hold no position.
     path.write_text(SWEEP.format(masses="[0.2, 0.25, 0.3]"))
     assert cli.main(argv) == 0

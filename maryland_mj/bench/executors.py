@@ -26,14 +26,17 @@ from .. import signals
 
 __all__ = [
     "EXECUTORS",
+    "BatchTask",
     "WorkerDied",
     "batched_map",
+    "chunks",
     "dask_client",
     "default_jobs",
     "open_map",
     "process_pool",
     "run_alone",
     "run_isolated",
+    "run_isolated_batches",
     "worker_setup",
 ]
 
@@ -204,6 +207,53 @@ def run_isolated(
         done(i, result)
 
 
+def run_isolated_batches(
+    fun: Callable,
+    items: list,
+    batches: list[list[int]],
+    jobs: int,
+    done: Callable[[int, object], None],
+    started: Callable[[], None] | None = None,
+) -> None:
+    """`run_isolated` of `items` grouped into `batches` (lists of item positions).
+
+    A batch of several items goes to one worker as ``fun.many(its items)`` (a list of
+    results equal to `fun` item by item), one of a single item as `fun(item)`.
+    `done(i, result)` is called per item. A batch whose process dies is run again in a
+    process of its own (`run_isolated`); if it dies there too, each of its items is run
+    alone, so that only the guilty one gets a `WorkerDied`.
+    """
+    task = BatchTask(fun)
+
+    def batch_done(b: int, result) -> None:
+        members = batches[b]
+        if isinstance(result, WorkerDied) and len(members) > 1:
+            for i in members:  # the batch died twice: each item alone tells the guilty one
+                try:
+                    done(i, run_alone(fun, items[i]))
+                except WorkerDied as exc:
+                    done(i, exc)
+            return
+        results = [result] if isinstance(result, WorkerDied) else result
+        for i, one in zip(members, results, strict=True):
+            done(i, one)
+
+    grouped = [[items[i] for i in members] for members in batches]
+    run_isolated(task, grouped, jobs, batch_done, started=started)
+
+
+class BatchTask:
+    """What a worker runs for one batch of `run_isolated_batches` (picklable when `fun` is)."""
+
+    def __init__(self, fun: Callable) -> None:
+        self.fun = fun
+
+    def __call__(self, items: list) -> list:
+        if len(items) == 1:
+            return [self.fun(items[0])]
+        return list(self.fun.many(items))
+
+
 def check_executor(executor: str, address: str | None) -> None:
     """Raise ValueError for an unknown executor or a Dask executor without an address."""
     if executor not in EXECUTORS:
@@ -297,7 +347,7 @@ def open_map(
             yield _PoolMap(dask_map, lambda: sum(client.nthreads().values()))
 
 
-def _chunks(items: list, n: int) -> list[list]:
+def chunks(items: list, n: int) -> list[list]:
     """`items` in at most `n` consecutive chunks whose sizes differ by at most one."""
     n = max(1, min(n, len(items)))
     size, extra = divmod(len(items), n)
@@ -339,7 +389,7 @@ def batched_map(pool_map: Map) -> Map:
         items = list(items)
         if not hasattr(fun, "many") or len(items) < 2:
             return list(pool_map(fun, items))
-        parts = _chunks(items, getattr(pool_map, "workers", 1))
+        parts = chunks(items, getattr(pool_map, "workers", 1))
         return [v for part in pool_map(functools.partial(_many, fun), parts) for v in part]
 
     return mapped

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from ..batch import PER_RUN, simulate_batch
+from ..batch import lockstep_key as batch_key
 from ..physics.trajectories import get_trajectory
 from ..signals import STOP
 from ..simulation import (
@@ -24,13 +26,21 @@ from ..simulation import (
     simulate,
 )
 from ..simulation.settings import read_tables, split_settings
-from .executors import WorkerDied, default_jobs, run_isolated
+from .executors import WorkerDied, chunks, default_jobs, run_isolated_batches
 from .metrics import DEVIATION_REFERENCES, compute_metrics
 from .outputs import json_safe
 from .progress import Progress
 from .registry import build_controller, spec_label
 
-__all__ = ["RunConfig", "RunRecord", "execute", "paper_runs", "run_all"]
+__all__ = [
+    "RunConfig",
+    "RunRecord",
+    "execute",
+    "execute_many",
+    "lockstep_key",
+    "paper_runs",
+    "run_all",
+]
 
 
 @dataclass(frozen=True)
@@ -186,15 +196,27 @@ def execute(config: RunConfig) -> RunRecord:
                 raise SimulationDiverged(
                     exc.time, f"the undisturbed twin run: {exc.reason}", exc.messages
                 ) from None
-    except SimulationDiverged as exc:
-        wall = time.perf_counter() - start
-        return RunRecord(config, "failed", str(exc), wall_time_s=wall, messages=exc.messages)
     except STOP:  # Ctrl-C or SIGTERM stops the command, it is no failed run
         raise
     except BaseException as exc:  # a user's controller may raise anything, SystemExit too
-        reason = f"{type(exc).__name__}: {exc}"
-        return RunRecord(config, "failed", reason, wall_time_s=time.perf_counter() - start)
-    sim_time = time.perf_counter() - start
+        return _failed(config, exc, time.perf_counter() - start)
+    return _finished(config, result, undisturbed, time.perf_counter() - start)
+
+
+def _failed(config: RunConfig, exc: BaseException, wall: float) -> RunRecord:
+    """The record of a run that raised `exc` (a divergence with its MuJoCo messages)."""
+    if isinstance(exc, SimulationDiverged):
+        return RunRecord(config, "failed", str(exc), wall_time_s=wall, messages=exc.messages)
+    return RunRecord(config, "failed", f"{type(exc).__name__}: {exc}", wall_time_s=wall)
+
+
+def _finished(
+    config: RunConfig,
+    result: SimulationResult,
+    undisturbed: SimulationResult | None,
+    sim_time: float,
+) -> RunRecord:
+    """The record of a run that completed: its metrics, or "failed" if one is not finite."""
     t0 = time.perf_counter()
     metrics = compute_metrics(result, undisturbed)
     bad = _non_finite(metrics)
@@ -210,6 +232,72 @@ def execute(config: RunConfig) -> RunRecord:
         metrics_time_s=time.perf_counter() - t0,
         messages=result.messages,
     )
+
+
+def lockstep_key(config: RunConfig) -> tuple | None:
+    """`batch.lockstep_key` of the config's run: runs with equal keys share a batch in
+    `execute_many`; None for a run that runs alone (or whose spec does not build: it
+    fails alone, in `execute`)."""
+    try:
+        cls = type(build_controller(config.controller))
+    except Exception:
+        return None
+    return batch_key(cls, config.trajectory, config.settings)
+
+
+def execute_many(configs: Sequence[RunConfig]) -> list[RunRecord]:
+    """`execute` of every config, those with equal `lockstep_key`s in one `simulate_batch`.
+
+    Each record equals `execute`'s: status, reason, MuJoCo messages and metrics bit for
+    bit (a batch's result is `simulate`'s); a batched run's wall time is its share of
+    the batch's. A run that raises fails alone. Should a batch raise past its runs (a
+    user's controller raising SystemExit), its configs are executed one at a time
+    instead, so that only the guilty run fails.
+    """
+    records: list[RunRecord | None] = [None] * len(configs)
+    groups: dict[tuple, list[int]] = {}
+    for i, config in enumerate(configs):
+        key = lockstep_key(config)
+        if key is None:
+            records[i] = execute(config)
+        else:
+            groups.setdefault(key, []).append(i)
+    for members in groups.values():
+        together = [configs[i] for i in members]
+        done = _execute_lockstep(together) if len(members) > 1 else [execute(together[0])]
+        for i, record in zip(members, done, strict=True):
+            records[i] = record
+    return records
+
+
+execute.many = execute_many  # what `run_all` sends a worker for a batch of configs
+
+
+def _execute_lockstep(configs: list[RunConfig]) -> list[RunRecord]:
+    """Configs of one `lockstep_key` as one `simulate_batch` (one thread)."""
+    start = time.perf_counter()
+    shared = configs[0].settings
+    runs = [
+        {"trajectory": c.trajectory}
+        | {name: getattr(c.settings, name) for name in PER_RUN[1:] if _differs(c, shared, name)}
+        for c in configs
+    ]
+    try:
+        controllers = [build_controller(c.controller) for c in configs]
+        results = simulate_batch(controllers, settings=shared, runs=runs)
+    except STOP:
+        raise
+    except BaseException:  # not one run's failure: each on its own finds the guilty one
+        return [execute(c) for c in configs]
+    share = (time.perf_counter() - start) / len(configs)
+    return [
+        _failed(c, r, share) if isinstance(r, BaseException) else _finished(c, r, None, share)
+        for c, r in zip(configs, results, strict=True)
+    ]
+
+
+def _differs(config: RunConfig, shared: RunSettings, name: str) -> bool:
+    return getattr(config.settings, name) != getattr(shared, name)
 
 
 def _non_finite(metrics: dict[str, Any]) -> str | None:
@@ -241,7 +329,11 @@ def run_all(
 
     Every run gets a worker process, `jobs` = 1 and a single run included, so that a run
     whose process dies (a controller calling `os._exit`, a crash in compiled code) fails
-    alone, named, with the others' results kept (`executors.run_isolated`).
+    alone, named, with the others' results kept (`executors.run_isolated`). Runs that
+    can share a batch (equal `lockstep_key`) go to the workers in batches, one per
+    worker and key, when the worker has a ``many`` (`execute` has: `execute_many`); a
+    batch whose process dies is run again alone, and if it dies again each of its runs
+    alone, so that only the guilty run fails.
 
     Parameters
     ----------
@@ -258,7 +350,9 @@ def run_all(
     worker : callable, optional
         What runs one config in a worker process (default `execute`): a module-level
         function (it crosses the process boundary by name) returning a `RunRecord`, e.g.
-        one that adds metrics of its own and drops the sampled result.
+        one that adds metrics of its own and drops the sampled result. Its ``many``
+        attribute, if any, runs a list of configs at once (records equal the worker's
+        one by one), and is what batches are given to.
 
     Returns
     -------
@@ -277,20 +371,44 @@ def run_all(
         raise ValueError(f"run names must be unique, got {names}")
     jobs = default_jobs(jobs, len(configs))
     bar = Progress(len(configs), enabled=progress)
-
-    def report(record: RunRecord) -> None:
-        bar.step(record.config.name, record.status, record.wall_time_s)
-
+    run = worker or execute
+    batches = (
+        batch_plan(configs, jobs) if hasattr(run, "many") else [[i] for i in range(len(configs))]
+    )
     records: list[RunRecord | None] = [None] * len(configs)
 
     def done(i: int, result) -> None:
         if isinstance(result, WorkerDied):  # only this run: the others are rerun alone
             result = RunRecord(configs[i], "failed", f"{type(result).__name__}: {result}")
         records[i] = result
-        report(result)
+        bar.step(result.config.name, result.status, result.wall_time_s)
 
-    run_isolated(worker or execute, list(configs), jobs, done, started=while_waiting)
+    run_isolated_batches(run, list(configs), batches, jobs, done, started=while_waiting)
     return records
+
+
+def batch_plan(configs: Sequence[RunConfig], workers: int) -> list[list[int]]:
+    """The tasks `run_all` gives its workers, as lists of config positions: the configs
+    of each `lockstep_key` in `workers` batches (sizes differing by one at most; more
+    where that would exceed `BATCH_MAX`), the others one per task; in the order of
+    their first configs (a sequential sweep computes its cases in order)."""
+    groups: dict[tuple, list[int]] = {}
+    tasks: list[list[int]] = []
+    for i, config in enumerate(configs):
+        key = lockstep_key(config)
+        if key is None:
+            tasks.append([i])
+        else:
+            groups.setdefault(key, []).append(i)
+    for members in groups.values():
+        parts = max(workers, -(-len(members) // BATCH_MAX))
+        tasks += chunks(members, parts)
+    return sorted(tasks, key=min)
+
+
+BATCH_MAX = 32
+"""The most runs of one batch: a batch keeps every run's logs until it ends (about 4 MB
+per 8 s run), and beyond 32 runs a batch gains little more (docs/batching.md)."""
 
 
 PAPER_CONTROLLERS = ("pid", "fopid")

@@ -28,7 +28,7 @@ import numpy as np
 from ..physics.sensors import quantises
 from .baseline import DEFAULT_TOLERANCE, QUANTISED_RTOL, TOLERANCES, compare
 from .provenance import case_fingerprint, engine_differences, reproduction_rtol, versions
-from .runs import RunConfig, RunRecord, execute, run_all
+from .runs import RunConfig, RunRecord, execute, execute_many, run_all
 from .suite import Suite, load_suite
 
 __all__ = [
@@ -78,7 +78,18 @@ def execute_task(config: RunConfig) -> RunRecord:
     metrics and drops the result, so that a suite's arrays never cross back from the
     worker processes.
     """
-    record = execute(config)
+    return _scored(execute(config))
+
+
+def execute_tasks(configs: list[RunConfig]) -> list[RunRecord]:
+    """`execute_task` of each config, through `runs.execute_many` (runs in batches)."""
+    return [_scored(record) for record in execute_many(configs)]
+
+
+execute_task.many = execute_tasks  # what `run_all` sends a worker for a batch
+
+
+def _scored(record: RunRecord) -> RunRecord:
     if record.status == "ok" and record.result is not None:
         r = record.result
         stall = r.params.motor.v_max / r.params.motor.ra  # the most a stalled winding draws

@@ -35,15 +35,16 @@ from typing import Any
 from .. import __version__
 from ..bench.executors import (
     EXECUTORS,
+    BatchTask,
     WorkerDied,
     check_executor,
     dask_client,
     default_jobs,
-    run_isolated,
+    run_isolated_batches,
 )
 from ..bench.provenance import case_fingerprint
 from ..bench.registry import parse_spec
-from ..bench.runs import RunConfig, execute
+from ..bench.runs import RunConfig, batch_plan, execute, execute_many
 
 __all__ = [
     "EXECUTORS",
@@ -82,7 +83,18 @@ class Case:
 
 def run_case(config: dict[str, Any]) -> dict[str, Any]:
     """Run one case from its `RunConfig.to_dict()`; returns JSON data (on any worker)."""
-    record = execute(RunConfig.from_dict(config))
+    return _case_result(execute(RunConfig.from_dict(config)))
+
+
+def run_cases(configs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """`run_case` of each config, through `bench.runs.execute_many` (runs in batches)."""
+    return [_case_result(r) for r in execute_many([RunConfig.from_dict(c) for c in configs])]
+
+
+run_case.many = run_cases  # what a worker is given for a batch of cases
+
+
+def _case_result(record) -> dict[str, Any]:
     return {
         "name": record.config.name,
         "status": record.status,
@@ -243,7 +255,8 @@ def _failed(case: Case, reason: str) -> dict[str, Any]:
 def _run_local(
     todo: list[tuple[int, Case]], jobs: int, emit: Callable[[int, Case, dict], None]
 ) -> None:
-    """A process pool in which a case that kills its worker fails alone (bench.executors)."""
+    """A process pool in which a case that kills its worker fails alone (bench.executors);
+    cases that can share a batch go to a worker together (`bench.runs.batch_plan`)."""
 
     def done(k: int, result) -> None:
         i, case = todo[k]
@@ -251,32 +264,57 @@ def _run_local(
             result = _failed(case, f"{type(result).__name__}: {result}")
         emit(i, case, result)
 
-    run_isolated(run_case, [case.config.to_dict() for _, case in todo], jobs, done)
+    batches = batch_plan([case.config for _, case in todo], jobs)
+    configs = [case.config.to_dict() for _, case in todo]
+    run_isolated_batches(run_case, configs, batches, jobs, done)
+
+
+def _run_here(todo: list[tuple[int, Case]], emit: Callable[[int, Case, dict], None]) -> None:
+    """The cases in this process, in batches (`bench.runs.batch_plan`, one worker)."""
+    for members in batch_plan([case.config for _, case in todo], 1):
+        configs = [todo[k][1].config.to_dict() for k in members]
+        for k, result in zip(members, run_cases(configs), strict=True):
+            emit(*todo[k], result)
 
 
 def _run_dask(todo: list[tuple[int, Case]], client, emit: Callable[[int, Case, dict], None]):
-    """The cases on a connected `distributed.Client`; a case whose worker died (twice)
-    is recorded as a lost worker, like the process executor's, so a resume reruns it."""
+    """The cases on a connected `distributed.Client`, in batches (`bench.runs.batch_plan`,
+    one per worker thread and lockstep key). A batch lost with its worker (twice) is
+    submitted again case by case; a case lost so is recorded as a lost worker, like the
+    process executor's, so a resume reruns it."""
     from distributed import KilledWorker, as_completed
 
+    workers = max(1, sum(client.nthreads().values()))
+    batches = batch_plan([case.config for _, case in todo], workers)
     futures = []
     try:
-        # retries=1: a case whose worker is lost (or that errors on it) runs once more.
+        # retries=1: a task whose worker is lost (or that errors on it) runs once more.
         futures = [
             client.submit(
-                run_case, case.config.to_dict(), key=f"case-{case.key}", pure=False, retries=1
+                BatchTask(run_case),
+                [todo[k][1].config.to_dict() for k in members],
+                key=f"cases-{todo[members[0]][1].key}-{len(members)}",
+                pure=False,
+                retries=1,
             )
-            for _, case in todo
+            for members in batches
         ]
-        index = {fut.key: item for fut, item in zip(futures, todo, strict=True)}
+        index = {fut.key: members for fut, members in zip(futures, batches, strict=True)}
         for fut in as_completed(futures):
-            i, case = index[fut.key]
+            members = index[fut.key]
             if fut.status == "finished":
-                emit(i, case, fut.result())
+                for k, result in zip(members, fut.result(), strict=True):
+                    emit(*todo[k], result)
                 continue
             exc = fut.exception()
+            if len(members) > 1:  # each case alone tells the guilty one
+                _run_dask([todo[k] for k in members], client, emit)
+                continue
             what = LOST if isinstance(exc, KilledWorker) else "dask"
-            emit(i, case, _failed(case, f"{what}: {type(exc).__name__}: {exc}"))
+            emit(
+                *todo[members[0]],
+                _failed(todo[members[0]][1], f"{what}: {type(exc).__name__}: {exc}"),
+            )
     except BaseException:
         if futures:
             client.cancel(futures)
@@ -363,8 +401,7 @@ def _resume(cases, store, executor, jobs, client, progress, retry_failed, notice
 
     if todo:
         if executor == "sequential":
-            for i, case in todo:
-                emit(i, case, run_case(case.config.to_dict()))
+            _run_here(todo, emit)
         elif executor == "process":
             _run_local(todo, default_jobs(jobs), emit)
         else:

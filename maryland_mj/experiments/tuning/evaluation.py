@@ -10,7 +10,8 @@ from typing import Any
 import numpy as np
 
 from ...bench import accuracy
-from ...bench.runs import RunConfig, execute
+from ...bench.executors import batched_map
+from ...bench.runs import RunConfig, execute, execute_many
 from ...physics.sensors import quantises
 from .protocol import COSTS, PHYSICS_TOLERANCE, Protocol, random_heldout
 
@@ -40,7 +41,13 @@ class _CaseSummary:
     cost: str
 
     def __call__(self, config: RunConfig) -> dict[str, Any]:
-        record = execute(config)
+        return self._summary(execute(config))
+
+    def many(self, configs: list[RunConfig]) -> list[dict[str, Any]]:
+        """The summaries of several configs, their runs in batches (`execute_many`)."""
+        return [self._summary(record) for record in execute_many(configs)]
+
+    def _summary(self, record) -> dict[str, Any]:
         if record.status != "ok":
             return {"status": record.status, "reason": record.reason}
         m = record.metrics
@@ -57,7 +64,8 @@ def evaluate(entries: dict[str, dict], protocol: Protocol, pool_map: Callable) -
     at the protocol's physics and at the reference physics (`physics_check`)."""
     cases, configs = _case_configs(entries, protocol, protocol.physics)
     _, references = _case_configs(entries, protocol, protocol.reference_physics)
-    summaries_all = iter(pool_map(_CaseSummary(protocol.cost), [*configs, *references]))
+    summarise = batched_map(pool_map)  # one chunk per worker, its runs in batches
+    summaries_all = iter(summarise(_CaseSummary(protocol.cost), [*configs, *references]))
     for entry in entries.values():
         summaries = {case: next(summaries_all) for case in cases}
         entry["train_metrics"] = summaries.pop("train")

@@ -12,6 +12,7 @@ import numpy as np
 
 from ... import signals
 from ...batch import simulate_batch
+from ...bench.executors import batched_map
 from ...bench.metrics import compute_metrics
 from ...bench.registry import build_controller, format_spec
 from ...simulation import RunSettings, SimulationDiverged, simulate
@@ -149,10 +150,9 @@ def search_candidate(
             x0,
             cand.space.bounds(),
             max_evaluations=protocol.per_start,
-            # One run per task: batching a poll per worker (`batched_map`, the same costs bit
-            # for bit) measured 0.93-1.05x in one process and 0.55-0.72x on a 2-process
-            # pool under RK4, where the physics is 80 % of a period (docs/batching.md).
-            map=pool_map,
+            # A poll or a generation in one batch per worker (`TuningCost.many`): the
+            # same costs bit for bit, the per-period Python work shared (docs/batching.md).
+            map=batched_map(pool_map),
             seed=protocol.seed + i,
         )
         records.append(_start_record(label, x0, res, cand.space))

@@ -1,0 +1,138 @@
+"""Sets of runs in batches: `execute_many`, `batch_plan` and `run_all` give each config
+the record `execute` gives it alone, and a batch that fails past its runs fails only
+its guilty run."""
+
+from __future__ import annotations
+
+import pytest
+
+from maryland_mj import Params
+from maryland_mj import batch as batch_module
+from maryland_mj.bench import runs as runs_module
+from maryland_mj.bench.runs import RunConfig, batch_plan, execute, execute_many, run_all
+from maryland_mj.simulation import RunSettings
+
+BOMB = """
+import os
+from maryland_mj.controllers import PID
+
+class Bomb(PID):
+    '''A PID (batched with its kind) that fails as it is reset when told to.'''
+
+    def __init__(self, kp=20.0, ki=0.0, kd=0.5, error="position", how="none"):
+        super().__init__(kp, ki, kd, error=error)
+        self.how = how
+
+    def reset(self, control_period, v_max):
+        super().reset(control_period, v_max)
+        if self.how == "exit":
+            raise SystemExit("bye")
+        if self.how == "die":
+            os._exit(3)
+"""
+
+
+@pytest.fixture
+def bomb(tmp_path):
+    path = tmp_path / "bomb.py"
+    path.write_text(BOMB)
+    return path
+
+
+def _same(got, want) -> None:
+    """`got` is `want` but for the wall times."""
+    assert got.config == want.config
+    assert (got.status, got.reason, got.messages) == (want.status, want.reason, want.messages)
+    assert got.metrics == want.metrics  # bit for bit: floats compared exactly
+
+
+def _batch_sizes(monkeypatch) -> list[int]:
+    sizes, real = [], batch_module.simulate_batch
+
+    def spy(controllers, *args, **kwargs):
+        sizes.append(len(controllers))
+        return real(controllers, *args, **kwargs)
+
+    monkeypatch.setattr(runs_module, "simulate_batch", spy)
+    return sizes
+
+
+def test_execute_many_gives_every_config_the_record_of_execute(monkeypatch):
+    short = RunSettings(duration=0.3)
+    wild = Params().replace(motor={"v_max": 1e6})
+    configs = [
+        RunConfig("pid", "paper", short),
+        RunConfig("pid(kp=4000.0, ki=100.0, kd=2.0, error='position')", "minjerk", short),
+        RunConfig("fopid", "paper", short.replace(params=Params(m_p=2 * Params().m_p))),
+        RunConfig("fopid(method='gl', memory=50)", "paper", short),
+        RunConfig("pid(kp=1000.0, ki=0.0, kd=-10.0)", "hold", short.replace(params=wild)),
+        RunConfig("pid", "paper", short.replace(noise={"theta": 1e-4, "seed": 3})),
+        RunConfig("pid", "paper", short.replace(plant="decoupled", integrator=None)),
+        RunConfig("pid", "paper", short.replace(duration=0.2)),  # another length
+        RunConfig(
+            "pid",
+            "paper",
+            short.replace(
+                disturbances=(
+                    {
+                        "kind": "motor_torque",
+                        "shape": "step",
+                        "time": 0.1,
+                        "value": [0.01, 0.0, 0.0],
+                    },
+                )
+            ),
+            deviation_from="undisturbed",
+        ),
+    ]
+    sizes = _batch_sizes(monkeypatch)
+    got = execute_many(configs)
+    assert sizes == [5]  # the ideal MuJoCo runs of one length; the others alone
+    assert [r.status for r in got] == ["ok"] * 4 + ["failed"] + ["ok"] * 4
+    assert "diverged" in got[4].reason
+    for record, config in zip(got, configs, strict=True):
+        _same(record, execute(config))
+
+
+def test_the_plan_batches_runs_that_share_a_lockstep_key_and_keeps_the_others_alone():
+    short = RunSettings(duration=0.3)
+    configs = [RunConfig(f"pid(kp={kp})", "paper", short) for kp in (10.0, 20.0, 30.0, 40.0, 50.0)]
+    configs += [
+        RunConfig("pid", "paper", short.replace(control_period=0.002)),
+        RunConfig("pid(kp=5.0)", "paper", short.replace(control_period=0.002)),
+        RunConfig("pid", "paper", short.replace(sensors={"encoder_counts": 1024})),
+        RunConfig("no_such_controller", "paper", short),  # fails alone, in its run
+    ]
+    tasks = batch_plan(configs, workers=2)
+    assert sorted(i for task in tasks for i in task) == list(range(len(configs)))
+    assert tasks == [[0, 1, 2], [3, 4], [5], [6], [7], [8]]  # 5 and 6: one each per worker
+
+
+def test_a_batch_raising_past_its_runs_fails_only_the_guilty_run(bomb, monkeypatch):
+    short = RunSettings(duration=0.2)
+    configs = [
+        RunConfig(f"{bomb}:Bomb", "paper", short),
+        RunConfig(f"{bomb}:Bomb(how='exit')", "paper", short),
+        RunConfig(f"{bomb}:Bomb(kp=30.0)", "paper", short),
+    ]
+    sizes = _batch_sizes(monkeypatch)
+    got = execute_many(configs)
+    assert sizes == [3]  # tried as one batch, which SystemExit ended
+    assert [r.status for r in got] == ["ok", "failed", "ok"]
+    assert got[1].reason == "SystemExit: bye"
+    for record, config in zip(got, configs, strict=True):
+        _same(record, execute(config))
+
+
+def test_a_batch_whose_process_dies_is_split_until_only_the_guilty_run_fails(bomb):
+    short = RunSettings(duration=0.2)
+    configs = [
+        RunConfig(f"{bomb}:Bomb(kp={kp}, how={how!r})", "paper", short)
+        for kp, how in [(10.0, "none"), (20.0, "die"), (30.0, "none"), (40.0, "none")]
+    ]
+    assert [len(t) for t in batch_plan(configs, workers=2)] == [2, 2]
+    got = run_all(configs, jobs=2, progress=False)
+    assert [r.status for r in got] == ["ok", "failed", "ok", "ok"]
+    assert got[1].reason == "WorkerDied: its worker process died (exited with status 3)"
+    for i in (0, 2, 3):
+        _same(got[i], execute(configs[i]))
