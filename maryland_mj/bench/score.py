@@ -1,8 +1,9 @@
 """Scoring a controller on a frozen suite: per-task metrics, a normalised score, its check.
 
 `score_suite` runs every task of a suite (`bench.suite`) for one controller through
-`runs.run_all` (a worker process per run, all cores, progress) and returns the score
-document (`SCHEMA`, docs/metrics.md "Scores"): the controller's spec and fingerprint, the
+`runs.run_all` (worker processes on all cores, runs that can share a batch in one,
+progress) and returns the score document (`SCHEMA`, docs/metrics.md "Scores"): the
+controller's spec and fingerprint, the
 suite's name, version and digest, the engine and package versions, per task its status
 and metrics, and the normalised score against the suite's frozen reference:
 
