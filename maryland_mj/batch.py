@@ -740,7 +740,7 @@ class _Vectorised:
         """Every batch's voltages of sample k, as rows of one (n, 3) array by member row
         (rows of members that have stopped hold nothing of meaning)."""
         plan = self.plan
-        if len(plan) == 1 and plan[0][1] == slice(None):  # one batch of every member
+        if len(plan) == 1 and isinstance(plan[0][1], slice):  # one batch of every member
             return self._batch_update(k, *plan[0])
         volts = np.zeros((len(self.members), 3))
         for update, at, obs in plan:

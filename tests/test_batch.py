@@ -224,6 +224,35 @@ def test_a_batch_logged_and_shown_at_once_is_simulate_run_by_run(physics, monkey
     assert taken == [False]
 
 
+def test_a_batch_of_one_class_goes_on_as_its_members_stop(monkeypatch):
+    """One controller batch (a tuning's poll): members diverging early and late leave it,
+    the others go on in the rows that remain, each still `simulate`'s run."""
+    taken, applies = [], batch_module._Vectorised.applies
+    monkeypatch.setattr(
+        batch_module._Vectorised,
+        "applies",
+        staticmethod(lambda m, c: taken.append(applies(m, c)) or taken[-1]),
+    )
+    wild = Params().replace(motor={"v_max": 1e6})
+
+    def make():
+        return [  # one error signal: one controller batch
+            PID(1e3, 0.0, -10.0),  # diverges within a few periods
+            PID(20.0, 5.0, 0.1),
+            PID(-1e3, 0.0, 0.0),  # diverges later
+            PID(400.0, 100.0, 2.0),  # saturates: anti-windup acts
+            PID(20.0, 5.0, 0.1),
+        ]
+
+    runs = [{"params": wild, "trajectory": "hold"}, {}, {"params": wild, "trajectory": "hold"}]
+    runs += [{}, {"trajectory": "minjerk"}]
+    results = check(make, runs, trajectory="paper", duration=0.3)
+    assert taken == [True]
+    kinds = [type(r).__name__ for r in results]
+    assert kinds == ["SimulationDiverged", "SimulationResult"] * 2 + ["SimulationResult"]
+    assert results[0].time < results[2].time
+
+
 def test_runs_differ_in_disturbances_sensors_noise_and_parameters():
     def make():
         return [paper_pid() for _ in range(5)] + [UserPD()]
