@@ -290,6 +290,35 @@ def test_a_case_whose_dask_worker_died_is_rerun_on_resume(tmp_path, monkeypatch)
     ]
 
 
+class _Picky(_Client):
+    """A stand-in client on one worker thread whose tasks die when they hold `guilty`."""
+
+    def __init__(self, guilty: str):
+        super().__init__(dies=False)
+        self.guilty, self.sizes = guilty, []
+
+    def submit(self, fun, configs, key, **kwargs):
+        self.sizes.append(len(configs))
+        self.dies = any(c["name"] == self.guilty for c in configs)
+        return super().submit(fun, configs, key, **kwargs)
+
+
+def test_a_dask_batch_that_dies_is_split_until_only_the_guilty_case_fails(tmp_path, monkeypatch):
+    import contextlib
+
+    distributed = pytest.importorskip("distributed")
+    monkeypatch.setattr(distributed, "as_completed", iter)
+    cases = small_cases()[:2]
+    cases.append(Case(RunConfig.of(controller="pid", trajectory="circle", duration=0.3)))
+    client = _Picky(cases[1].config.name)
+    monkeypatch.setattr(sweep, "dask_client", lambda address: contextlib.nullcontext(client))
+    out = run_sweep(cases, tmp_path / "c.jsonl", executor="dask", address="tcp://x:1")
+    assert client.sizes == [3, 1, 1, 1]  # one batch on the one thread, then case by case
+    assert [e["status"] for e in out] == ["ok", "failed", "ok"]
+    assert out[1]["reason"].startswith("WorkerDied")
+    assert out[0]["metrics"] == sweep.run_case(cases[0].config.to_dict())["metrics"]
+
+
 def test_a_bad_executor_with_fresh_destroys_nothing(tmp_path, capsys):
     """--fresh empties the store only once the executor is ready; no folder is made for
     a command refused as bad input."""

@@ -277,15 +277,23 @@ def _run_here(todo: list[tuple[int, Case]], emit: Callable[[int, Case, dict], No
             emit(*todo[k], result)
 
 
-def _run_dask(todo: list[tuple[int, Case]], client, emit: Callable[[int, Case, dict], None]):
+def _run_dask(
+    todo: list[tuple[int, Case]],
+    client,
+    emit: Callable[[int, Case, dict], None],
+    alone: bool = False,
+):
     """The cases on a connected `distributed.Client`, in batches (`bench.runs.batch_plan`,
-    one per worker thread and lockstep key). A batch lost with its worker (twice) is
-    submitted again case by case; a case lost so is recorded as a lost worker, like the
-    process executor's, so a resume reruns it."""
+    one per worker thread and lockstep key; `alone`: one case per task). A batch that
+    fails with its worker (twice) is submitted again case by case; a case lost so is
+    recorded as a lost worker, like the process executor's, so a resume reruns it."""
     from distributed import KilledWorker, as_completed
 
-    workers = max(1, sum(client.nthreads().values()))
-    batches = batch_plan([case.config for _, case in todo], workers)
+    if alone:
+        batches = [[k] for k in range(len(todo))]
+    else:
+        workers = max(1, sum(client.nthreads().values()))
+        batches = batch_plan([case.config for _, case in todo], workers)
     futures = []
     try:
         # retries=1: a task whose worker is lost (or that errors on it) runs once more.
@@ -308,7 +316,7 @@ def _run_dask(todo: list[tuple[int, Case]], client, emit: Callable[[int, Case, d
                 continue
             exc = fut.exception()
             if len(members) > 1:  # each case alone tells the guilty one
-                _run_dask([todo[k] for k in members], client, emit)
+                _run_dask([todo[k] for k in members], client, emit, alone=True)
                 continue
             what = LOST if isinstance(exc, KilledWorker) else "dask"
             emit(
