@@ -3,9 +3,10 @@
 One evaluation is one closed-loop run of the training trajectory (`minjerk`, 8 s) and its
 metrics, at the protocol's physics (the default: RK4 at 1 ms). The same points (as many
 as --evaluations, default 10: one FOPID poll) are evaluated, in one run and interleaved
-(best of --repeats), four ways: one run at a time (`TuningCost.__call__`, the tuning
-before batching) and batched (`bench.executors.batched_map`, `TuningCost.many`: what
-`tune` does now), each in this process and through a process pool on all cores. The
+(best of --repeats), four ways: one run at a time (`TuningCost.__call__`) and batched
+(`TuningCost.many`), each in this process and through a process pool on all cores (there
+one batch per worker). `tune` batches in this process (`bench.executors.batched_map`)
+and keeps one point per task on a pool, the faster of each pair here. The
 costs of the four are checked equal bit for bit before anything is printed. Then the
 wall time, budget and evaluation count recorded in the committed tunings.
 Usage: python benchmarks/tuning_rate.py [--evaluations N] [--repeats N] [--duration S]
@@ -14,12 +15,13 @@ Usage: python benchmarks/tuning_rate.py [--evaluations N] [--repeats N] [--durat
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import time
 
 import numpy as np
 
-from maryland_mj.bench.executors import batched_map, open_map
+from maryland_mj.bench.executors import batched_map, chunks, open_map
 from maryland_mj.bench.registry import tuned_file
 from maryland_mj.controllers.base import ERROR_SIGNALS
 from maryland_mj.documents import read_document
@@ -42,6 +44,20 @@ def points(n: int, seed: int = 0, duration: float | None = None):
         cand.name, cand.fixed, cand.space, protocol.trajectory, protocol.cost, protocol.settings
     )
     return cost, xs
+
+
+def _many(cost, xs):
+    return cost.many(xs)
+
+
+def chunk_per_worker(pool):
+    """`pool`'s map with one batch of the points per worker (what `tune` does not do)."""
+
+    def mapped(cost, xs):
+        parts = pool(functools.partial(_many, cost), chunks(list(xs), pool.workers))
+        return [v for part in parts for v in part]
+
+    return mapped
 
 
 def timed(evaluate, cost, xs) -> tuple[float, float, list[float]]:
@@ -71,7 +87,7 @@ def main() -> None:
             "one at a time, this process": here,
             "batched, this process": batched_map(here),
             f"one at a time, pool of {pool.workers}": pool,
-            f"batched, pool of {pool.workers}": batched_map(pool),
+            f"batched, pool of {pool.workers}": chunk_per_worker(pool),
         }
         for _ in range(args.repeats):
             for name, evaluate in cases.items():

@@ -103,9 +103,11 @@ def test_the_plan_batches_runs_that_share_a_lockstep_key_and_keeps_the_others_al
         RunConfig("pid", "paper", short.replace(sensors={"encoder_counts": 1024})),
         RunConfig("no_such_controller", "paper", short),  # fails alone, in its run
     ]
-    tasks = batch_plan(configs, workers=2)
-    assert sorted(i for task in tasks for i in task) == list(range(len(configs)))
-    assert tasks == [[0, 1, 2], [3, 4], [5], [6], [7], [8]]  # 5 and 6: one each per worker
+    assert batch_plan(configs, workers=1) == [[0, 1, 2, 3, 4], [5, 6], [7], [8]]
+    # Several workers: one run per task, which the pool balances (executors.batched_map).
+    assert batch_plan(configs, workers=2) == [[i] for i in range(len(configs))]
+    many = [RunConfig(f"pid(kp={kp})", "paper", short) for kp in range(1, 71)]
+    assert [len(t) for t in batch_plan(many, workers=1)] == [24, 23, 23]  # BATCH_MAX 32
 
 
 def test_a_batch_raising_past_its_runs_fails_only_the_guilty_run(bomb, monkeypatch):
@@ -130,8 +132,8 @@ def test_a_batch_whose_process_dies_is_split_until_only_the_guilty_run_fails(bom
         RunConfig(f"{bomb}:Bomb(kp={kp}, how={how!r})", "paper", short)
         for kp, how in [(10.0, "none"), (20.0, "die"), (30.0, "none"), (40.0, "none")]
     ]
-    assert [len(t) for t in batch_plan(configs, workers=2)] == [2, 2]
-    got = run_all(configs, jobs=2, progress=False)
+    assert batch_plan(configs, workers=1) == [[0, 1, 2, 3]]
+    got = run_all(configs, jobs=1, progress=False)
     assert [r.status for r in got] == ["ok", "failed", "ok", "ok"]
     assert got[1].reason == "WorkerDied: its worker process died (exited with status 3)"
     for i in (0, 2, 3):

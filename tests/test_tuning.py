@@ -129,7 +129,7 @@ def test_batched_costs_are_the_costs_one_at_a_time(tmp_path):
     assert cost.many([]) == []
 
 
-def test_batched_map_gives_each_worker_one_chunk_in_order():
+def test_batched_map_batches_what_one_worker_runs_and_lets_a_pool_balance_items():
     class Square:
         def __init__(self):
             self.chunks = []
@@ -141,7 +141,7 @@ def test_batched_map_gives_each_worker_one_chunk_in_order():
             self.chunks.append(list(xs))
             return [x * x for x in xs]
 
-    for workers, sizes in [(1, [7]), (3, [3, 2, 2]), (10, [1] * 7)]:
+    for workers, sizes in [(1, [7]), (3, []), (10, [])]:
         square = Square()
         plain = lambda fun, items: list(map(fun, items))  # noqa: E731
         plain.workers = workers

@@ -364,20 +364,25 @@ def _many(fun, chunk: list) -> list:
 
 
 def batched_map(pool_map: Map) -> Map:
-    """`pool_map` for functions that evaluate many items at once, one chunk per worker.
+    """`pool_map` for functions that evaluate many items at once: one batch per map
+    where the map has one worker, one item per task where it has several.
 
     A function with a ``many(items) -> list`` method (equal item by item to calling it
     on each, e.g. `experiments.tuning.TuningCost`, which runs its items as one
-    `simulate_batch`) gets the items of a map in ``pool_map.workers`` chunks (one task
-    per worker: the batch amortises the per-period Python work over its runs, so
-    fewer, larger chunks are faster); any other function is mapped item by item. The
-    results come back in item order either way.
+    `simulate_batch`) gets all the items of a map in one call when ``pool_map.workers``
+    is 1 (the batch shares the per-period Python work: 1.12x the cost evaluations per
+    second of one run at a time, `benchmarks/tuning_rate.py`). A map of several
+    workers keeps one item per task, which lets the pool balance runs that stop early
+    (diverging points) and cases of unequal cost: a `tune --budget 400` of PID and
+    FOPID with one chunk per worker took 749 s against 472 s one item per task, with the
+    same gains bit for bit, on 2 processes (docs/batching.md). Any other function is
+    mapped item by item. The results come back in item order either way.
 
     Parameters
     ----------
     pool_map : callable
         A map of `open_map` (or any order-preserving ``map``; without ``workers``, one
-        chunk).
+        worker).
 
     Returns
     -------
@@ -387,9 +392,9 @@ def batched_map(pool_map: Map) -> Map:
 
     def mapped(fun: Callable, items: Iterable) -> list:
         items = list(items)
-        if not hasattr(fun, "many") or len(items) < 2:
+        if not hasattr(fun, "many") or len(items) < 2 or getattr(pool_map, "workers", 1) > 1:
             return list(pool_map(fun, items))
-        parts = chunks(items, getattr(pool_map, "workers", 1))
-        return [v for part in pool_map(functools.partial(_many, fun), parts) for v in part]
+        (values,) = pool_map(functools.partial(_many, fun), [items])
+        return values
 
     return mapped

@@ -388,10 +388,16 @@ def run_all(
 
 
 def batch_plan(configs: Sequence[RunConfig], workers: int) -> list[list[int]]:
-    """The tasks `run_all` gives its workers, as lists of config positions: the configs
-    of each `lockstep_key` in `workers` batches (sizes differing by one at most; more
-    where that would exceed `BATCH_MAX`), the others one per task; in the order of
-    their first configs (a sequential sweep computes its cases in order)."""
+    """The tasks `run_all` gives its workers, as lists of config positions, in the order
+    of their first configs (a sequential sweep computes its cases in order).
+
+    With one worker, the configs of each `lockstep_key` make batches of at most
+    `BATCH_MAX`, the others one per task. With several, every config is a task of its
+    own: a pool balances runs of unequal cost one by one, and one batch per worker
+    measured slower than that on this project's 2-core machine (`executors.batched_map`).
+    """
+    if workers > 1:
+        return [[i] for i in range(len(configs))]
     groups: dict[tuple, list[int]] = {}
     tasks: list[list[int]] = []
     for i, config in enumerate(configs):
@@ -401,8 +407,7 @@ def batch_plan(configs: Sequence[RunConfig], workers: int) -> list[list[int]]:
         else:
             groups.setdefault(key, []).append(i)
     for members in groups.values():
-        parts = max(workers, -(-len(members) // BATCH_MAX))
-        tasks += chunks(members, parts)
+        tasks += chunks(members, -(-len(members) // BATCH_MAX))
     return sorted(tasks, key=min)
 
 

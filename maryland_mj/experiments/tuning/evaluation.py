@@ -64,7 +64,7 @@ def evaluate(entries: dict[str, dict], protocol: Protocol, pool_map: Callable) -
     at the protocol's physics and at the reference physics (`physics_check`)."""
     cases, configs = _case_configs(entries, protocol, protocol.physics)
     _, references = _case_configs(entries, protocol, protocol.reference_physics)
-    summarise = batched_map(pool_map)  # one chunk per worker, its runs in batches
+    summarise = batched_map(pool_map)  # in batches in this process, one per task on a pool
     summaries_all = iter(summarise(_CaseSummary(protocol.cost), [*configs, *references]))
     for entry in entries.values():
         summaries = {case: next(summaries_all) for case in cases}

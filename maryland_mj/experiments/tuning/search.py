@@ -150,8 +150,8 @@ def search_candidate(
             x0,
             cand.space.bounds(),
             max_evaluations=protocol.per_start,
-            # A poll or a generation in one batch per worker (`TuningCost.many`): the
-            # same costs bit for bit, the per-period Python work shared (docs/batching.md).
+            # A poll or a generation as one batch in this process (`TuningCost.many`, the
+            # same costs bit for bit), one point per task on a pool (docs/batching.md).
             map=batched_map(pool_map),
             seed=protocol.seed + i,
         )
