@@ -7,7 +7,9 @@ milliseconds; spawned elsewhere, and where a deep-learning library is loaded);
 `dask_client` connects to a `dask.distributed` scheduler (no home-made scheduler);
 `open_map` gives an order-preserving ``map`` over any of them, for optimisers that
 evaluate a batch of points at a time; `batched_map` hands such a map's items to a
-function that evaluates many at once (`fun.many`) in chunks, one per worker.
+function that evaluates many at once (`fun.many`) in one batch where one worker runs them
+(one item per task on a pool of several), and `run_isolated_batches` runs batches of
+items so that only an item whose process dies fails.
 """
 
 from __future__ import annotations

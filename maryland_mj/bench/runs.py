@@ -329,11 +329,11 @@ def run_all(
 
     Every run gets a worker process, `jobs` = 1 and a single run included, so that a run
     whose process dies (a controller calling `os._exit`, a crash in compiled code) fails
-    alone, named, with the others' results kept (`executors.run_isolated`). Runs that
-    can share a batch (equal `lockstep_key`) go to the workers in batches, one per
-    worker and key, when the worker has a ``many`` (`execute` has: `execute_many`); a
+    alone, named, with the others' results kept (`executors.run_isolated`). With one
+    job, runs that can share a batch (equal `lockstep_key`) go to the worker in batches
+    (`batch_plan`) when the worker has a ``many`` (`execute` has: `execute_many`); a
     batch whose process dies is run again alone, and if it dies again each of its runs
-    alone, so that only the guilty run fails.
+    alone, so that only the guilty run fails. With several jobs every run is a task.
 
     Parameters
     ----------

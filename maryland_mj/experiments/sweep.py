@@ -283,10 +283,11 @@ def _run_dask(
     emit: Callable[[int, Case, dict], None],
     alone: bool = False,
 ):
-    """The cases on a connected `distributed.Client`, in batches (`bench.runs.batch_plan`,
-    one per worker thread and lockstep key; `alone`: one case per task). A batch that
-    fails with its worker (twice) is submitted again case by case; a case lost so is
-    recorded as a lost worker, like the process executor's, so a resume reruns it."""
+    """The cases on a connected `distributed.Client`, as `bench.runs.batch_plan` gives
+    them for the cluster's threads (batches on one thread; `alone`: one case per task).
+    A batch that fails with its worker (twice) is submitted again case by case; a case
+    lost so is recorded as a lost worker, like the process executor's, so a resume
+    reruns it."""
     from distributed import KilledWorker, as_completed
 
     if alone:
