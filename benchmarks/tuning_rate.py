@@ -15,13 +15,12 @@ Usage: python benchmarks/tuning_rate.py [--evaluations N] [--repeats N] [--durat
 from __future__ import annotations
 
 import argparse
-import functools
 import os
 import time
 
 import numpy as np
 
-from maryland_mj.bench.executors import batched_map, chunks, open_map
+from maryland_mj.bench.executors import BatchTask, batched_map, chunks, open_map
 from maryland_mj.bench.registry import tuned_file
 from maryland_mj.controllers.base import ERROR_SIGNALS
 from maryland_mj.documents import read_document
@@ -46,15 +45,11 @@ def points(n: int, seed: int = 0, duration: float | None = None):
     return cost, xs
 
 
-def _many(cost, xs):
-    return cost.many(xs)
-
-
 def chunk_per_worker(pool):
     """`pool`'s map with one batch of the points per worker (what `tune` does not do)."""
 
     def mapped(cost, xs):
-        parts = pool(functools.partial(_many, cost), chunks(list(xs), pool.workers))
+        parts = pool(BatchTask(cost), chunks(list(xs), pool.workers))
         return [v for part in parts for v in part]
 
     return mapped

@@ -563,24 +563,29 @@ class _Lockstep:
                 else:
                     stepping.append(m)
             if stepping:
-                self._step(batch, stepping, n_sub, remeasure)
+                self._step(stepping, n_sub, remeasure)
             going = [m for m in stepping if m.outcome is None]
         controllers.finish()
 
-    def _step(self, batch: Batch, stepping: list[_Member], n_sub: int, remeasure: bool) -> None:
+    def _step(self, stepping: list[_Member], n_sub: int, remeasure: bool) -> None:
         """One control period of physics for `stepping`, then their divergence checks
         (`remeasure`: the residuals at the state reached, not one substep behind)."""
         rows = np.array([m.loop.plant.row for m in stepping], dtype=np.int32)
         failed = self.physics.step(rows, n_sub, remeasure, stepping)
-        for m in stepping:
-            if m.loop.plant.row in failed:
-                self._fail(m, mujoco.FatalError(batch.error(m.loop.plant.row)))
+        self._fail_raised(stepping, failed)
         for m in stepping:
             if m.outcome is None:
                 try:
                     m.loop.plant.stepped(m.loop.k - 1)
                 except Exception as exc:
                     self._fail(m, exc)
+
+    def _fail_raised(self, members: list[_Member], failed: set[int]) -> None:
+        """The members whose rows MuJoCo raised for stop with its error, as their own
+        mj_step would have raised it."""
+        for m in members:
+            if m.loop.plant.row in failed:
+                self._fail(m, mujoco.FatalError(self.physics.batch.error(m.loop.plant.row)))
 
     def _fail(self, member: _Member, exc: Exception) -> None:
         """The member stops with `exc`, carrying its MuJoCo messages as simulate does."""
@@ -701,9 +706,8 @@ class _Vectorised:
                     if not going:
                         break
             failed = physics.step(rows, n_sub, remeasure, going)
-            for m in going:
-                if self.position[id(m)] in failed:
-                    lockstep._fail(m, mujoco.FatalError(self.batch.error(self.position[id(m)])))
+            lockstep._fail_raised(going, failed)
+            stopped = bool(failed)  # whether a run stopped this period: regroup then only
             if k % CHECK_EVERY == 0:  # `MujocoPlant.stepped` of period k, run by run
                 for m in going:
                     if m.outcome is None:
@@ -711,8 +715,9 @@ class _Vectorised:
                             m.loop.plant.check(k)
                         except Exception as exc:
                             lockstep._fail(m, exc)
+                            stopped = True
             k += 1
-            if failed or any(m.outcome is not None for m in going):
+            if stopped:
                 going, rows = self._regroup([m for m in going if m.outcome is None])
         for m in done:  # results of their own, not views of the batch's arrays
             plant = m.loop.plant

@@ -17,7 +17,6 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import ctypes
-import functools
 import multiprocessing
 import os
 import signal
@@ -361,10 +360,6 @@ def chunks(items: list, n: int) -> list[list]:
     return out
 
 
-def _many(fun, chunk: list) -> list:
-    return list(fun.many(chunk))
-
-
 def batched_map(pool_map: Map) -> Map:
     """`pool_map` for functions that evaluate many items at once: one batch per map
     where the map has one worker, one item per task where it has several.
@@ -372,7 +367,7 @@ def batched_map(pool_map: Map) -> Map:
     A function with a ``many(items) -> list`` method (equal item by item to calling it
     on each, e.g. `experiments.tuning.TuningCost`, which runs its items as one
     `simulate_batch`) gets all the items of a map in one call when ``pool_map.workers``
-    is 1 (the batch shares the per-period Python work: 1.12x the cost evaluations per
+    is 1 (the batch shares the per-period Python work: 1.11x the cost evaluations per
     second of one run at a time, `benchmarks/tuning_rate.py`). A map of several
     workers keeps one item per task, which lets the pool balance runs that stop early
     (diverging points) and cases of unequal cost: a `tune --budget 400` of PID and
@@ -396,7 +391,7 @@ def batched_map(pool_map: Map) -> Map:
         items = list(items)
         if not hasattr(fun, "many") or len(items) < 2 or getattr(pool_map, "workers", 1) > 1:
             return list(pool_map(fun, items))
-        (values,) = pool_map(functools.partial(_many, fun), [items])
+        (values,) = pool_map(BatchTask(fun), [items])
         return values
 
     return mapped

@@ -1,11 +1,11 @@
 """Scoring a controller on a frozen suite: per-task metrics, a normalised score, its check.
 
 `score_suite` runs every task of a suite (`bench.suite`) for one controller through
-`runs.run_all` (worker processes on all cores, runs that can share a batch in one,
-progress) and returns the score document (`SCHEMA`, docs/metrics.md "Scores"): the
-controller's spec and fingerprint, the
-suite's name, version and digest, the engine and package versions, per task its status
-and metrics, and the normalised score against the suite's frozen reference:
+`runs.run_all` (worker processes on all cores, progress; with one job, runs that can
+share a batch in one) and returns the score document (`SCHEMA`, docs/metrics.md
+"Scores"): the controller's spec and fingerprint, the suite's name, version and digest,
+the engine and package versions, per task its status and metrics, and the normalised
+score against the suite's frozen reference:
 
 - per task t, the score s_t = e_ref,t / e_t, the reference's platform RMS tracking error
   over the controller's (1: as good as the reference, 2: half its error); a failed task
