@@ -66,6 +66,11 @@ def test_the_lock_pins_every_dependency_within_pyprojects_range(req):
 
 
 def test_the_lock_pins_the_engine_that_made_the_committed_numbers():
+    """The regression baseline is the pinned engine's (compared bit for bit); every other
+    committed number file names the engine that made it, so that its tests compare bit
+    for bit under it and within the cross-engine tolerance under the pin (docs/metrics.md,
+    "Reproducing committed numbers": the paper track's tunings of MuJoCo 4.0.1 reproduce
+    under 4.1.0 within it)."""
     engine = Requirement(
         next(
             line
@@ -76,9 +81,10 @@ def test_the_lock_pins_the_engine_that_made_the_committed_numbers():
     pinned = {str(v) for v, _ in _lock()[engine.name]}
     (version,) = {s.version for s in engine.specifier}
     assert pinned == {version}
-    recorded = [json.loads((REPO / "benchmarks" / "baseline.json").read_text())["versions"]]
-    recorded += [
-        json.loads(f.read_text())["versions"]
-        for f in sorted((REPO / "benchmarks" / "tuned").glob("*.json"))
-    ]
-    assert {r["mujoco"] for r in recorded} == {version}
+    baseline = json.loads((REPO / "benchmarks" / "baseline.json").read_text())["versions"]
+    assert baseline["mujoco"] == version
+    files = sorted((REPO / "benchmarks" / "tuned").glob("*.json"))
+    files += sorted((REPO / "benchmarks" / "scores").glob("*.json"))
+    for path in files:
+        recorded = json.loads(path.read_text())["versions"]
+        assert recorded.get("mujoco"), f"{path.name} does not name the engine that made it"
