@@ -38,7 +38,7 @@ def points(n: int, seed: int = 0, duration: float | None = None):
         np.clip(centre + 0.05 * (hi - lo) * rng.standard_normal(centre.size), lo, hi)
         for _ in range(n)
     ]
-    protocol = Protocol(error="position", settings=RunSettings(duration=duration))
+    protocol = Protocol(error="position", cost="torque", settings=RunSettings(duration=duration))
     cost = TuningCost(
         cand.name, cand.fixed, cand.space, protocol.trajectory, protocol.cost, protocol.settings
     )

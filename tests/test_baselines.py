@@ -86,7 +86,13 @@ def test_baselines_are_tunable_by_the_protocol():
         candidate = tuning.candidate(spec, "position")
         assert candidate.space.names == tuple(type(build_controller(spec)).search_space)
     protocol = tuning.Protocol(
-        error="position", budget=3, starts=1, trajectory="hold", heldout=(), random_heldout=0
+        error="position",
+        cost="torque",
+        budget=3,
+        starts=1,
+        trajectory="hold",
+        heldout=(),
+        random_heldout=0,
     )
     doc = tuning.tune(["adrc"], protocol, executor="sequential")
     entry = doc["controllers"]["adrc"]

@@ -177,7 +177,7 @@ def test_sweep_files_take_every_field(tmp_path, name):
 
 @pytest.mark.parametrize("name", FIELDS)
 def test_tuning_protocols_take_every_field(name):
-    protocol = Protocol(trajectory="hold", settings=RunSettings(**_short(name)))
+    protocol = Protocol(cost="torque", trajectory="hold", settings=RunSettings(**_short(name)))
     protocol.validate()
     again = Protocol.from_dict(json.loads(json.dumps(protocol.to_dict())))
     _same(again.settings, name)

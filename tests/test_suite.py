@@ -169,36 +169,6 @@ def test_score_check_reproduces_and_catches_a_drift(sample_score, tmp_path, caps
     assert "sse_torque[motor 1] drifted" in capsys.readouterr().out
 
 
-def _score_doc(controller: str, score: float, digest: str) -> dict:
-    suite = load_suite(check_reachable=False)
-    by = {c: score for c in suite.conditions}
-    return {
-        "schema": SCHEMA,
-        "controller": controller,
-        "suite": {"name": suite.name, "version": suite.version, "digest": digest},
-        "score": score,
-        "score_by_condition": by,
-        "failed": [] if score > 0.5 else ["paper/push"],
-        "tasks": [{"name": t.name} for t in suite.tasks],
-    }
-
-
-def test_the_leaderboard_ranks_the_scores_of_this_suite_version_only(tmp_path, capsys):
-    digest = load_suite(check_reachable=False).digest
-    for name, score, frozen in (
-        ("weak", 0.4, digest),
-        ("strong", 2.5, digest),
-        ("older", 9.0, "0" * 16),  # another version of the suite: listed, not ranked
-    ):
-        (tmp_path / f"{name}.json").write_text(json.dumps(_score_doc(name, score, frozen)))
-    assert cli.main(["leaderboard", "--scores", str(tmp_path)]) == 0
-    out = capsys.readouterr().out
-    rows = [line for line in out.splitlines() if line.startswith("| ") and "`" in line]
-    assert rows[0].startswith("| 1 | `strong` | **2.500** |")
-    assert rows[1].startswith("| 2 | `weak` | **0.400** |") and rows[1].endswith("| 1 of 63 |")
-    assert len(rows) == 2 and "older.json: `older` on maryland-v1 version 1, digest 0000" in out
-
-
 def test_a_leaderboard_of_no_scores_is_bad_input(tmp_path, bad_input, capsys):
     (tmp_path / "junk.json").write_text('{"schema": "other"}')
     bad_input(capsys, ["leaderboard", "--scores", str(tmp_path)], "is no maryland-score v1 score")

@@ -27,7 +27,7 @@ from maryland_mj.physics.sensors import quantises
 from maryland_mj.simulation import RunSettings
 
 # A short training run keeps the protocol tests fast: 3 s at rest at home.
-FAST = {"trajectory": "hold", "heldout": (), "random_heldout": 0}
+FAST = {"cost": "torque", "trajectory": "hold", "heldout": (), "random_heldout": 0}
 
 USER = """
 import numpy as np
@@ -247,6 +247,8 @@ def test_user_controller_with_declared_space_is_tuned_from_the_cli(tmp_path, cap
     rc = cli.main(
         [
             "tune",
+            "--objective",
+            "torque",
             "--controllers",
             f"pid,{mine}:MyPD",
             "--budget",
@@ -293,7 +295,8 @@ def test_a_controller_that_raises_or_kills_its_worker_stops_the_tuning(
     mine = tmp_path / "mine.py"
     mine.write_text(USER)
     gains = tmp_path / "out" / "tuned.json"
-    argv = ["tune", "--controllers", f"{mine}:{name}", "--error", "position"]
+    argv = ["tune", "--objective", "torque", "--controllers", f"{mine}:{name}"]
+    argv += ["--error", "position"]
     argv += ["--budget", "4", "--starts", "1", "--trajectory", "hold", "--heldout", ""]
     argv += ["--random-heldout", "0", "--executor", executor, "--jobs", "2"]
     assert cli.main([*argv, "--gains", str(gains), "--quiet"]) == 1
@@ -330,7 +333,8 @@ def test_bad_tuning_input_exits_2_with_one_line(tmp_path, capsys, extra, message
     mine = tmp_path / "mine.py"
     mine.write_text(USER)
     gains = tmp_path / "out" / "tuned.json"
-    argv = ["tune", "--gains", str(gains), "--quiet", *(a.format(mine=mine) for a in extra)]
+    argv = ["tune", "--objective", "torque", "--gains", str(gains), "--quiet"]
+    argv += [a.format(mine=mine) for a in extra]
     assert cli.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
@@ -595,7 +599,8 @@ def test_a_tuning_that_cannot_be_written_after_its_searches_exits_1(tmp_path, ca
 
     monkeypatch.setattr(tuning, "save", broken)
     gains = tmp_path / "t.json"
-    argv = ["tune", "--controllers", "pid", "--error", "position", "--budget", "4"]
+    argv = ["tune", "--objective", "torque", "--controllers", "pid", "--error", "position"]
+    argv += ["--budget", "4"]
     argv += ["--starts", "2", "--trajectory", "hold", "--heldout", "", "--random-heldout", "0"]
     argv += ["--executor"]
     argv += ["sequential", "--gains", str(gains), "--quiet", "--no-figures"]
@@ -610,7 +615,8 @@ def test_a_tuning_without_figures_removes_the_old_convergence_plot(tmp_path):
     other = tmp_path / "t1_convergence.png"
     for path in (gains, plot, other):
         path.write_text("an earlier tuning's")
-    argv = ["tune", "--controllers", "pid", "--error", "position", "--budget", "2"]
+    argv = ["tune", "--objective", "torque", "--controllers", "pid", "--error", "position"]
+    argv += ["--budget", "2"]
     argv += ["--starts", "1", "--trajectory", "hold", "--heldout", "", "--random-heldout", "0"]
     argv += ["--executor", "sequential", "--gains", str(gains), "--quiet", "--no-figures"]
     assert cli.main(argv) in (0, 1)  # converged or not: either way a new tuning

@@ -1,22 +1,63 @@
-"""The leaderboard: every stored score of one suite version, ranked (`maryland-bench leaderboard`).
+"""The leaderboard: every stored score of one test suite version, ranked with its interval.
 
 A score file (`score.json`, `bench.score`) is ranked only next to scores of the same
-suite name, version and digest: a score of another version measured other tasks. Files
-of other suites or versions are listed apart, named; a file that is no score document is
-bad input.
+suite name, version and digest that cover every task of it: a score of another version
+measured other tasks, one of a few tasks (``score --tasks``) is no suite score. Those are
+listed apart, named; a file that is no score document is bad input.
+
+What a row shows (docs/metrics.md, "The leaderboard"):
+
+- the score with a 95 % confidence interval over the tasks: a stratified bootstrap
+  (`scipy.stats.bootstrap`, one sample per condition, each resampled on its own, so every
+  resample keeps the suite's mix of conditions), percentile method, seeded;
+- the score per condition and the failed tasks (a failed task enters the score at
+  `score.SCORE_FLOOR`, as an error 100 times the reference's);
+- effort next to error: the electrical energy per task (J, mean over the tasks) and the
+  share of samples at the voltage limit (mean over the tasks of the worst motor's);
+- for a tuned entry, how it was tuned and what that cost (evaluations, simulated hours,
+  CPU time) and the spread of its family's scores over tuning seeds.
+
+Entries are in two tracks: the benchmark track (hand-set entries and entries tuned by the
+benchmark's own objective on the training split) and the paper track (entries tuned by
+the paper's torque criterion); a table per track, never ranked against each other.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..documents import read_document
-from .score import SCHEMA
+from .score import SCHEMA, SCORE_FLOOR
 from .suite import Suite
 
-__all__ = ["leaderboard", "read_scores"]
+__all__ = [
+    "CONFIDENCE",
+    "TRACKS",
+    "entry_of",
+    "leaderboard",
+    "probability_of_improvement",
+    "read_scores",
+    "score_interval",
+]
+
+CONFIDENCE = 0.95
+"""The level of every interval on the leaderboard."""
+
+RESAMPLES = 10_000
+"""Bootstrap resamples per interval (seeded: the same table on every machine)."""
+
+TRACKS = {
+    "benchmark": "hand-set entries and entries tuned by the benchmark's objective (score on "
+    "the training split)",
+    "paper": "entries tuned by the paper's criterion (torque-error MSE on one trajectory): "
+    "the paper study, not tuned for what the suite ranks",
+}
+"""The leaderboard's tracks, in the order they are printed."""
 
 
 def read_scores(folder: str | Path) -> list[tuple[Path, dict[str, Any]]]:
@@ -36,9 +77,12 @@ def read_scores(folder: str | Path) -> list[tuple[Path, dict[str, Any]]]:
         doc = read_document(path, "score file", fmt="json")
         if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
             raise ValueError(f"score file {path} is no {SCHEMA['name']} v{SCHEMA['version']} score")
-        for key in ("controller", "suite", "score", "score_by_condition", "failed", "tasks"):
-            if key not in doc:
-                raise ValueError(f"score file {path} is malformed: missing {key!r}")
+        for key, kind in (("controller", str), ("suite", dict), ("tasks", list)):
+            if not isinstance(doc.get(key), kind):
+                raise ValueError(f"score file {path} is malformed: no valid {key!r}")
+        for k, task in enumerate(doc["tasks"]):
+            if not isinstance(task, dict) or not isinstance(task.get("name"), str):
+                raise ValueError(f"score file {path} is malformed: task {k} has no name")
         found.append((path, doc))
     if not found:
         raise ValueError(f"scores folder {folder} holds no score file (*.json)")
@@ -54,45 +98,235 @@ def _same_suite(doc: dict[str, Any], suite: Suite) -> bool:
     )
 
 
-def leaderboard(scores: Sequence[tuple[Path, dict[str, Any]]], suite: Suite) -> str:
-    """A Markdown table of the scores of `suite`, best first; then the files left out.
+def _whole(doc: dict[str, Any], suite: Suite) -> bool:
+    """Whether the document scores every task of the suite, once each."""
+    return sorted(t["name"] for t in doc["tasks"]) == sorted(t.name for t in suite.tasks)
 
-    Columns: rank, controller, overall score (geometric mean over the tasks, 1 = the
-    suite's frozen reference), the score per condition, the failed tasks.
+
+def _task_logs(doc: dict[str, Any], suite: Suite) -> dict[str, np.ndarray]:
+    """Per condition, log max(s_t, floor) of its tasks (a failed or unknown score: floor)."""
+    condition = {t.name: t.condition for t in suite.tasks}
+    logs: dict[str, list[float]] = {c: [] for c in suite.conditions}
+    for task in doc["tasks"]:
+        s = task.get("score")
+        ok = task.get("status") == "ok" and isinstance(s, int | float) and math.isfinite(s)
+        logs[condition[task["name"]]].append(math.log(max(s, SCORE_FLOOR) if ok else SCORE_FLOOR))
+    return {c: np.array(v) for c, v in logs.items() if v}
+
+
+def _geometric(*strata: np.ndarray, axis: int = -1) -> np.ndarray:
+    """exp of the mean of the logs over all strata (tasks weighted equally)."""
+    total = sum(x.sum(axis=axis) for x in strata)
+    return np.exp(total / sum(x.shape[axis] for x in strata))
+
+
+def score_interval(doc: dict[str, Any], suite: Suite) -> tuple[float, float, float]:
+    """(score, low, high): the score recomputed from the tasks and its `CONFIDENCE`
+    interval by a bootstrap stratified by condition (module docstring)."""
+    from scipy.stats import bootstrap
+
+    strata = tuple(_task_logs(doc, suite).values())
+    score = float(_geometric(*strata))
+    if all(np.ptp(x) == 0 for x in strata):  # no spread to resample (the reference)
+        return score, score, score
+    res = bootstrap(
+        strata,
+        _geometric,
+        n_resamples=RESAMPLES,
+        confidence_level=CONFIDENCE,
+        method="percentile",
+        vectorized=True,
+        rng=np.random.default_rng(0),
+    )
+    return score, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def probability_of_improvement(
+    a: dict[str, Any], b: dict[str, Any], suite: Suite
+) -> tuple[float, float, float]:
+    """P(a's task score > b's) over the suite's tasks, and its `CONFIDENCE` interval.
+
+    Ties count one half (as in rliable's probability of improvement); the interval is a
+    bootstrap over tasks stratified by condition, like `score_interval`'s.
     """
-    ranked = [(p, d) for p, d in scores if _same_suite(d, suite)]
-    ranked.sort(key=lambda item: -(item[1]["score"] or 0.0))
+    from scipy.stats import bootstrap
+
+    def scores(doc):
+        return {
+            t["name"]: (t.get("score") if t.get("status") == "ok" else 0.0) or 0.0
+            for t in doc["tasks"]
+        }
+
+    sa, sb = scores(a), scores(b)
+    strata = []
+    for condition in suite.conditions:
+        names = [t.name for t in suite.tasks if t.condition == condition]
+        strata.append(np.array([float(sa[n] > sb[n]) + 0.5 * (sa[n] == sb[n]) for n in names]))
+    p = float(np.concatenate(strata).mean())
+
+    def mean(*xs: np.ndarray, axis: int = -1) -> np.ndarray:
+        return sum(x.sum(axis=axis) for x in xs) / sum(x.shape[axis] for x in xs)
+
+    if all(np.ptp(x) == 0 for x in strata):
+        return p, p, p
+    res = bootstrap(
+        tuple(strata),
+        mean,
+        n_resamples=RESAMPLES,
+        confidence_level=CONFIDENCE,
+        method="percentile",
+        vectorized=True,
+        rng=np.random.default_rng(0),
+    )
+    return p, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def entry_of(doc: dict[str, Any]) -> dict[str, Any]:
+    """What a scored controller is: the score file's ``entry`` (scored from a tuning
+    file), a preset of a committed tuning (its file's protocol), or a hand-set entry."""
+    if isinstance(doc.get("entry"), dict):
+        return doc["entry"]
+    from .registry import PRESET_TUNINGS, parse_spec
+
+    try:
+        name, _ = parse_spec(doc["controller"])
+    except ValueError:
+        name = doc["controller"]
+    if name in PRESET_TUNINGS:
+        path, label = PRESET_TUNINGS[name]
+        tuning = read_document(path, "committed tuning", fmt="json")
+        protocol = tuning["protocol"]
+        objective = protocol.get("cost", "torque")
+        return {
+            "label": f"{name} ({label} tuned by {objective} on the {protocol['trajectory']} "
+            f"trajectory, budget {protocol['budget']})",
+            "track": "benchmark" if objective == "score" else "paper",
+            "controller": label,
+            "objective": objective,
+            "budget": protocol["budget"],
+            "seed": protocol.get("seed"),
+            "tuning_cost": {"evaluations": tuning["controllers"][label].get("evaluations")},
+            "cpu_time_s": None,
+            "file": path.name,
+        }
+    return {"label": doc["controller"], "track": "benchmark", "objective": None}
+
+
+def _family(entry: dict[str, Any]) -> tuple | None:
+    """Entries that differ only by their tuning seed share a family (None: hand-set)."""
+    if entry.get("objective") is None:
+        return None
+    keys = ("controller", "objective", "split", "budget", "starts")
+    return tuple(entry.get(k) for k in keys)
+
+
+def _effort(doc: dict[str, Any]) -> tuple[float | None, float | None]:
+    """(mean electrical energy per task in J, mean share of samples at V_max) over the
+    tasks that ran."""
+    ok = [t["summary"] for t in doc["tasks"] if t.get("status") == "ok" and t.get("summary")]
+    if not ok:
+        return None, None
+    energy = [s.get("electrical_energy_j") for s in ok]
+    saturated = [s.get("voltage_saturation_fraction") for s in ok]
+    if any(not isinstance(v, int | float) for v in (*energy, *saturated)):
+        return None, None
+    return float(np.mean(energy)), float(np.mean(saturated))
+
+
+def _cost_text(entry: dict[str, Any]) -> str:
+    cost = entry.get("tuning_cost") or {}
+    if not cost.get("evaluations"):
+        return "-"
+    parts = [f"{cost['evaluations']} evaluations"]
+    if cost.get("simulated_s"):
+        parts.append(f"{cost['simulated_s'] / 3600:.2f} h simulated")
+    if entry.get("cpu_time_s"):
+        parts.append(f"{entry['cpu_time_s'] / 60:.0f} min CPU (whole tuning)")
+    return ", ".join(parts)
+
+
+def _cell(text: str) -> str:
+    """Text safe in a Markdown table cell (a `|` would add a column)."""
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def _number(value: float | None) -> str:
+    return "-" if value is None or not math.isfinite(value) else f"{value:.3f}"
+
+
+def leaderboard(scores: Sequence[tuple[Path, dict[str, Any]]], suite: Suite) -> str:
+    """Markdown tables of the scores of `suite`, one per track, best first; then the
+    files left out (module docstring)."""
+    if suite.split != "test":
+        raise ValueError(
+            f"suite {suite.name} is a {suite.split} suite; a leaderboard ranks test suites"
+        )
+    ranked = [(p, d) for p, d in scores if _same_suite(d, suite) and _whole(d, suite)]
+    rows = []
+    for path, doc in ranked:
+        entry = entry_of(doc)
+        score, low, high = score_interval(doc, suite)
+        rows.append((path, doc, entry, score, low, high))
+    families: dict[tuple, list[float]] = {}
+    for _, _, entry, score, _, _ in rows:
+        if _family(entry) is not None:
+            families.setdefault(_family(entry), []).append(score)
     conditions = list(suite.conditions)
     lines = [
         f"{suite.name} (version {suite.version}, digest {suite.digest}): score = "
         f"{suite.reference_controller}'s platform RMS error / the controller's, geometric "
-        "mean over the tasks (docs/metrics.md, Scores)",
-        "",
-        "| rank | controller | score | " + " | ".join(conditions) + " | failed |",
-        "|---|---|---|" + "---|" * len(conditions) + "---|",
+        f"mean over the {len(suite.tasks)} tasks (a failed task at {SCORE_FLOOR:g}); "
+        f"{CONFIDENCE:.0%} interval: bootstrap over tasks stratified by condition "
+        "(docs/metrics.md, The leaderboard)",
     ]
-
-    def number(value: float | None) -> str:
-        return "-" if value is None else f"{value:.3f}"
-
-    for rank, (_, doc) in enumerate(ranked, 1):
-        by = doc["score_by_condition"]
-        cells = [number(by.get(c)) for c in conditions]
-        lines.append(
-            f"| {rank} | `{doc['controller']}` | **{number(doc['score'])}** | "
-            + " | ".join(cells)
-            + f" | {len(doc['failed'])} of {len(doc['tasks'])} |"
+    for track, description in TRACKS.items():
+        mine = sorted(
+            (r for r in rows if r[2].get("track", "benchmark") == track),
+            key=lambda r: (-r[3], r[0].name),
         )
-    others = [(p, d) for p, d in scores if not _same_suite(d, suite)]
+        if not mine:
+            continue
+        lines += [
+            "",
+            f"**{track.capitalize()} track** — {description}",
+            "",
+            "| rank | entry | score [95 % CI] | over seeds | "
+            + " | ".join(conditions)
+            + " | failed | energy (J/task) | at V_max | tuning cost |",
+            "|---|---|---|---|" + "---|" * len(conditions) + "---|---|---|---|",
+        ]
+        for rank, (_, doc, entry, score, low, high) in enumerate(mine, 1):
+            by = {c: math.exp(float(np.mean(v))) for c, v in _task_logs(doc, suite).items()}
+            family = families.get(_family(entry), []) if _family(entry) else []
+            seeds = (
+                f"{min(family):.3f}–{max(family):.3f} ({len(family)} seeds)"
+                if len(family) > 1
+                else "-"
+            )
+            failed = sum(1 for t in doc["tasks"] if t.get("status") != "ok")
+            energy, saturated = _effort(doc)
+            lines.append(
+                f"| {rank} | {_cell(entry['label'])} | **{_number(score)}** "
+                f"[{_number(low)}, {_number(high)}] | {seeds} | "
+                + " | ".join(_number(by.get(c)) for c in conditions)
+                + f" | {failed} of {len(doc['tasks'])} | "
+                + ("-" if energy is None else f"{energy:.1f}")
+                + " | "
+                + ("-" if saturated is None else f"{saturated:.1%}")
+                + f" | {_cell(_cost_text(entry))} |"
+            )
+    others = [(p, d) for p, d in scores if (p, d) not in ranked]
     if others:
         lines += [
             "",
-            "Not ranked (made on another suite or version; rerun `maryland-bench score`):",
+            "Not ranked (another suite or version, or not every task; rerun "
+            "`maryland-bench score`):",
         ]
         for path, doc in others:
             frozen = doc["suite"]
             lines.append(
-                f"- {path.name}: `{doc['controller']}` on {frozen.get('name')} version "
-                f"{frozen.get('version')}, digest {frozen.get('digest')}"
+                f"- {path.name}: `{_cell(doc['controller'])}` on {frozen.get('name')} version "
+                f"{frozen.get('version')}, digest {frozen.get('digest')}, "
+                f"{len(doc['tasks'])} of its tasks"
             )
     return "\n".join(lines)

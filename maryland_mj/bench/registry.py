@@ -187,7 +187,12 @@ def _tuned_presets() -> dict[str, Callable[..., Controller]]:
             cls_name, kwargs = parse_spec(entry["controller"])
             name = f"tuned_{spec_label(label)}{suffix}"
             presets[name] = _named(BUILTIN[cls_name], name, **kwargs)
+            PRESET_TUNINGS[name] = (path, label)
     return presets
+
+
+PRESET_TUNINGS: dict[str, tuple[Path, str]] = {}
+"""Preset name → (the committed tuning file it comes from, its label there)."""
 
 
 """Built-in controller names (presets and classes)."""

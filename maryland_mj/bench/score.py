@@ -145,8 +145,15 @@ def overall_score(scores: Sequence[float | None]) -> float | None:
     return float(math.exp(sum(math.log(max(s, SCORE_FLOOR)) for s in scores) / len(scores)))
 
 
-def score_document(suite: Suite, controller: str, records: Sequence[RunRecord]) -> dict:
-    """The score.json document of a suite's finished runs (module docstring, `SCHEMA`)."""
+def score_document(
+    suite: Suite,
+    controller: str,
+    records: Sequence[RunRecord],
+    entry: dict[str, Any] | None = None,
+) -> dict:
+    """The score.json document of a suite's finished runs (module docstring, `SCHEMA`);
+    `entry` says what the controller is where it came from a tuning file
+    (`experiments.tuning.tuned_entry`)."""
     tasks = []
     for task, record in zip(suite.tasks, records, strict=True):
         ok = record.status == "ok"
@@ -177,6 +184,7 @@ def score_document(suite: Suite, controller: str, records: Sequence[RunRecord]) 
     return {
         "schema": SCHEMA,
         "controller": controller,
+        **({"entry": entry} if entry else {}),
         "fingerprint": case_fingerprint(controller),
         "suite": {"name": suite.name, "version": suite.version, "digest": suite.digest},
         "reference": {
@@ -199,6 +207,7 @@ def score_suite(
     jobs: int | None = None,
     progress: bool = True,
     tasks: Sequence[str] | None = None,
+    entry: dict[str, Any] | None = None,
 ) -> dict:
     """Run a suite for one controller spec and return its score document.
 
@@ -215,6 +224,9 @@ def score_suite(
     tasks : sequence of str, optional
         Only these task names (for tests and debugging; the overall score then covers
         only them and is no suite score).
+    entry : dict, optional
+        What the controller is, kept in the document (a tuning file's entry,
+        `experiments.tuning.tuned_entry`).
 
     Raises
     ------
@@ -229,7 +241,7 @@ def score_suite(
         suite = _subset(suite, tasks)
     configs = suite.configs(controller)
     records = run_all(configs, jobs=jobs, progress=progress, worker=execute_task)
-    return score_document(suite, controller, records)
+    return score_document(suite, controller, records, entry)
 
 
 def _subset(suite: Suite, names: Sequence[str]) -> Suite:
@@ -292,7 +304,9 @@ def check_score(
     """
     names = [t["name"] for t in doc["tasks"]]
     subset = _subset(suite, names) if len(names) != len(suite.tasks) else suite
-    new = score_suite(doc["controller"], subset, jobs=jobs, progress=progress)
+    new = score_suite(
+        doc["controller"], subset, jobs=jobs, progress=progress, entry=doc.get("entry")
+    )
     problems, notes = [], []
     if new["fingerprint"] != doc.get("fingerprint"):
         notes.append(

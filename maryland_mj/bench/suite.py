@@ -48,7 +48,12 @@ FORMATS = (1,)
 DEFAULT_SUITE = "maryland-v1"
 """The suite `maryland-bench score` runs unless told otherwise."""
 
-_NAME = re.compile(r"^(?P<prefix>[a-z][a-z0-9_]*)-v(?P<version>[1-9][0-9]*)$")
+_NAME = re.compile(r"^(?P<prefix>[a-z][a-z0-9_-]*[a-z0-9])-v(?P<version>[1-9][0-9]*)$")
+
+SPLITS = ("train", "validation", "test")
+"""What a suite is for (its file's ``split``; a file that names none is a test suite):
+tuning and training read only ``train`` suites, selection (the best start, a checkpoint)
+only ``validation`` ones, and a leaderboard ranks only ``test`` ones."""
 _CONDITION = re.compile(r"^[a-z][a-z0-9_]*$")
 _TOP_KEYS = {
     "format",
@@ -60,6 +65,7 @@ _TOP_KEYS = {
     "conditions",
     "reference",
     "digest",
+    "split",
 }
 _PHYSICS_KEYS = {"plant", "motor", "integrator", "dt", "control_period"}
 _CONDITION_KEYS = {"description", "sensors", "disturbances", "params_scale", "nominal"}
@@ -103,6 +109,8 @@ class Suite:
     """Per task name, the reference controller's platform RMS error (mm); empty while the
     file is not frozen yet."""
     digest: str
+    split: str = "test"
+    """`SPLITS`: what the suite is for."""
 
     def configs(self, controller: str) -> list[RunConfig]:
         """Every task's run for one controller spec, in the suite's order."""
@@ -206,8 +214,10 @@ def _condition_settings(name: str, table: Any) -> tuple[dict[str, Any], str]:
 
 
 def _trajectories(table: Any) -> list[str]:
-    if not isinstance(table, dict) or set(table) - {"named", "random_seeds"}:
-        raise ValueError("[trajectories] must hold `named` and `random_seeds` lists")
+    if not isinstance(table, dict) or set(table) - {"named", "random_seeds", "duration"}:
+        raise ValueError(
+            "[trajectories] must hold `named` and `random_seeds` lists (and a `duration`)"
+        )
     named, seeds = table.get("named", []), table.get("random_seeds", [])
     if not isinstance(named, list) or not all(isinstance(n, str) for n in named):
         raise ValueError(f"trajectories.named must be a list of names, got {named!r}")
@@ -331,25 +341,10 @@ def _build(path: Path, doc: dict[str, Any], check_reachable: bool) -> Suite:
     description = doc.get("description")
     if not isinstance(description, str) or not description:
         raise ValueError("a suite needs a description")
-    physics = _physics(doc.get("physics"))
-    trajectories = _trajectories(doc.get("trajectories"))
-    conditions_table = doc.get("conditions")
-    if not isinstance(conditions_table, dict) or not conditions_table:
-        raise ValueError("[conditions] must hold at least one condition table")
-    conditions = {}
-    settings_of = {}
-    for cname, table in conditions_table.items():
-        settings_of[cname], conditions[cname] = _condition_settings(cname, table)
-    tasks = tuple(
-        Task(
-            name=f"{_trajectory_label(t)}/{c}",
-            trajectory=t,
-            condition=c,
-            settings={"trajectory": t, **physics, **settings_of[c]},
-        )
-        for t in trajectories
-        for c in conditions
-    )
+    split = doc.get("split", "test")
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {list(SPLITS)}, got {split!r}")
+    tasks, conditions, settings_of = _tasks(doc)
     names = [t.name for t in tasks]
     reference, rms = _reference(path, doc.get("reference"), names)
     digest = tasks_digest(tasks)
@@ -376,7 +371,52 @@ def _build(path: Path, doc: dict[str, Any], check_reachable: bool) -> Suite:
         reference_controller=reference,
         reference_rms_mm=rms,
         digest=digest,
+        split=split,
     )
+
+
+def _tasks(
+    doc: dict[str, Any],
+) -> tuple[tuple[Task, ...], dict[str, str], dict[str, dict[str, Any]]]:
+    """(tasks, condition descriptions, condition settings) of a suite document."""
+    physics = _physics(doc.get("physics"))
+    trajectories = _trajectories(doc.get("trajectories"))
+    if "duration" in doc["trajectories"]:  # every task's run length (s), e.g. a short split
+        physics["duration"] = _number(
+            "trajectories.duration", doc["trajectories"]["duration"], positive=True
+        )
+    conditions_table = doc.get("conditions")
+    if not isinstance(conditions_table, dict) or not conditions_table:
+        raise ValueError("[conditions] must hold at least one condition table")
+    conditions = {}
+    settings_of = {}
+    for cname, table in conditions_table.items():
+        settings_of[cname], conditions[cname] = _condition_settings(cname, table)
+    tasks = tuple(
+        Task(
+            name=f"{_trajectory_label(t)}/{c}",
+            trajectory=t,
+            condition=c,
+            settings={"trajectory": t, **physics, **settings_of[c]},
+        )
+        for t in trajectories
+        for c in conditions
+    )
+    return tasks, conditions, settings_of
+
+
+def build_tasks(path: Path, doc: dict[str, Any]) -> tuple[Task, ...]:
+    """The tasks of a suite document, its digest unchecked (`maryland-bench suite digest`).
+
+    Raises
+    ------
+    ValueError
+        A bad physics, trajectory or condition table (one line naming the file).
+    """
+    try:
+        return _tasks(doc)[0]
+    except ValueError as exc:
+        raise ValueError(f"suite file {path}: {exc}") from None
 
 
 _REFERENCE_BLOCK = "[reference.rms_error_mm]"
@@ -407,7 +447,7 @@ def freeze_reference(path: str | Path, score: dict[str, Any]) -> None:
         raise ValueError("the reference score must hold every task of the suite, each ok")
     lines = [
         "",
-        "# Frozen with the reference's score (maryland-bench score REFERENCE, full durations).",
+        "# Frozen with the reference's score (maryland-bench suite freeze FILE).",
         _REFERENCE_BLOCK,
         *(f'"{name}" = {value!r}' for name, value in rms.items()),
     ]

@@ -14,16 +14,35 @@ from maryland_mj.controllers.base import ERROR_SIGNALS
 from ..bench.executors import EXECUTORS
 from ..experiments.optimizers import OPTIMIZERS
 from ..experiments.studies import STUDIES, Study
-from ..experiments.tuning import COSTS, HELDOUT, RANDOM_HELDOUT
+from ..experiments.tuning import HELDOUT, OBJECTIVES, RANDOM_HELDOUT, TRAIN_SPLIT, VALIDATION_SPLIT
 from ..physics.trajectories import TRAJECTORIES
 from .common import Failed, Timer, WritingFailed, print_random_heldout
 from .options import FORMATTER, add_jobs_option, add_run_options, run_settings
 
 
+def _protocol_defaults() -> dict:
+    from dataclasses import fields
+
+    from ..experiments.tuning import Protocol
+
+    return {f.name: f.default for f in fields(Protocol)}
+
+
+_PROTOCOL_DEFAULTS = _protocol_defaults()
+"""`Protocol`'s defaults: the one source of `tune`'s."""
+
+
 def _protocol(args: argparse.Namespace):
     from ..experiments.tuning import Protocol
 
-    heldout = tuple(h.strip() for h in args.heldout.split(",") if h.strip())
+    splits = args.cost == "score"
+    heldout_text = (
+        args.heldout if args.heldout is not None else ("" if splits else ",".join(HELDOUT))
+    )
+    heldout = tuple(h.strip() for h in heldout_text.split(",") if h.strip())
+    random_heldout = args.random_heldout
+    if random_heldout is None:
+        random_heldout = 0 if splits else RANDOM_HELDOUT
     return Protocol(
         error=args.error,
         trajectory=args.trajectory,
@@ -33,7 +52,9 @@ def _protocol(args: argparse.Namespace):
         optimizer=args.optimizer,
         seed=args.seed,
         heldout=heldout,
-        random_heldout=args.random_heldout,
+        random_heldout=random_heldout,
+        split=args.split,
+        validation=args.validation,
         settings=run_settings(args),
     )
 
@@ -54,12 +75,19 @@ def _print_tuning(doc: dict) -> None:
             f"({entry['evaluations']} evaluations; starts: {costs}; {near})"
             f"{'  ' + '; '.join(flags) if flags else ''}"
         )
-        heldout = ", ".join(
-            f"{case} {cost:.4g}" if cost is not None else f"{case} failed"
-            for case, cost in entry["heldout"].items()
-            if case in HELDOUT
-        )
-        print(f"  held out: {heldout}")
+        if "validation" in entry["heldout"]:
+            train, val = entry["train_metrics"], entry["heldout_metrics"]["validation"]
+            print(
+                f"  score {train['score']:.4g} on the training split, {val['score']:.4g} on "
+                f"the validation split (failed tasks: {len(train['failed'])}, {len(val['failed'])})"
+            )
+        else:
+            heldout = ", ".join(
+                f"{case} {cost:.4g}" if cost is not None else f"{case} failed"
+                for case, cost in entry["heldout"].items()
+                if case in HELDOUT
+            )
+            print(f"  held out: {heldout}")
         check = entry.get("physics_check")
         if check and check["max_relative_error"] is not None:
             ref = check["reference"]
@@ -68,6 +96,13 @@ def _print_tuning(doc: dict) -> None:
                 f"{ref['integrator']} at {ref['dt'] * 1e3:g} ms (tolerance {check['tolerance']:g})"
             )
     for c in doc["comparisons"]:
+        if "validation_cost_ratio" in c:
+            print(
+                f"cost {c['special_case']}/{c['general']}: training {c['train_cost_ratio']:.4f}, "
+                f"validation {c['validation_cost_ratio']:.4f} (score {c['general']}/"
+                f"{c['special_case']})"
+            )
+            continue
         ratios = ", ".join(
             f"{case} {r:.3f}" for case, r in c["sse_torque_ratio"].items() if r and case in HELDOUT
         )
@@ -126,7 +161,13 @@ def cmd_tune(args: argparse.Namespace) -> int:
             raise WritingFailed(f"the convergence plot failed: {exc}") from exc
         print(f"convergence: {figure}")
     print(timer.summary())
-    return 0 if all(e["converged"] for e in doc["controllers"].values()) else 1
+    unconverged = [label for label, e in doc["controllers"].items() if not e["converged"]]
+    if unconverged:  # the file is written and says so; a small budget is no failure
+        print(
+            f"not converged: {', '.join(unconverged)} (see the notes above; a larger "
+            "--budget or more --starts)"
+        )
+    return 0
 
 
 def _run_cases(study: Study, store: Path, args: argparse.Namespace) -> list[dict]:
@@ -272,18 +313,36 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="training trajectory (not the paper's)",
     )
     p.add_argument(
-        "--cost", default="torque", choices=list(COSTS), help="sum over motors of this MSE"
+        "--objective",
+        "--cost",
+        dest="cost",
+        default=_PROTOCOL_DEFAULTS["cost"],
+        choices=list(OBJECTIVES),
+        help="what to minimise: "
+        + "; ".join(f"{name}: {text}" for name, text in OBJECTIVES.items()),
+    )
+    p.add_argument(
+        "--split",
+        default=None,
+        help=f"the score objective's training split, a train suite (default {TRAIN_SPLIT})",
+    )
+    p.add_argument(
+        "--validation",
+        default=None,
+        help=f"the score objective's validation split (default {VALIDATION_SPLIT})",
     )
     p.add_argument(
         "--heldout",
-        default=",".join(HELDOUT),
-        help=f"held-out cases, comma-separated (of {', '.join(HELDOUT)}); '' for none",
+        default=None,
+        help=f"the paper objectives' held-out cases, comma-separated (of {', '.join(HELDOUT)}; "
+        "default all); '' for none",
     )
     p.add_argument(
         "--random-heldout",
         type=int,
-        default=RANDOM_HELDOUT,
-        help="seeded random smooth trajectories (payload x0.5-1.5) also held out; 0 for none",
+        default=None,
+        help="the paper objectives' seeded random smooth trajectories (payload x0.5-1.5) "
+        f"also held out (default {RANDOM_HELDOUT}); 0 for none",
     )
     add_run_options(p)
     p.add_argument("--gains", default="results/tuned.json", help="where to save the tuning")

@@ -21,8 +21,9 @@ def scorecard(doc: dict) -> str:
     trajectories = list(dict.fromkeys(t["name"].split("/")[0] for t in tasks))
     cell = {(t["name"].split("/")[0], t["condition"]): t for t in tasks}
     width = max(15, *(len(c) + 2 for c in conditions))
+    who = doc["entry"]["label"] if "entry" in doc else doc["controller"]
     lines = [
-        f"{doc['controller']} on {doc['suite']['name']}: platform RMS error (mm) [score = "
+        f"{who} on {doc['suite']['name']}: platform RMS error (mm) [score = "
         f"{doc['reference']['controller']}'s error / this error]",
         "trajectory".ljust(12) + "".join(c.rjust(width) for c in conditions),
     ]
@@ -102,14 +103,19 @@ def cmd_score(args: argparse.Namespace) -> int:
         return 0
     if args.controller is None:
         raise ValueError("give a CONTROLLER to score (or --check SCORE.json)")
-    if "," in args.controller.split("(")[0]:
+    controller, entry = args.controller, None
+    if ".json" in controller.split("(")[0]:  # a tuning file (TUNING.json or TUNING.json:LABEL)
+        from ..experiments.tuning import tuned_entry
+
+        controller, entry = tuned_entry(controller)
+    elif "," in controller.split("(")[0]:
         raise ValueError("score takes one controller; run it once per controller")
     out = check_output_folder(args.out)
     suite = load_suite(args.suite)
-    build_controller(args.controller)  # a bad spec is bad input, before any run
+    build_controller(controller)  # a bad spec is bad input, before any run
     tasks = args.tasks.split(",") if args.tasks else None
     doc = score.score_suite(
-        args.controller, suite, jobs=args.jobs, progress=not args.quiet, tasks=tasks
+        controller, suite, jobs=args.jobs, progress=not args.quiet, tasks=tasks, entry=entry
     )
     timer.add("simulation", sum(t["wall_time_s"] for t in doc["tasks"]))
     print(scorecard(doc))
@@ -133,24 +139,71 @@ def cmd_score(args: argparse.Namespace) -> int:
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
     """Rank every stored score of a suite version (a Markdown table on stdout)."""
-    from ..bench.leaderboard import leaderboard, read_scores
+    from ..bench.leaderboard import leaderboard, probability_of_improvement, read_scores
     from ..bench.suite import load_suite
 
     suite = load_suite(args.suite, check_reachable=False)
-    print(leaderboard(read_scores(args.scores), suite))
+    scores = read_scores(args.scores)
+    pairs = []
+    for pair in args.versus or []:
+        names = pair.split(",")
+        by_stem = {path.stem: doc for path, doc in scores}
+        if len(names) != 2 or any(n not in by_stem for n in names):
+            raise ValueError(
+                f"--versus {pair!r}: give two score files' names (without .json) of "
+                f"{args.scores}: {', '.join(sorted(by_stem))}"
+            )
+        pairs.append(names)
+    if suite.split != "test":
+        raise ValueError(
+            f"suite {suite.name} is a {suite.split} suite; a leaderboard ranks test suites"
+        )
+    print(leaderboard(scores, suite))
+    for a, b in pairs:
+        p, low, high = probability_of_improvement(by_stem[a], by_stem[b], suite)
+        print(
+            f"\nP({a} scores higher than {b} on a task) = {p:.3f} "
+            f"[{low:.3f}, {high:.3f}] ({len(suite.tasks)} tasks; ties count 1/2)"
+        )
+    return 0
+
+
+def cmd_suite(args: argparse.Namespace) -> int:
+    """Make a new suite version: print its digest, or freeze its reference's numbers."""
+    from ..bench import score
+    from ..bench.suite import load_suite, suite_path, tasks_digest
+    from ..documents import read_document
+
+    path = suite_path(args.file)
+    if args.action == "digest":
+        # The digest of what the file's tasks compute, whatever its own `digest` line says.
+        doc = read_document(path, "suite file", fmt="toml")
+        from ..bench.suite import build_tasks
+
+        print(tasks_digest(build_tasks(path, doc)))
+        return 0
+    suite = load_suite(path)
+    if suite.reference_rms_mm:
+        raise ValueError(f"suite file {path} is frozen already: new numbers are a new version")
+    doc = score.score_suite(suite.reference_controller, suite, jobs=args.jobs, progress=True)
+    from ..bench.suite import freeze_reference
+
+    freeze_reference(path, doc)
+    print(f"froze {suite.reference_controller}'s {len(doc['tasks'])} task errors into {path}")
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add score and leaderboard to the subcommands."""
+    """Add score, leaderboard and suite to the subcommands."""
     from ..bench.suite import DEFAULT_SUITE
 
     p = sub.add_parser(
         "score",
         help="score one controller on a frozen task suite (scorecard, score.json)",
         formatter_class=FORMATTER,
-        description=f"CONTROLLER: {CONTROLLER_HELP} (one only). The score is defined in "
-        "docs/metrics.md (Scores).",
+        description=f"CONTROLLER: {CONTROLLER_HELP} (one only), or a tuning file "
+        "TUNING.json[:LABEL] written by `tune` (its entry, labelled by how it was tuned). "
+        "The score is defined in docs/metrics.md (Scores).",
     )
     p.add_argument("controller", nargs="?", default=None, metavar="CONTROLLER")
     p.add_argument("--suite", default=DEFAULT_SUITE, help="a shipped suite or a suite file")
@@ -183,4 +236,23 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--scores", default=str(DEFAULT_SCORES), help="folder of score files (score.json form)"
     )
     p.add_argument("--suite", default=DEFAULT_SUITE, help="a shipped suite or a suite file")
+    p.add_argument(
+        "--versus",
+        action="append",
+        metavar="A,B",
+        help="also print the probability that score file A beats B on a task (repeatable)",
+    )
     p.set_defaults(func=cmd_leaderboard)
+
+    p = sub.add_parser(
+        "suite",
+        help="make a new suite version: its digest, then its frozen reference numbers",
+        formatter_class=FORMATTER,
+        description="Write a new PREFIX-vN.toml (copy a shipped one), set `digest` to what "
+        "`suite digest FILE` prints, then `suite freeze FILE` scores the reference "
+        "controller on it and writes its per-task errors into the file (once).",
+    )
+    p.add_argument("action", choices=["digest", "freeze"])
+    p.add_argument("file", metavar="FILE", help="a suite file (.toml) or a shipped suite")
+    add_jobs_option(p)
+    p.set_defaults(func=cmd_suite)

@@ -32,16 +32,20 @@ one candidate's search), `evaluation` (held-out cases, the physics check, the ra
 
 from .assessment import NESTED_SLACK, assess, assess_start
 from .evaluation import physics_check
-from .files import load, protocol_settings, save
+from .files import load, protocol_settings, save, tuned_entry
+from .objective import SuiteCost
 from .protocol import (
     COSTS,
     HELDOUT,
     LEGACY_PARAMS,
     LEGACY_PHYSICS,
+    OBJECTIVES,
     PHYSICS_TOLERANCE,
     RANDOM_HELDOUT,
     RANDOM_PAYLOAD,
     REFERENCE_REFINEMENT,
+    TRAIN_SPLIT,
+    VALIDATION_SPLIT,
     Protocol,
     random_heldout,
 )
@@ -55,13 +59,17 @@ __all__ = [
     "LEGACY_PARAMS",
     "LEGACY_PHYSICS",
     "NESTED_SLACK",
+    "OBJECTIVES",
     "PHYSICS_TOLERANCE",
     "RANDOM_HELDOUT",
     "RANDOM_PAYLOAD",
     "REFERENCE_REFINEMENT",
+    "TRAIN_SPLIT",
+    "VALIDATION_SPLIT",
     "Candidate",
     "Protocol",
     "SearchSpace",
+    "SuiteCost",
     "TuningCost",
     "TuningFailed",
     "assess",
@@ -74,4 +82,5 @@ __all__ = [
     "save",
     "start_points",
     "tune",
+    "tuned_entry",
 ]

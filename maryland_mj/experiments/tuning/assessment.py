@@ -55,11 +55,20 @@ def assess(doc: dict[str, Any]) -> dict[str, Any]:
             )
         costs = [s["best_cost"] for s in entry["starts"] if math.isfinite(s["best_cost"])]
         best = entry["train_cost"]
-        best_start = min(entry["starts"], key=lambda s: s["best_cost"])
+        best_start = next(
+            (s for s in entry["starts"] if s.get("selected")),
+            min(entry["starts"], key=lambda s: s["best_cost"]),
+        )
         entry["spread"] = (max(costs) - min(costs)) / min(costs) if len(costs) > 1 else 0.0
         entry["starts_near_best"] = sum(1 for c in costs if c <= best * (1 + NEAR_BEST))
         entry["converged"] = bool(best_start["converged"] and math.isfinite(best))
         entry["notes"] = [] if math.isfinite(best) else ["every evaluation diverged"]
+        handset = entry["starts"][0].get("start_cost")
+        if handset is not None and math.isfinite(handset) and best > handset:
+            entry["converged"] = False  # a tuned entry worse than its own start is a bug
+            entry["notes"].append(
+                f"training cost {best:.6g} is worse than its hand-set start's ({handset:.6g})"
+            )
         check = entry.get("physics_check")
         if check is not None:
             worst = check["max_relative_error"]

@@ -13,6 +13,7 @@ from ...bench import accuracy
 from ...bench.executors import batched_map
 from ...bench.runs import RunConfig, execute, execute_many
 from ...physics.sensors import quantises
+from .objective import split_cost
 from .protocol import COSTS, PHYSICS_TOLERANCE, Protocol, random_heldout
 
 
@@ -61,7 +62,11 @@ class _CaseSummary:
 
 def evaluate(entries: dict[str, dict], protocol: Protocol, pool_map: Callable) -> None:
     """Re-simulate every tuned controller on the training run and the held-out cases,
-    at the protocol's physics and at the reference physics (`physics_check`)."""
+    at the protocol's physics and at the reference physics (`physics_check`); under the
+    score objective, on the training and the validation split (`evaluate_on_splits`)."""
+    if protocol.on_splits:
+        evaluate_on_splits(entries, protocol, pool_map)
+        return
     cases, configs = _case_configs(entries, protocol, protocol.physics)
     _, references = _case_configs(entries, protocol, protocol.reference_physics)
     summarise = batched_map(pool_map)  # in batches in this process, one per task on a pool
@@ -74,6 +79,41 @@ def evaluate(entries: dict[str, dict], protocol: Protocol, pool_map: Callable) -
     for entry in entries.values():
         reference = {case: next(summaries_all).get("cost") for case in cases}
         entry["physics_check"] = physics_check(entry, reference, protocol)
+
+
+@dataclass(frozen=True)
+class _SplitSummary:
+    """`objective.split_cost` of one spec on one split at one physics (picklable)."""
+
+    physics: tuple[tuple[str, Any], ...] = ()
+
+    def __call__(self, item: tuple[str, str]) -> dict[str, Any]:
+        suite, spec = item
+        return split_cost(suite, [spec], dict(self.physics))[0]
+
+
+def evaluate_on_splits(entries: dict[str, dict], protocol: Protocol, pool_map: Callable) -> None:
+    """The score objective's evaluation: every tuned controller on the training and the
+    validation split, at the protocol's physics and at the reference physics.
+
+    Fills per entry ``train_metrics`` (cost, score, per-task scores, failed tasks),
+    ``heldout`` ({"validation": cost}), ``heldout_metrics`` and ``physics_check``.
+    """
+    items = [
+        (s, e["controller"])
+        for e in entries.values()
+        for s in (protocol.split, protocol.validation)
+    ]
+    reference = protocol.reference_physics
+    at_protocol = iter(pool_map(_SplitSummary(), items))
+    at_reference = iter(pool_map(_SplitSummary(tuple(reference.items())), items))
+    for entry in entries.values():
+        train, validation = next(at_protocol), next(at_protocol)
+        entry["train_metrics"] = {"status": "ok", **train}
+        entry["heldout"] = {"validation": validation["cost"]}
+        entry["heldout_metrics"] = {"validation": {"status": "ok", **validation}}
+        costs = {"train": next(at_reference)["cost"], "validation": next(at_reference)["cost"]}
+        entry["physics_check"] = physics_check(entry, costs, protocol)
 
 
 def physics_check(
@@ -115,10 +155,21 @@ def physics_check(
         "costs": reference,
         "relative_error": relative,
         "max_relative_error": max(known) if known else None,
-        "tolerance": (
-            accuracy.QUANTISED_RTOL if quantises(protocol.settings.sensors) else PHYSICS_TOLERANCE
-        ),
+        "tolerance": accuracy.QUANTISED_RTOL if _quantised(protocol) else PHYSICS_TOLERANCE,
     }
+
+
+def _quantised(protocol: Protocol) -> bool:
+    """Whether a run of the protocol goes through an encoder or a PWM amplifier."""
+    if protocol.on_splits:
+        from ...bench.suite import load_suite
+
+        return any(
+            quantises(t.settings.get("sensors"))
+            for name in (protocol.split, protocol.validation)
+            for t in load_suite(name, check_reachable=False).tasks
+        )
+    return quantises(protocol.settings.sensors)
 
 
 def _ratio(a: float | None, b: float | None) -> float | None:
@@ -145,6 +196,8 @@ def _spread(ratios: list[float | None]) -> dict[str, Any]:
 def comparisons(entries: dict[str, dict], pairs: list[tuple[str, str]], protocol) -> list[dict]:
     """Special case / nested family ratios of the torque and angle SSE, per case, and
     their median and 5–95 % range over the random held-out set."""
+    if protocol.on_splits:
+        return [_split_comparison(entries[a], entries[b], a, b) for a, b in pairs]
     out = []
     randoms = list(random_heldout(protocol.random_heldout))
     for special, general in pairs:
@@ -178,3 +231,22 @@ def comparisons(entries: dict[str, dict], pairs: list[tuple[str, str]], protocol
             }
         )
     return out
+
+
+def _split_comparison(a: dict, b: dict, special: str, general: str) -> dict[str, Any]:
+    """Special case / nested family under the score objective: the ratio of their costs
+    (1 / score) on each split, and per task the ratio of their task scores."""
+    tasks = {
+        split: {t: _ratio(m["tasks"].get(t), b_m["tasks"].get(t)) for t in m["tasks"]}
+        for split, m, b_m in (
+            ("train", a["train_metrics"], b["train_metrics"]),
+            ("validation", a["heldout_metrics"]["validation"], b["heldout_metrics"]["validation"]),
+        )
+    }
+    return {
+        "special_case": special,
+        "general": general,
+        "train_cost_ratio": _ratio(a["train_cost"], b["train_cost"]),
+        "validation_cost_ratio": _ratio(a["heldout"]["validation"], b["heldout"]["validation"]),
+        "task_score_ratio": tasks,
+    }

@@ -151,3 +151,69 @@ def _check_document(doc: dict[str, Any]) -> None:
 def protocol_settings(doc: dict[str, Any]) -> RunSettings:
     """A tuning document's run settings: its plant, physics and rig (as `load` read it)."""
     return Protocol.from_dict(doc["protocol"]).settings
+
+
+def tuned_entry(reference: str) -> tuple[str, dict[str, Any]]:
+    """The controller a tuning file holds, as `score` and `compare` take it.
+
+    Parameters
+    ----------
+    reference : str
+        ``TUNING.json`` (a file of one controller) or ``TUNING.json:LABEL`` (one of its
+        controllers, by the label it was tuned under, e.g. ``fopid``).
+
+    Returns
+    -------
+    spec : str
+        The tuned controller's spec (what a run builds).
+    entry : dict
+        What the entry is, for a score file and a leaderboard: ``label`` (a line: the
+        controller, tuned by which objective on which split, budget, seed), ``track``
+        ("benchmark" for the score objective, "paper" for the paper's criteria),
+        ``controller`` (the label), ``objective``, ``split``, ``budget``, ``starts``,
+        ``seed``, ``tuning_cost`` (evaluations, simulated and wall seconds), the whole
+        tuning's ``cpu_time_s``, the file's name and its ``sha256``.
+
+    Raises
+    ------
+    ValueError
+        Not a tuning file, or no such label in it (one line).
+    """
+    import hashlib
+
+    text, _, label = reference.rpartition(":") if ".json:" in reference else (reference, "", "")
+    path = Path(text)
+    doc = load(path)
+    controllers = doc["controllers"]
+    if not label:
+        if len(controllers) != 1:
+            raise ValueError(
+                f"tuned gains file {path} holds {len(controllers)} controllers; name one: "
+                + ", ".join(f"{path}:{k}" for k in controllers)
+            )
+        (label,) = controllers
+    if label not in controllers:
+        raise ValueError(
+            f"tuned gains file {path} has no controller {label!r}: {list(controllers)}"
+        )
+    protocol = doc["protocol"]
+    objective = protocol["cost"]
+    where = protocol.get("split") or f"the {protocol['trajectory']} trajectory"
+    entry = controllers[label]
+    return entry["controller"], {
+        "label": (
+            f"{label} tuned by {objective} on {where} (budget {protocol['budget']}, "
+            f"{protocol['starts']} starts, seed {protocol['seed']})"
+        ),
+        "track": "benchmark" if objective == "score" else "paper",
+        "controller": label,
+        "objective": objective,
+        "split": protocol.get("split"),
+        "budget": protocol["budget"],
+        "starts": protocol["starts"],
+        "seed": protocol["seed"],
+        "tuning_cost": entry.get("tuning_cost"),
+        "cpu_time_s": doc.get("cpu_time_s"),
+        "file": path.name,
+        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+    }

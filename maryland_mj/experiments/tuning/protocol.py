@@ -18,7 +18,22 @@ from ...simulation.settings import split_settings
 from ..optimizers import OPTIMIZERS
 
 COSTS = {"torque": "mse_torque", "angle": "mse_angle"}
-"""Training costs: the sum over the motors of this metric."""
+"""The paper's training costs: the sum over the motors of this metric on the training
+trajectory (the paper track: docs/paper-reproduction.md)."""
+
+OBJECTIVES = {
+    "score": "1 / the benchmark score on the training split (the score's own aggregate)",
+    "torque": "the paper's criterion: sum over motors of the torque-error MSE on one trajectory",
+    "angle": "sum over motors of the angle-error MSE on one trajectory",
+}
+"""What a tuning may minimise (`Protocol.cost`, ``tune --objective``): the benchmark's
+objective (`objective.SuiteCost`, the benchmark track) or one of `COSTS`."""
+
+TRAIN_SPLIT = "maryland-train-v1"
+"""The training split the score objective tunes on (a ``train`` suite)."""
+
+VALIDATION_SPLIT = "maryland-validation-v1"
+"""The split that selects among a score tuning's starts and is its held-out check."""
 
 HELDOUT: dict[str, dict[str, Any]] = {
     "paper": {"trajectory": "paper"},
@@ -82,7 +97,10 @@ class Protocol:
     error: str = "speed"
     """The error signal of every controller that has one."""
     trajectory: str = "minjerk"
-    cost: str = "torque"
+    """The training trajectory of the paper's costs (unused by the score objective)."""
+    cost: str = "score"
+    """The objective, one of `OBJECTIVES` (the benchmark's own unless told; the paper
+    study tunes by "torque")."""
     budget: int = 400
     """Cost evaluations per controller, split evenly over the starts."""
     starts: int = 4
@@ -91,10 +109,25 @@ class Protocol:
     heldout: tuple[str, ...] = tuple(HELDOUT)
     random_heldout: int = RANDOM_HELDOUT
     """Size of the seeded held-out set of random trajectories (`random_heldout`)."""
+    split: str | None = None
+    """The score objective's training split (a ``train`` suite; None: `TRAIN_SPLIT`)."""
+    validation: str | None = None
+    """The score objective's validation split (None: `VALIDATION_SPLIT`)."""
     settings: RunSettings = field(default_factory=RunSettings)
     """The plant, physics and rig of every run, training and held out (a held-out case's
     trajectory and payload over it); dt and integrator recorded as resolved, so that the
-    file says which physics made its numbers."""
+    file says which physics made its numbers. The score objective's runs are its
+    splits' tasks, each with its own settings."""
+
+    def __post_init__(self) -> None:
+        if self.cost == "score":  # the splits are part of what the tuning minimised
+            object.__setattr__(self, "split", self.split or TRAIN_SPLIT)
+            object.__setattr__(self, "validation", self.validation or VALIDATION_SPLIT)
+
+    @property
+    def on_splits(self) -> bool:
+        """Whether the objective is the benchmark's (runs on the splits' tasks)."""
+        return self.cost == "score"
 
     def case_settings(self, case: dict[str, Any] | None = None) -> RunSettings:
         """The settings of a run: the protocol's, with the case's plant changes (a
@@ -143,8 +176,12 @@ class Protocol:
         """Raise ValueError for the first bad setting."""
         if self.error not in ERROR_SIGNALS:
             raise ValueError(f"error must be one of {ERROR_SIGNALS}, got {self.error!r}")
-        if self.cost not in COSTS:
-            raise ValueError(f"cost must be one of {sorted(COSTS)}, got {self.cost!r}")
+        if self.cost not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {list(OBJECTIVES)}, got {self.cost!r}")
+        if self.on_splits:
+            self._validate_splits()
+        elif self.split is not None or self.validation is not None:
+            raise ValueError(f"the {self.cost!r} objective runs no split; give none")
         if self.optimizer not in OPTIMIZERS:
             raise ValueError(
                 f"unknown optimizer {self.optimizer!r}; choose one of {sorted(OPTIMIZERS)}"
@@ -173,6 +210,22 @@ class Protocol:
         unknown = [h for h in self.heldout if h not in HELDOUT]
         if unknown:
             raise ValueError(f"unknown held-out case(s) {unknown}; choose from {sorted(HELDOUT)}")
+
+    def _validate_splits(self) -> None:
+        from .objective import check_split
+
+        check_split(self.split, "train")
+        check_split(self.validation, "validation")
+        if self.heldout or self.random_heldout:
+            raise ValueError(
+                "the score objective is held out on its validation split; "
+                "give no held-out cases (--heldout '' --random-heldout 0)"
+            )
+        if self.settings.to_dict() != RunSettings().to_dict():
+            raise ValueError(
+                "the score objective runs its splits' own tasks (each with its plant, "
+                "physics and rig): run options do not apply"
+            )
 
     @property
     def per_start(self) -> int:

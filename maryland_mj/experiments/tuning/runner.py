@@ -16,8 +16,11 @@ from .search import TuningFailed, check_budget, nested_start, order_nested, sear
 from .space import Candidate, candidate
 
 
-def _entry(cand: Candidate, best: SearchResult, starts: list[dict]) -> dict[str, Any]:
+def _entry(
+    cand: Candidate, best: SearchResult, starts: list[dict], protocol: Protocol, wall: float
+) -> dict[str, Any]:
     gains = cand.space.decode(best.x)
+    evaluations = sum(s["evaluations"] for s in starts)
     return {
         "spec": cand.label,
         "class": f"{cand.cls.__module__}.{cand.cls.__qualname__}",
@@ -25,11 +28,42 @@ def _entry(cand: Candidate, best: SearchResult, starts: list[dict]) -> dict[str,
         "gains": gains,
         "fixed": cand.fixed,
         "train_cost": float(best.fun),
-        "evaluations": sum(s["evaluations"] for s in starts),
+        "evaluations": evaluations,
+        "tuning_cost": _tuning_cost(protocol, evaluations, len(starts), wall),
         "starts": starts,
         "bounds": cand.space.to_json(),
         "at_bound": cand.space.at_bound(best.x),
     }
+
+
+def _tuning_cost(protocol: Protocol, evaluations: int, starts: int, wall: float) -> dict:
+    """What a controller's search cost: evaluations, simulated seconds, wall time (s).
+
+    Under the score objective each start's best point is also evaluated once on the
+    validation split (counted in ``validation_evaluations``); the physics check and the
+    final evaluation are not counted (they choose nothing).
+    """
+    if protocol.on_splits:
+        from .objective import suite_seconds
+
+        simulated = evaluations * suite_seconds(protocol.split)
+        simulated += starts * suite_seconds(protocol.validation)
+        extra = {"validation_evaluations": starts}
+    else:
+        from ...physics.trajectories import get_trajectory
+
+        simulated = evaluations * get_trajectory(protocol.trajectory).duration
+        extra = {}
+    return {"evaluations": evaluations, **extra, "simulated_s": simulated, "wall_s": wall}
+
+
+def _cpu_seconds() -> float:
+    """CPU time of this process and of its finished child processes (s)."""
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def tune(
@@ -82,7 +116,7 @@ def tune(
         raise ValueError(f"controllers to tune must be distinct, got {list(specs)}")
     ordered, special_of = order_nested(cands)
     check_budget(ordered, protocol)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), _cpu_seconds()
     entries: dict[str, dict] = {}
     doing = "starting the executor"
     try:
@@ -91,8 +125,10 @@ def tune(
                 doing = f"tuning {cand.label!r}"
                 special = special_of.get(cand.label)
                 nested = nested_start(cand, entries[special]) if special else None
+                began = time.perf_counter()
                 best, starts = search_candidate(cand, protocol, pool_map, nested, progress)
-                entries[cand.label] = _entry(cand, best, starts)
+                wall = time.perf_counter() - began
+                entries[cand.label] = _entry(cand, best, starts, protocol, wall)
             doing = f"evaluating the tuned {', '.join(map(repr, entries))} on the held-out cases"
             evaluate(entries, protocol, pool_map)
     except TuningFailed as exc:
@@ -104,14 +140,29 @@ def tune(
     pairs = [(special, general) for general, special in special_of.items()]
     doc = {
         "protocol": protocol.to_dict(),
-        "cost": f"sum over motors of {COSTS[protocol.cost]} on the {protocol.settings.plant} plant",
+        "cost": _describe(protocol),
         "versions": versions(),
         "wall_time_s": time.perf_counter() - start,
+        # the pool's workers are reaped when it closes: their CPU time is in by now
+        "cpu_time_s": _cpu_seconds() - cpu,
         "executor": executor,
         "controllers": {c.label: entries[c.label] for c in cands},
         "comparisons": comparisons(entries, pairs, protocol),
     }
     return assess(doc)
+
+
+def _describe(protocol: Protocol) -> str:
+    """The objective in words, as the tuning file states it."""
+    if protocol.on_splits:
+        return (
+            f"1 / score on the training split {protocol.split} (the benchmark's objective; "
+            f"best start chosen on {protocol.validation})"
+        )
+    return (
+        f"sum over motors of {COSTS[protocol.cost]} on the {protocol.settings.plant} plant "
+        f"(the paper's criterion on the {protocol.trajectory} trajectory)"
+    )
 
 
 def _worker_lost() -> tuple[type[BaseException], ...]:

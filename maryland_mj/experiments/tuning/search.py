@@ -17,6 +17,7 @@ from ...bench.metrics import compute_metrics
 from ...bench.registry import build_controller, format_spec
 from ...simulation import RunSettings, SimulationDiverged, simulate
 from ..optimizers import OPTIMIZERS, SearchResult
+from .objective import SuiteCost
 from .protocol import COSTS, Protocol
 from .space import Candidate, SearchSpace
 
@@ -137,12 +138,16 @@ def search_candidate(
     nested: dict[str, float] | None,
     progress: Callable[[str], None] | None,
 ) -> tuple[SearchResult, list[dict[str, Any]]]:
-    """Every start's search; the best result and the per-start records."""
-    fun = TuningCost(
-        cand.name, cand.fixed, cand.space, protocol.trajectory, protocol.cost, protocol.settings
-    )
+    """Every start's search; the best result and the per-start records.
+
+    The best start is the one of lowest training cost; under the score objective, the
+    one of lowest validation cost among the starts that end no worse on the training
+    split than the first (the spec's own, hand-set values): selection reads the
+    validation split, and a tuning never ends worse than its hand-set start.
+    """
+    fun = cost_function(cand, protocol)
     optimizer = OPTIMIZERS[protocol.optimizer]
-    best, records = None, []
+    results, records = [], []
     starts = start_points(cand, protocol, nested)
     for i, (label, x0) in enumerate(starts):
         res = optimizer(
@@ -156,14 +161,43 @@ def search_candidate(
             seed=protocol.seed + i,
         )
         records.append(_start_record(label, x0, res, cand.space))
-        if best is None or res.fun < best.fun:
-            best = res
+        validation = ""
+        if protocol.on_splits:
+            records[-1]["validation_cost"] = _validation_cost(fun, res.x, protocol)
+            validation = f", validation cost {records[-1]['validation_cost']:.6g}"
         if progress is not None:
             progress(
                 f"{cand.label}: start {i + 1}/{len(starts)} ({label}): best cost "
-                f"{res.fun:.6g} after {res.evaluations} evaluations ({res.reason})"
+                f"{res.fun:.6g} after {res.evaluations} evaluations ({res.reason}){validation}"
             )
-    return best, records
+        results.append(res)
+    chosen = _choose(results, records, protocol)
+    for k, record in enumerate(records):
+        record["selected"] = k == chosen
+    return results[chosen], records
+
+
+def cost_function(cand: Candidate, protocol: Protocol) -> TuningCost | SuiteCost:
+    """The protocol's cost of a candidate's points: the score objective on the training
+    split (`objective.SuiteCost`) or a paper cost on the training trajectory."""
+    if protocol.on_splits:
+        return SuiteCost(cand.name, cand.fixed, cand.space, protocol.split)
+    return TuningCost(
+        cand.name, cand.fixed, cand.space, protocol.trajectory, protocol.cost, protocol.settings
+    )
+
+
+def _validation_cost(fun: SuiteCost, x: np.ndarray, protocol: Protocol) -> float:
+    return SuiteCost(fun.name, fun.fixed, fun.space, protocol.validation)(x)
+
+
+def _choose(results: list[SearchResult], records: list[dict], protocol: Protocol) -> int:
+    """The index of the best start (`search_candidate`)."""
+    if not protocol.on_splits:
+        return min(range(len(results)), key=lambda k: (results[k].fun, k))
+    handset = records[0]["start_cost"]
+    eligible = [k for k, r in enumerate(results) if handset is None or r.fun <= handset]
+    return min(eligible or [0], key=lambda k: (records[k]["validation_cost"], k))
 
 
 def order_nested(cands: list[Candidate]) -> tuple[list[Candidate], dict[str, str]]:

@@ -1,0 +1,154 @@
+"""The benchmark's own objective: the suite score on the training split, as a cost.
+
+`score` ranks a controller by the geometric mean over a suite's tasks of
+s_t = e_ref,t / e_t (the reference's platform RMS error over the controller's, a failed
+task at `bench.score.SCORE_FLOOR`). Tuning by it minimises
+
+    cost = 1 / score = geometric mean over the tasks of min(e_t / e_ref,t, 1 / SCORE_FLOOR)
+
+on a ``train`` suite, through the same function that makes a score document
+(`bench.score.score_document`), not a second copy: a point's cost is exactly 1 over the
+score `maryland-bench score` would print for it on that suite. A point the controller's
+class refuses (a gain out of its domain) costs inf; a point whose every task fails costs
+1 / SCORE_FLOOR = 100, as a score of it would say.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ...bench.registry import build_controller, format_spec
+from ...bench.runs import RunConfig
+from ...bench.score import execute_tasks, score_document
+from ...bench.suite import Suite, load_suite
+from .space import SearchSpace
+
+__all__ = ["SCORE_OBJECTIVE", "SuiteCost", "check_split", "split_cost", "suite_seconds"]
+
+SCORE_OBJECTIVE = "score"
+"""The objective's name (`Protocol.cost`, ``tune --objective``)."""
+
+
+@functools.cache
+def _suite(name: str) -> Suite:
+    """A shipped suite, loaded once per process (the workers of a pool each load it)."""
+    return load_suite(name, check_reachable=False)
+
+
+def check_split(name: str, split: str) -> Suite:
+    """The suite `name`, which must be a ``split`` suite (a tuning never reads a test suite).
+
+    Raises
+    ------
+    ValueError
+        An unknown suite, or one of another split (one line naming both).
+    """
+    suite = load_suite(name)
+    if suite.split != split:
+        raise ValueError(
+            f"suite {name!r} is a {suite.split} suite; a tuning's "
+            f"{'training' if split == 'train' else split} split must be a {split} suite "
+            "(the test suite is never read by tuning or training)"
+        )
+    if not suite.reference_rms_mm:
+        raise ValueError(f"suite {name!r} has no frozen reference (maryland-bench suite freeze)")
+    return suite
+
+
+def suite_seconds(suite: str) -> float:
+    """Simulated seconds of one evaluation on a suite: the sum of its tasks' run lengths
+    (`split_cost` runs no undisturbed twins)."""
+    from ...physics.trajectories import get_trajectory
+
+    total = 0.0
+    for task in _suite(suite).tasks:
+        duration = task.settings.get("duration") or get_trajectory(task.trajectory).duration
+        total += duration
+    return total
+
+
+def split_cost(
+    suite: str, specs: Sequence[str], physics: dict[str, Any] | None = None
+) -> list[dict[str, Any]]:
+    """Score documents' essentials of controller specs on a suite, their runs in batches.
+
+    Parameters
+    ----------
+    suite : str
+        A shipped suite's name.
+    specs : sequence of str
+        Controller specs.
+    physics : dict, optional
+        Overrides of every task's physics (``dt``, ``integrator``: the physics check).
+
+    Returns
+    -------
+    list of dict
+        Per spec: ``cost`` (1 / score), ``score``, ``tasks`` (task name → its score) and
+        ``failed`` (the failed tasks' names).
+    """
+    loaded = _suite(suite)
+    # The score reads the platform's RMS error alone: a disturbed task's undisturbed twin
+    # run (for the deviation metrics) changes no score, and costs 3 of a split's 10 runs.
+    lean = {"deviation_from": "start"}
+    configs = [
+        RunConfig.of(
+            controller=spec, name=task.name, **{**task.settings, **(physics or {}), **lean}
+        )
+        for spec in specs
+        for task in loaded.tasks
+    ]
+    records = iter(execute_tasks(configs))
+    out = []
+    for spec in specs:
+        doc = score_document(loaded, spec, [next(records) for _ in loaded.tasks])
+        out.append(
+            {
+                "cost": 1.0 / doc["score"],
+                "score": doc["score"],
+                "tasks": {t["name"]: t["score"] for t in doc["tasks"]},
+                "failed": doc["failed"],
+            }
+        )
+    return out
+
+
+@dataclass(frozen=True)
+class SuiteCost:
+    """The score objective at a point of a candidate's search space (picklable).
+
+    Calling it on a point gives 1 / score on `suite` (module docstring); `many` gives
+    the costs of several points with all their tasks' runs in batches.
+    """
+
+    name: str
+    fixed: dict[str, Any]
+    space: SearchSpace
+    suite: str
+
+    def __call__(self, x: np.ndarray) -> float:
+        return self.many([x])[0]
+
+    def many(self, xs: Sequence[np.ndarray]) -> list[float]:
+        """The costs of several points (each equal to ``self(x)``)."""
+        costs, specs, where = [math.inf] * len(xs), [], []
+        for i, x in enumerate(xs):
+            spec = self.spec(x)
+            try:
+                build_controller(spec)
+            except ValueError:  # gains the class refuses: no point of the space
+                continue
+            specs.append(spec), where.append(i)
+        for i, result in zip(where, split_cost(self.suite, specs), strict=True):
+            costs[i] = result["cost"]
+        return costs
+
+    def spec(self, x: np.ndarray) -> str:
+        """The controller spec of a point."""
+        return format_spec(self.name, {**self.fixed, **self.space.decode(np.asarray(x))})
