@@ -30,11 +30,13 @@ options are `simulate`'s. A trained policy comes back into the benchmark as a
   diverges (the runner's rules), ``truncated`` at the trajectory's end. ``info`` holds the
   time, the running SSE of the angle and torque errors per motor, and at the end the
   full metrics (``info["metrics"]``; ``env.unwrapped.result()`` is the whole run).
-- **A suite's training distribution** (``conditions="maryland-v1"``, with
-  ``trajectory="random"``): each episode draws one of the suite's conditions (ideal,
-  realistic rig, payload, load step, push, plant mismatch; uniformly, from ``np_random``)
-  and runs it on a random trajectory — never on one of the suite's own, so that a policy
-  is not trained on the tasks it is scored on. ``info["condition"]`` names it.
+- **The training distribution** (``conditions="maryland-train-v1"`` with
+  ``trajectory="random"``: what ``gymnasium.make(ENV_ID)`` gives unless told otherwise):
+  each episode draws one of the training split's conditions (ideal, a rig, a payload, a
+  load step, a push, plant mismatch; uniformly, from ``np_random``) and runs it on a
+  random trajectory — never one of a validation or test suite's, so that a policy is not
+  trained on the tasks it is selected or scored on. ``info["condition"]`` names it. A
+  validation or test suite is refused as ``conditions``.
 """
 
 from __future__ import annotations
@@ -77,6 +79,10 @@ __all__ = ["ENV_ID", "TRAJECTORY_CHOICES", "MarylandTrackingEnv", "random_minimu
 ENV_ID = "maryland_mj/MarylandTracking-v0"
 """The registered id (Gymnasium's namespace/name-version convention)."""
 
+TRAIN_SPLIT = "maryland-train-v1"
+"""The training suite whose conditions `gymnasium.make(ENV_ID)` draws its episodes from
+(the score objective's training split, `experiments.tuning.TRAIN_SPLIT`)."""
+
 TRAJECTORY_CHOICES = (*TRAJECTORIES, "random")
 """Episode trajectories: the built-in ones, or "random" minimum-jerk waypoints."""
 
@@ -117,8 +123,11 @@ class MarylandTrackingEnv(gymnasium.Env):
     width, height : int
         Rendered image size (pixels).
     conditions : str, optional
-        A suite (``"maryland-v1"`` or a suite file) whose conditions the episodes draw
-        from, one per episode, on ``trajectory="random"`` (see the module docstring).
+        A training suite (``"maryland-train-v1"``, `TRAIN_SPLIT`, or a suite file of split
+        ``train``) whose conditions the episodes draw from, one per episode, on
+        ``trajectory="random"`` (see the module docstring); by default `TRAIN_SPLIT` on
+        random episodes, none otherwise, None for none. ``gymnasium.make(ENV_ID)`` is
+        random episodes of this training distribution.
     **overrides
         `RunSettings` fields that replace those of `settings` (``plant="decoupled"``,
         ``duration=2.0``, ...), so that ``gymnasium.make(ENV_ID, duration=2.0)`` works.
@@ -145,9 +154,11 @@ class MarylandTrackingEnv(gymnasium.Env):
         render_mode: str | None = None,
         width: int = 480,
         height: int = 360,
-        conditions: str | None = None,
+        conditions: str | None = "default",
         **overrides: Any,
     ) -> None:
+        if conditions == "default":  # random episodes draw the training distribution
+            conditions = TRAIN_SPLIT if trajectory == "random" else None
         if trajectory not in TRAJECTORY_CHOICES:
             raise ValueError(
                 f"unknown trajectory {trajectory!r}; choose one of {list(TRAJECTORY_CHOICES)}"
@@ -363,26 +374,46 @@ class MarylandTrackingEnv(gymnasium.Env):
 def _suite_distribution(
     suite_name: str, base: RunSettings
 ) -> tuple[dict[str, RunSettings], tuple[np.ndarray, ...]]:
-    """A suite's conditions as settings over `base` (its plant, rig and disturbances), and
-    the waypoints of its random trajectories (which an episode must not draw)."""
-    from .bench.suite import load_suite
+    """A training suite's conditions as settings over `base` (its plant, rig and
+    disturbances), and the waypoints of every validation and test suite's random
+    trajectories (which an episode must not draw).
+
+    Raises
+    ------
+    ValueError
+        A suite that is not a ``train`` split: an environment never trains on the tasks
+        that select or rank.
+    """
+    from .bench.suite import available_suites, load_suite
     from .physics.trajectories import RANDOM_PREFIX
     from .simulation.settings import option_names, read_tables
 
     suite = load_suite(suite_name, check_reachable=False)
+    if suite.split != "train":
+        raise ValueError(
+            f"conditions must come from a train suite (e.g. {TRAIN_SPLIT}); {suite.name} is "
+            f"a {suite.split} suite"
+        )
     conditions = {
         name: base.replace(**read_tables({k: v for k, v in table.items() if k in option_names()}))
         for name, table in suite.condition_settings.items()
     }
-    random_ones = {t.trajectory for t in suite.tasks if t.trajectory.startswith(RANDOM_PREFIX)}
-    held_out = tuple(np.asarray(get_trajectory(name).waypoints) for name in sorted(random_ones))
-    return conditions, held_out
+    held_out = []
+    for name in available_suites():
+        other = load_suite(name, check_reachable=False)
+        if other.split == "train":
+            continue
+        random_ones = {t.trajectory for t in other.tasks if t.trajectory.startswith(RANDOM_PREFIX)}
+        held_out += [np.asarray(get_trajectory(n).waypoints) for n in sorted(random_ones)]
+    return conditions, tuple(held_out)
 
 
 if ENV_ID not in gymnasium.registry:
     gymnasium.register(
         id=ENV_ID,
         entry_point=MarylandTrackingEnv,
+        # gymnasium.make(ENV_ID) is the training distribution (the module docstring).
+        kwargs={"trajectory": "random"},
         # gymnasium.make_vec(ENV_ID, num_envs=N) steps all N in one batch (vector_env).
         vector_entry_point="maryland_mj.vector_env:MarylandTrackingVectorEnv",
     )

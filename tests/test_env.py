@@ -39,7 +39,7 @@ def drive(env, controller):
 def test_gymnasium_env_checker_passes():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # advice on the box's range, not failures
-        check_env(menv.MarylandTrackingEnv("random", duration=0.1))
+        check_env(menv.MarylandTrackingEnv("random", duration=0.1, conditions=None))
         check_env(menv.MarylandTrackingEnv("hold", duration=0.1, normalize=True))
 
 
@@ -74,7 +74,7 @@ def test_a_pid_through_the_env_is_simulate_bit_for_bit(plant):
 
 def test_same_seed_same_episode_and_other_seed_another():
     def episode(seed):
-        env = menv.MarylandTrackingEnv("random", duration=0.3)
+        env = menv.MarylandTrackingEnv("random", duration=0.3, conditions=None)
         obs, _ = env.reset(seed=seed)
         out = [obs]
         for _ in range(50):
@@ -286,11 +286,11 @@ def test_random_episodes_check_rig_times_against_their_own_length():
         menv.MarylandTrackingEnv("random", disturbances=[{**late, "time": 10.2}])
 
 
-def test_episodes_draw_the_suites_conditions_never_its_tasks():
-    from maryland_mj.bench.suite import load_suite
+def test_episodes_draw_the_training_conditions_never_a_test_or_validation_task():
+    from maryland_mj.bench.suite import available_suites, load_suite
 
-    suite = load_suite(check_reachable=False)
-    env = menv.MarylandTrackingEnv("random", conditions="maryland-v1", duration=3.5)
+    suite = load_suite(menv.TRAIN_SPLIT, check_reachable=False)
+    env = menv.MarylandTrackingEnv("random", conditions=menv.TRAIN_SPLIT, duration=3.5)
     seen = {}
     for seed in range(24):
         _, info = env.reset(seed=seed)
@@ -298,22 +298,42 @@ def test_episodes_draw_the_suites_conditions_never_its_tasks():
         seen.setdefault(info["condition"], loop.settings)
         held_out = [
             get_trajectory(t.trajectory).waypoints
-            for t in suite.tasks
+            for name in available_suites()
+            if load_suite(name, check_reachable=False).split != "train"
+            for t in load_suite(name, check_reachable=False).tasks
             if t.trajectory.startswith("random:")
         ]
         assert not any(np.array_equal(loop.trajectory.waypoints, w) for w in held_out)
     assert set(seen) == set(suite.conditions)  # 24 draws of 7: every one (seeded)
-    assert seen["rig"].sensors == {"encoder_counts": 4096, "delay": 0.001, "pwm_bits": 12}
-    assert seen["payload2x"].params.m_p == 2 * Params().m_p
+    assert seen["rig"].sensors == {"encoder_counts": 2048, "delay": 0.002, "pwm_bits": 10}
+    assert seen["payload"].params.m_p == 1.5 * Params().m_p
+    assert seen["payload"].nominal_params == Params()  # a payload the model does not know
     assert seen["mismatch_weak"].nominal_params == Params()
     assert seen["load_step"].disturbances[0]["kind"] == "motor_torque"
     assert seen["ideal"] == env.unwrapped.settings
-    again = menv.MarylandTrackingEnv("random", conditions="maryland-v1", duration=3.5)
+    again = menv.MarylandTrackingEnv("random", conditions=menv.TRAIN_SPLIT, duration=3.5)
     _, info = again.reset(seed=5)
     _, first = env.reset(seed=5)
     assert info["condition"] == first["condition"]  # seeded
 
 
-def test_a_suites_conditions_need_random_trajectories():
+def test_a_suites_conditions_need_random_trajectories_and_a_training_suite():
     with pytest.raises(ValueError, match="trajectory must be 'random'"):
-        menv.MarylandTrackingEnv("paper", conditions="maryland-v1")
+        menv.MarylandTrackingEnv("paper", conditions=menv.TRAIN_SPLIT)
+    for split in ("maryland-v1", "maryland-validation-v1"):
+        with pytest.raises(ValueError, match="conditions must come from a train suite"):
+            menv.MarylandTrackingEnv("random", conditions=split)
+
+
+def test_the_registered_environment_is_the_training_distribution():
+    env = gymnasium.make(menv.ENV_ID, duration=2.0)
+    _, info = env.reset(seed=3)
+    assert env.unwrapped.trajectory_name == "random"
+    assert info["condition"] in load_suite_conditions(menv.TRAIN_SPLIT)
+    env.close()
+
+
+def load_suite_conditions(name):
+    from maryland_mj.bench.suite import load_suite
+
+    return load_suite(name, check_reachable=False).conditions

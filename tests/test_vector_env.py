@@ -82,6 +82,7 @@ def test_the_vector_env_is_sync_vector_env_bit_for_bit(options, steps):
     options = dict(options)
     mode, threads = options.pop("autoreset_mode"), options.pop("threads")
     kwargs = {"trajectory": "random", "duration": 0.3, "params": UNSATURATED, **options}
+    kwargs.setdefault("conditions", None)
     batched = MarylandTrackingVectorEnv(3, threads=threads, autoreset_mode=mode, **kwargs)
     reference = SyncVectorEnv([lambda: menv.MarylandTrackingEnv(**kwargs)] * 3, autoreset_mode=mode)
     got, want = _drive(batched, steps, (1, 2)), _drive(reference, steps, (1, 2))
@@ -108,7 +109,7 @@ def test_members_with_disturbances_sensors_and_a_payload_are_sync_bit_for_bit():
         ],
         "sensors": {"encoder_counts": 4096, "delay": 0.002, "pwm_bits": 10},
     }
-    kwargs = {"trajectory": "random", "duration": 0.2, **rig}
+    kwargs = {"trajectory": "random", "duration": 0.2, "conditions": None, **rig}
     batched = MarylandTrackingVectorEnv(2, **kwargs)
     reference = SyncVectorEnv([lambda: menv.MarylandTrackingEnv(**kwargs)] * 2)
     got, want = _drive(batched, 420), _drive(reference, 420)
@@ -127,7 +128,7 @@ def test_make_vec_builds_it_and_sync_mode_stays_available():
     obs, reward, terminated, truncated, _ = env.step(np.zeros((2, 3)))
     assert reward.shape == (2,) and not terminated.any() and not truncated.any()
     env.close()
-    sync = gymnasium.make_vec(menv.ENV_ID, num_envs=2, vectorization_mode="sync", duration=0.1)
+    sync = gymnasium.make_vec(menv.ENV_ID, num_envs=2, vectorization_mode="sync", duration=2.0)
     assert isinstance(sync, SyncVectorEnv) and not isinstance(sync, MarylandTrackingVectorEnv)
     sync.close()
 
