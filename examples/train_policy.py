@@ -13,8 +13,12 @@ training). The policy is residual: its action is added to the normalised feed-fo
 voltage V_ff/V_max that the observation carries, in training (`Residual`) and in the
 benchmark alike — the usual way to give a learned controller the model's open-loop part.
 
-What it reached here (2 shared cores, 5 minutes, 187 000 environment steps, seed 0), on
-the paper trajectory, scored by ``maryland-bench compare`` with the benchmark's metrics:
+The environment's reward is now the platform error the suite scores, and its random
+episodes draw the training split's conditions (docs/controllers.md). What the example
+reached with its earlier reward — the paper's angle and torque errors (``angle_weight
+1e4, torque_weight 1``, no platform term), on ideal episodes — is kept below as the
+finding that made the change (2 shared cores, 5 minutes, 187 000 environment steps,
+seed 0), on the paper trajectory, scored by ``maryland-bench compare``:
 
 =====================================  ============  =============  ============
 controller                             Σ torque SSE  Σ angle SSE    platform RMS

@@ -20,15 +20,19 @@ options are `simulate`'s. A trained policy comes back into the benchmark as a
   a flat ``Box`` (layout and scales in `maryland_mj.controllers.policy`); the same as a
   `maryland_mj.controllers.Observation`, exposed as ``env.unwrapped.observation`` so that any
   `Controller` can drive the environment.
-- **Reward** after the period: −(angle_weight·Σ_i (θ_d − θ)² + torque_weight·Σ_i
-  (Tm_des − Kt·i)²) at the new sample, from the plant's own state (no measurement noise):
-  the per-sample terms of the benchmark's angle and torque SSE. The last step, which
-  applies the voltage of the final sample, observes nothing new and earns 0.
+- **Reward** after the period: −(platform_weight·|p − p_d|²/mm² + angle_weight·Σ_i
+  (θ_d − θ)² + torque_weight·Σ_i (Tm_des − Kt·i)²) at the new sample, from the plant's own
+  state (no measurement noise). By default only the first: the per-sample summand of the
+  platform's squared RMS error, the measure the suite scores (an episode's rewards add up
+  to −N·RMS² in mm²); the others are the per-sample terms of the paper's angle and torque
+  SSE. The last step, which applies the voltage of the final sample, observes nothing new
+  and earns 0.
 - **Episode**: one trajectory (``"paper"``, ``"circle"``, ``"helix"``, ``"minjerk"``,
   ``"hold"``, or ``"random"``: minimum-jerk moves through waypoints drawn from the
   environment's seeded ``np_random`` inside the workspace); ``terminated`` when the run
   diverges (the runner's rules), ``truncated`` at the trajectory's end. ``info`` holds the
-  time, the running SSE of the angle and torque errors per motor, and at the end the
+  time, the running SSE of the angle and torque errors per motor and of the platform
+  error (``sse_platform_mm2``, mm²), and at the end the
   full metrics (``info["metrics"]``; ``env.unwrapped.result()`` is the whole run).
 - **The training distribution** (``conditions="maryland-train-v1"`` with
   ``trajectory="random"``: what ``gymnasium.make(ENV_ID)`` gives unless told otherwise):
@@ -86,11 +90,23 @@ TRAIN_SPLIT = "maryland-train-v1"
 TRAJECTORY_CHOICES = (*TRAJECTORIES, "random")
 """Episode trajectories: the built-in ones, or "random" minimum-jerk waypoints."""
 
-ANGLE_WEIGHT = 1e4
-"""Default weight of Σ (θ_d − θ)² in the reward (1/rad²): 1 mrad on each joint costs 0.03."""
+PLATFORM_WEIGHT = 1.0
+"""Default weight of |p − p_d|² in mm² in the reward (1/mm²): the per-sample summand of the
+platform's squared RMS error, the benchmark's measure (an episode's rewards sum to −N·RMS²
+in mm², N samples)."""
 
-TORQUE_WEIGHT = 1.0
-"""Default weight of Σ (Tm_des − Tm)² in the reward (1/(N·m)²)."""
+ANGLE_WEIGHT = 0.0
+"""Default weight of Σ (θ_d − θ)² in the reward (1/rad²; 1e4 makes 1 mrad on each joint
+cost 0.03)."""
+
+TORQUE_WEIGHT = 0.0
+"""Default weight of Σ (Tm_des − Tm)² in the reward (1/(N·m)²; the paper's torque error,
+which is no tracking measure: a policy rewarded by it alone learns to pass the
+feed-forward through)."""
+
+LOST_PLATFORM_MM = 1e3
+"""The platform error (mm) a sample without a platform pose counts in the reward (the
+decoupled plant's angles beyond the workspace): the workspace's size, never NaN."""
 
 
 class _Policy(Controller):
@@ -116,8 +132,8 @@ class MarylandTrackingEnv(gymnasium.Env):
         Observe the desired motor torque and the feed-forward voltage too.
     normalize : bool
         Normalised observation and action in [−1, 1] (see `maryland_mj.controllers.policy`).
-    angle_weight, torque_weight : float
-        Reward weights (1/rad², 1/(N·m)²), ≥ 0.
+    platform_weight, angle_weight, torque_weight : float
+        Reward weights (1/mm², 1/rad², 1/(N·m)²), ≥ 0.
     render_mode : {None, "rgb_array"}
         "rgb_array" renders the mechanism with MuJoCo's renderer (needs OpenGL).
     width, height : int
@@ -149,6 +165,7 @@ class MarylandTrackingEnv(gymnasium.Env):
         *,
         feedforward: bool = True,
         normalize: bool = False,
+        platform_weight: float = PLATFORM_WEIGHT,
         angle_weight: float = ANGLE_WEIGHT,
         torque_weight: float = TORQUE_WEIGHT,
         render_mode: str | None = None,
@@ -180,6 +197,7 @@ class MarylandTrackingEnv(gymnasium.Env):
         self.feedforward = check_flag("MarylandTrackingEnv", "feedforward", feedforward)
         self.normalize = check_flag("MarylandTrackingEnv", "normalize", normalize)
         owner = "MarylandTrackingEnv"
+        self.platform_weight = check_number(owner, "platform_weight", platform_weight, low=0.0)
         self.angle_weight = check_number(owner, "angle_weight", angle_weight, low=0.0)
         self.torque_weight = check_number(owner, "torque_weight", torque_weight, low=0.0)
         self.render_mode = render_mode
@@ -231,6 +249,7 @@ class MarylandTrackingEnv(gymnasium.Env):
         if self._seat is not None:
             self._seat(self._loop)
         self._sse_angle, self._sse_torque = np.zeros(3), np.zeros(3)
+        self._sse_platform_mm2 = 0.0
         self._diverged = None
         with self._hooks():
             self._loop.observe()
@@ -340,11 +359,19 @@ class MarylandTrackingEnv(gymnasium.Env):
         angle2, torque2 = angle * angle, torque * torque
         self._sse_angle += angle2
         self._sse_torque += torque2
+        platform_mm = 1e3 * self._loop.platform_error()
+        if not math.isfinite(platform_mm):
+            platform_mm = LOST_PLATFORM_MM
+        self._sse_platform_mm2 += platform_mm * platform_mm
         # Three terms each, summed in Python (a NumPy sum costs ~1 µs a call; same order,
         # same bits): this runs once per step.
         a0, a1, a2 = angle2.tolist()
         t0, t1, t2 = torque2.tolist()
-        return -(self.angle_weight * (a0 + a1 + a2) + self.torque_weight * (t0 + t1 + t2))
+        return -(
+            self.platform_weight * platform_mm * platform_mm
+            + self.angle_weight * (a0 + a1 + a2)
+            + self.torque_weight * (t0 + t1 + t2)
+        )
 
     def _info(self) -> dict[str, Any]:
         loop = self._loop
@@ -352,6 +379,7 @@ class MarylandTrackingEnv(gymnasium.Env):
             "t": float(loop.obs.t),
             "samples": min(loop.k + 1, loop.t.size),
             "sse_angle": self._sse_angle.copy(),
+            "sse_platform_mm2": self._sse_platform_mm2,
             "sse_torque": self._sse_torque.copy(),
         }
         if self._diverged is not None:

@@ -53,7 +53,8 @@ def test_make_by_id_after_import():
 
 @pytest.mark.parametrize("plant", ["mujoco", "decoupled"])
 def test_a_pid_through_the_env_is_simulate_bit_for_bit(plant):
-    env = gymnasium.make(menv.ENV_ID, trajectory="paper", duration=6.0, plant=plant)
+    weights = {"platform_weight": 0.0, "angle_weight": 1e4, "torque_weight": 1.0}
+    env = gymnasium.make(menv.ENV_ID, trajectory="paper", duration=6.0, plant=plant, **weights)
     env.reset(seed=0)
     steps, rewards, terminated, info = drive(env, PID(**STIFF))
     ref = simulate(PID(**STIFF), "paper", duration=6.0, plant=plant)
@@ -70,6 +71,20 @@ def test_a_pid_through_the_env_is_simulate_bit_for_bit(plant):
     assert sum(rewards) == pytest.approx(total + e0, rel=1e-12)  # sample 0 earns no reward
     assert rewards[-1] == 0.0
     np.testing.assert_allclose(info["sse_angle"], m["sse_angle"], rtol=1e-12)
+
+
+@pytest.mark.parametrize("plant", ["mujoco", "decoupled"])
+def test_the_default_reward_is_the_platform_error_the_suite_scores(plant):
+    env = gymnasium.make(menv.ENV_ID, trajectory="circle", duration=2.0, plant=plant)
+    env.reset(seed=0)
+    steps, rewards, _, info = drive(env, PID(**STIFF))
+    result = env.unwrapped.result()
+    error_mm = 1e3 * np.linalg.norm(result.platform - result.platform_des, axis=1)
+    # the rewards are the per-sample squares (sample 0 earns none), summing to -N RMS^2
+    assert sum(rewards) == pytest.approx(-np.sum(error_mm[1:] ** 2), rel=1e-12)
+    rms_mm = 1e3 * info["metrics"]["platform_rms_error_m"]
+    assert info["sse_platform_mm2"] == pytest.approx(steps * rms_mm**2, rel=1e-12)
+    assert -rewards[0] == pytest.approx(error_mm[1] ** 2, rel=1e-12)  # step 1: sample 1
 
 
 def test_same_seed_same_episode_and_other_seed_another():

@@ -10,6 +10,7 @@ shown (the references, and the rig's sensors acting on the plant's θ and θ̇) 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -236,6 +237,13 @@ class ClosedLoop:
             self.ref.theta[k] - self.theta,
             self.ref.torque_des[k] - self.params.motor.kt * self.plant.current_at(k),
         )
+
+    def platform_error(self) -> float:
+        """|p − p_d| (m) at the sample observed last, from the plant's own state: the
+        summand of the platform RMS error (NaN where the plant has no platform pose)."""
+        k = self.k - 1 if self.finished else self.k
+        d = self.plant.platform_at(k) - self.ref.p[k]
+        return math.sqrt(float(d @ d))
 
     def apply(self, volt, who: str = "controller") -> NDArray:
         """Hold the voltage for control period k, checked and clipped; return it as applied.

@@ -94,6 +94,9 @@ class Plant(Protocol):
     def current_at(self, k: int) -> NDArray:
         """The motor currents logged at sample k (A)."""
 
+    def platform_at(self, k: int) -> NDArray:
+        """The platform's position logged at sample k (m); NaN where it has none."""
+
     def advance(self, k: int, volt: NDArray) -> None:
         """Hold `volt` (V) for control period k."""
 
@@ -197,6 +200,11 @@ class MujocoPlant:
     def current_at(self, k: int) -> NDArray:
         """The motor currents logged at sample k (A)."""
         return self.current[k]
+
+    def platform_at(self, k: int) -> NDArray:
+        """The platform body's position at sample k (m): its free joint's, as `series`."""
+        start = self.layout.platform_qpos
+        return self.qpos_log[k, start : start + 3]
 
     def advance(self, k: int, volt: NDArray) -> None:
         """Hold `volt` for one control period; check for divergence every CHECK_EVERY."""
@@ -338,6 +346,11 @@ class DecoupledPlant:
     def current_at(self, k: int) -> NDArray:
         """The motor currents logged at sample k (A)."""
         return self.log[k, :, 0]
+
+    def platform_at(self, k: int) -> NDArray:
+        """The platform's position at sample k by the forward kinematics of its input
+        angles (m), as `series`; NaN where they have no pose."""
+        return forward(self.log[k : k + 1, :, 2], self.params, invalid="nan")[0]
 
     def advance(self, k: int, volt: NDArray) -> None:
         # x Φ + V Γ + w, summed in that order (as one expression would), in place.
