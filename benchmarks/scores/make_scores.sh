@@ -1,29 +1,52 @@
 #!/usr/bin/env bash
-# Regenerates the committed baseline scores on the frozen suite (docs/metrics.md, "Scores"):
-# every baseline at full durations, then `score --check` of each. Run from the repository
-# root in the locked environment (requirements/lock.txt); about 3 min per controller on
-# 2 cores for the PID-like ones, about 3x that for ctc (its model is evaluated in Python);
-# then the leaderboard of them all, benchmarks/scores/LEADERBOARD.md.
+# Regenerates the committed scores on the frozen test suite (docs/metrics.md, "Scores"):
+# every entry at full durations, then `score --check` of each, then the leaderboard of them
+# all, benchmarks/scores/LEADERBOARD.md. Run from the repository root in the locked
+# environment (requirements/lock.txt). An entry is NAME=CONTROLLER: a spec (hand-set and
+# the paper track's presets) or a tuning file's TUNING.json:LABEL (the benchmark track,
+# labelled by how it was tuned). About 40 s of CPU per PID-like entry on this 2-core
+# machine (a score is 63 runs of 6-15 s), about 3x that for ctc (its model runs in Python).
 #
-#   bash benchmarks/scores/make_scores.sh            # all baselines
-#   bash benchmarks/scores/make_scores.sh adrc ctc   # some
+#   bash benchmarks/scores/make_scores.sh                     # every entry
+#   bash benchmarks/scores/make_scores.sh adrc bench_ctc      # some, by NAME
 set -euo pipefail
 suite=maryland-v1
 out=benchmarks/scores
-baselines=("$@")
-if [ ${#baselines[@]} -eq 0 ]; then
-  baselines=(stiff_pid model_based tuned_pid_position tuned_fopid_position ctc adrc lqr
-    tuned_ctc tuned_adrc tuned_lqr)
-fi
-for controller in "${baselines[@]}"; do
+tuned=benchmarks/tuned
+entries=(
+  stiff_pid=stiff_pid model_based=model_based ctc=ctc adrc=adrc lqr=lqr
+  # the paper track: tuned by the paper's torque criterion (benchmarks/tuned/tuned_*.json)
+  tuned_pid_position=tuned_pid_position tuned_fopid_position=tuned_fopid_position
+  tuned_ctc=tuned_ctc tuned_adrc=tuned_adrc tuned_lqr=tuned_lqr
+  # the benchmark track: tuned by the score on the training split, three seeds of PID/FOPID
+  bench_pid_seed0="$tuned/benchmark_seed0.json:stiff_pid"
+  bench_fopid_seed0="$tuned/benchmark_seed0.json:fopid"
+  bench_pid_seed1="$tuned/benchmark_seed1.json:stiff_pid"
+  bench_fopid_seed1="$tuned/benchmark_seed1.json:fopid"
+  bench_pid_seed2="$tuned/benchmark_seed2.json:stiff_pid"
+  bench_fopid_seed2="$tuned/benchmark_seed2.json:fopid"
+  bench_adrc="$tuned/benchmark_baselines.json:adrc"
+  bench_lqr="$tuned/benchmark_baselines.json:lqr"
+  bench_ctc="$tuned/benchmark_baselines.json:ctc"
+)
+chosen=()
+for entry in "${entries[@]}"; do
+  name=${entry%%=*}
+  if [ $# -eq 0 ] || [[ " $* " == *" $name "* ]]; then
+    chosen+=("$entry")
+  fi
+done
+for entry in "${chosen[@]}"; do
+  name=${entry%%=*} controller=${entry#*=}
   tmp=$(mktemp -d)
   # exit 1 (a failed task) still gives a valid score: keep it, the failure is in the file
   maryland-bench score "$controller" --suite "$suite" --out "$tmp" --baselines "$out" || true
-  cp "$tmp/score.json" "$out/$controller.json"
-  cp "$tmp/scores.png" "$out/$controller.png"
+  cp "$tmp/score.json" "$out/$name.json"
+  cp "$tmp/scores.png" "$out/$name.png"
   rm -rf "$tmp"
 done
-for controller in "${baselines[@]}"; do
-  maryland-bench score --check "$out/$controller.json"
+for entry in "${chosen[@]}"; do
+  maryland-bench score --check "$out/${entry%%=*}.json"
 done
-maryland-bench leaderboard --scores "$out" > "$out/LEADERBOARD.md"
+maryland-bench leaderboard --scores "$out" --versus bench_fopid_seed0,bench_pid_seed0 \
+  > "$out/LEADERBOARD.md"

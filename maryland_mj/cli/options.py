@@ -28,7 +28,7 @@ def choices(names) -> str:
 
 CONTROLLER_HELP = (
     f"built-in names ({choices(BUILTIN)}) or module:Class / file.py:Class, each optionally "
-    "NAME(key=value, ...); comma-separated"
+    "NAME(key=value, ...), or a tuning file's controller TUNING.json[:LABEL]; comma-separated"
 )
 
 

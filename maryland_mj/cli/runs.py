@@ -62,10 +62,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     timer = Timer()
     by_plant = {plant: run_settings(args, plant=plant) for plant in _plants(args.plant)}
+    controllers = [_resolved(c) for c in split_specs(args.controllers)]
     configs = [
-        RunConfig(c, args.trajectory, settings, deviation_from=args.deviation_from)
+        RunConfig(spec, args.trajectory, settings, deviation_from=args.deviation_from, **named)
         for settings in by_plant.values()
-        for c in split_specs(args.controllers)
+        for spec, named in controllers
     ]
     check_targets(args)
     records = simulate_runs(configs, args, timer)
@@ -73,6 +74,19 @@ def cmd_compare(args: argparse.Namespace) -> int:
     print()
     command = "maryland-bench " + " ".join(sys.argv[1:])
     return finish(args, records, command, timer, args.trajectory)
+
+
+def _resolved(item: str) -> tuple[str, dict]:
+    """A controller of `--controllers`: a spec, or a tuning file's entry
+    (``TUNING.json[:LABEL]``) as its spec and a run name that says what it is."""
+    if ".json" not in item.split("(")[0]:
+        return item, {}
+    from ..bench.registry import spec_label
+    from ..experiments.tuning import tuned_entry
+
+    spec, entry = tuned_entry(item)
+    seed = f"_seed{entry['seed']}" if entry.get("seed") is not None else ""
+    return spec, {"name": f"{spec_label(entry['controller'])}_{entry['objective']}{seed}"}
 
 
 def _tuned_configs(doc: dict, trajectory: str, settings, deviation_from: str):
