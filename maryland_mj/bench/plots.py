@@ -356,41 +356,132 @@ def plot_convergence_study(rows: list[dict[str, Any]], title: str, path: Path) -
     return save_figure(fig, path)
 
 
+def _entry_name(doc: dict[str, Any]) -> str:
+    """A short name of a scored entry: its tuning label's head, or its spec without the
+    folders of a file path (a legend never carries an absolute path)."""
+    entry = doc.get("entry")
+    if isinstance(entry, dict) and entry.get("controller"):
+        seed = f" s{entry['seed']}" if entry.get("seed") is not None else ""
+        return f"{Path(str(entry['controller'])).name} ({entry.get('objective')}{seed})"
+    spec = str(doc["controller"])
+    head, paren, _ = spec.partition("(")
+    name = Path(head).name if "/" in head else head
+    return name + ("(…)" if paren else "")
+
+
 def plot_scores(doc: dict[str, Any], baselines: dict[str, dict[str, Any]], path: Path) -> Path:
-    """Per-task scores (reference error / controller error, log scale) of a score document,
-    one row of bars per condition group, beside those of committed baselines' scores.
+    """A score as scores are compared: per condition with intervals, and error against
+    effort beside the other entries.
+
+    Left: the entry's score per condition (geometric mean over the condition's tasks, log
+    scale) with its 95 % interval (a bootstrap over those tasks), each other entry's as a
+    grey tick. Right: error (1 / overall score) against effort (mean electrical energy
+    per task) of every entry, the Pareto front of the lower-left drawn; this entry in
+    colour.
 
     Parameters
     ----------
     doc : dict
         A score document (`bench.score.score_document`).
     baselines : dict
-        Controller spec → score document of the same suite version (may be empty).
+        Name → score document of the same suite version (may be empty).
     path : Path
         The PNG to write.
     """
+    from scipy.stats import bootstrap
+
     from .score import SCORE_FLOOR
 
-    names = [t["name"] for t in doc["tasks"]]
-    series = {doc["controller"]: doc, **baselines}
-    fig, ax = plt.subplots(figsize=(max(8.0, 0.22 * len(names) * (1 + 0.25 * len(series))), 5))
-    fig.subplots_adjust(left=0.06, right=0.99, top=0.9, bottom=0.3)
-    x = np.arange(len(names))
-    width = 0.8 / len(series)
-    for k, (label, other) in enumerate(series.items()):
-        scores = {t["name"]: t.get("score") for t in other["tasks"]}
-        y = [max(scores.get(n) or 0.0, SCORE_FLOOR) for n in names]
-        total = other.get("score")
-        tag = f"{label} ({total:.3f})" if total is not None else label
-        ax.bar(x + (k - (len(series) - 1) / 2) * width, y, width, label=tag, alpha=0.85)
+    def logs_by_condition(d: dict[str, Any]) -> dict[str, np.ndarray]:
+        out: dict[str, list[float]] = {}
+        for t in d["tasks"]:
+            s = t.get("score") if t.get("status") == "ok" else None
+            ok = isinstance(s, int | float) and np.isfinite(s)
+            out.setdefault(t["condition"], []).append(
+                np.log(max(s, SCORE_FLOOR) if ok else SCORE_FLOOR)
+            )
+        return {c: np.array(v) for c, v in out.items()}
+
+    def effort(d: dict[str, Any]) -> float | None:
+        e = [t["summary"].get("electrical_energy_j") for t in d["tasks"] if t.get("summary")]
+        return float(np.mean(e)) if e and all(isinstance(v, int | float) for v in e) else None
+
+    mine = logs_by_condition(doc)
+    conditions = list(mine)
+    fig, (ax, pareto) = plt.subplots(
+        1, 2, figsize=(12.0, 4.8), gridspec_kw={"width_ratios": [1.6, 1.0]}
+    )
+    fig.subplots_adjust(left=0.07, right=0.98, top=0.86, bottom=0.2, wspace=0.3)
+    x = np.arange(len(conditions))
+    centre, low, high = [], [], []
+    for c in conditions:
+        v = mine[c]
+        centre.append(float(np.exp(v.mean())))
+        if v.size > 1 and np.ptp(v) > 0:
+            ci = bootstrap(
+                (v,), np.mean, n_resamples=2000, method="percentile", rng=np.random.default_rng(0)
+            ).confidence_interval
+            low.append(float(np.exp(ci.low))), high.append(float(np.exp(ci.high)))
+        else:
+            low.append(centre[-1]), high.append(centre[-1])
+    name = _entry_name(doc)
+    ax.bar(x, centre, 0.6, color="C0", alpha=0.85, label=name)
+    ax.errorbar(
+        x,
+        centre,
+        yerr=[np.subtract(centre, low), np.subtract(high, centre)],
+        fmt="none",
+        ecolor="k",
+        capsize=3,
+        lw=1,
+        label="95 % interval over the tasks",
+    )
+    for k, other in enumerate(baselines.values()):
+        theirs = logs_by_condition(other)
+        ys = [float(np.exp(theirs[c].mean())) if c in theirs else np.nan for c in conditions]
+        ax.plot(x, ys, "_", color="0.45", ms=18, mew=1.2, label="other entries" if k == 0 else None)
     ax.axhline(1.0, color="k", lw=0.8, ls="--")
     ax.set_yscale("log")
-    ax.set_xticks(x, names, rotation=90, fontsize=6)
-    ax.set_xlim(-0.6, len(names) - 0.4)
+    ax.set_xticks(x, conditions, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel(
         f"score (reference {doc['reference']['controller']} = 1; failed = {SCORE_FLOOR:g})"
     )
     ax.grid(alpha=0.3, axis="y")
-    ax.legend(fontsize=7, ncols=min(4, len(series)))
-    ax.set_title(f"{doc['suite']['name']}: per-task scores (overall in brackets)")
+    ax.legend(fontsize=7, loc="best")
+    total = doc.get("score")
+    ax.set_title(
+        f"{name} on {doc['suite']['name']}: score per condition"
+        + (f" (overall {total:.3f})" if total is not None else ""),
+        fontsize=10,
+    )
+    points = []
+    for label, d in {name: doc, **{_entry_name(o): o for o in baselines.values()}}.items():
+        e, score = effort(d), d.get("score")
+        if e is not None and score:
+            points.append((label, 1.0 / score, e, d is doc))
+    front = sorted(points, key=lambda p: (p[1], p[2]))
+    best, pareto_pts = np.inf, []
+    for p in front:
+        if p[2] < best:
+            best = p[2]
+            pareto_pts.append(p)
+    if len(pareto_pts) > 1:
+        pareto.plot(
+            [p[1] for p in pareto_pts],
+            [p[2] for p in pareto_pts],
+            "-",
+            color="0.7",
+            lw=1,
+            label="Pareto front",
+        )
+    for label, err, e, is_mine in points:
+        pareto.plot(err, e, "o", color="C0" if is_mine else "0.45", ms=7 if is_mine else 5)
+        pareto.annotate(label, (err, e), fontsize=6, xytext=(3, 3), textcoords="offset points")
+    pareto.set_xscale("log")
+    pareto.set_xlabel("error: 1 / score (reference = 1)")
+    pareto.set_ylabel("effort: electrical energy per task (J)")
+    pareto.set_title("error against effort (lower left is better)", fontsize=10)
+    pareto.grid(alpha=0.3)
+    if len(pareto_pts) > 1:
+        pareto.legend(fontsize=7)
     return save_figure(fig, path)

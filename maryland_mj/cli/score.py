@@ -60,7 +60,8 @@ def scorecard(doc: dict) -> str:
 
 
 def _baselines(folder: Path, doc: dict) -> dict[str, dict]:
-    """The committed scores of the same suite version in `folder` (a missing folder: none)."""
+    """The committed scores of the same suite version in `folder` (a missing folder or an
+    unreadable file: none), by file name; the entry itself left out."""
     import json
 
     out = {}
@@ -69,9 +70,14 @@ def _baselines(folder: Path, doc: dict) -> dict[str, dict]:
             other = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError):
             continue
-        if isinstance(other, dict) and other.get("suite") == doc["suite"]:
-            if other.get("controller") != doc["controller"]:
-                out[other["controller"]] = other
+        if (
+            isinstance(other, dict)
+            and other.get("suite") == doc["suite"]
+            and isinstance(other.get("tasks"), list)
+            and other.get("controller") != doc["controller"]
+            and len(other["tasks"]) == len(doc["tasks"])
+        ):
+            out[path.stem] = other
     return out
 
 
