@@ -15,7 +15,21 @@ The package is layered; data flows one way:
 - `maryland_mj.cli` — the `maryland-bench` command.
 """
 
+import os as _os
+import sys as _sys
+
 __version__ = "0.1.0"
+
+# Without a screen, MuJoCo's renderer (the environment's rgb_array frames) cannot use its
+# default GLFW context; MuJoCo reads MUJOCO_GL once, when it is first imported, so the
+# choice is made here, before any layer imports it: EGL renders offscreen (Mesa's EGL
+# with llvmpipe on a machine without a GPU). A user's own MUJOCO_GL is kept.
+if (
+    _sys.platform.startswith("linux")
+    and not (_os.environ.get("DISPLAY") or _os.environ.get("WAYLAND_DISPLAY"))
+    and "mujoco" not in _sys.modules
+):
+    _os.environ.setdefault("MUJOCO_GL", "egl")
 
 # The names below load on first use (PEP 562), so that `import maryland_mj.controllers`
 # (control laws, no MuJoCo) does not pull in the physics and MuJoCo.

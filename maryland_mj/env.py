@@ -390,13 +390,30 @@ class MarylandTrackingEnv(gymnasium.Env):
 
     def _render_target(self):
         if self._renderer is None:
+            global _RENDER_ERROR
+            if _RENDER_ERROR is not None:  # a second try would abort the process (MuJoCo)
+                raise RuntimeError(_RENDER_ERROR)
             import mujoco
 
             from .physics.model import load_model
 
             model = load_model(self.params, variant=self.settings.variant, scene=True)
-            self._renderer = (mujoco.Renderer(model, self.height, self.width), mujoco.MjData(model))
+            try:
+                renderer = mujoco.Renderer(model, self.height, self.width)
+            except Exception as exc:  # no OpenGL context: MuJoCo's FatalError, ImportError
+                _RENDER_ERROR = (
+                    f"cannot render: MuJoCo found no OpenGL context ({type(exc).__name__}: "
+                    f"{str(exc).splitlines()[0] if str(exc) else ''}); without a screen set "
+                    "MUJOCO_GL=egl (Mesa's libegl) or osmesa before Python starts"
+                )
+                raise RuntimeError(_RENDER_ERROR) from None
+            self._renderer = (renderer, mujoco.MjData(model))
         return self._renderer
+
+
+_RENDER_ERROR: str | None = None
+"""Why MuJoCo could not make a renderer in this process, once it failed (MuJoCo aborts the
+process on a second attempt after a failed OpenGL context)."""
 
 
 def _suite_distribution(

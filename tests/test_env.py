@@ -248,6 +248,56 @@ def test_render_rgb_array_where_opengl_is_available():
     pytest.skip(f"no OpenGL backend (MUJOCO_GL=egl or osmesa) here: {proc.stderr[-200:]}")
 
 
+CHECK_MADE = """
+import gymnasium
+from gymnasium.utils.env_checker import check_env
+import maryland_mj.env
+check_env(gymnasium.make("maryland_mj/MarylandTracking-v0", duration=2.0))
+print("checked")
+"""
+
+RENDER_TWICE = """
+import maryland_mj.env as menv
+env = menv.MarylandTrackingEnv("hold", duration=0.05, render_mode="rgb_array")
+env.reset(seed=0)
+for _ in range(2):
+    try:
+        env.render()
+    except RuntimeError as exc:
+        print(exc)
+"""
+
+
+def test_the_made_environment_passes_gymnasiums_checker_without_a_screen():
+    """Gymnasium's checker renders a made environment in each of its render modes."""
+    screenless = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "MUJOCO_GL")}
+    proc = subprocess.run(
+        [sys.executable, "-c", CHECK_MADE],
+        env=screenless,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    if proc.returncode != 0 and "cannot render: MuJoCo found no OpenGL context" in proc.stderr:
+        pytest.skip("no EGL on this machine (Debian: libegl-mesa0)")
+    assert proc.returncode == 0 and "checked" in proc.stdout, proc.stderr[-2000:]
+
+
+def test_rendering_without_opengl_fails_cleanly_twice():
+    broken = {**os.environ, "MUJOCO_GL": "osmesa"}  # no OSMesa here: no context
+    proc = subprocess.run(
+        [sys.executable, "-c", RENDER_TWICE],
+        env=broken,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    if "Traceback" not in proc.stderr and proc.stdout.count("cannot render") == 0:
+        pytest.skip("OSMesa renders on this machine: no failure to check")
+    assert proc.returncode == 0, proc.stderr[-2000:]  # not 134: MuJoCo did not abort
+    assert proc.stdout.count("cannot render: MuJoCo found no OpenGL context") == 2
+
+
 def test_the_env_forwards_disturbances_sensors_and_integrator_bit_for_bit():
     rig = {
         "integrator": "RK4",
