@@ -20,7 +20,7 @@ from maryland_mj import cli
         (["--jobs", "0"], "argument --jobs: expected a whole number >= 1, got '0'"),
         (["--out", ""], "--out must name a folder, got an empty string"),
         (["--out", "/proc/maryland"], "is not writable"),
-        (["--rerun", "missing/run.rrd"], "folder missing does not exist"),
+        (["--rerun", "/proc/maryland/run.rrd"], "is not writable"),
     ],
 )
 def test_bad_command_line_is_one_line_and_writes_nothing(

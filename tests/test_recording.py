@@ -135,8 +135,11 @@ def test_cli_writes_one_recording_and_bad_targets_fail_early(tmp_path, capsys):
     rows, _ = read(rrd)
     assert any(k.startswith("/hold_stiff_pid_mujoco/") for k in rows)
     assert any(k.startswith("/hold_pid_mujoco/") for k in rows)
-    with pytest.raises(ValueError, match="does not exist"):
-        check_target(tmp_path / "missing" / "x.rrd")
+    check_target(tmp_path / "missing" / "x.rrd")  # a folder to be made, like --out's
+    assert not (tmp_path / "missing").exists()  # checked, nothing made
+    (tmp_path / "file").write_text("mine")
+    with pytest.raises(ValueError, match="is a file, not a folder"):
+        check_target(tmp_path / "file" / "x.rrd")
     with pytest.raises(ValueError, match=r"must end in \.rrd"):
         check_target(tmp_path / "x.txt")
     bad = [
@@ -144,13 +147,22 @@ def test_cli_writes_one_recording_and_bad_targets_fail_early(tmp_path, capsys):
         "--controllers",
         "pid",
         "--rerun",
-        str(tmp_path / "nope" / "x.rrd"),
+        "/proc/nope/x.rrd",
         "--out",
         str(tmp_path / "never"),
     ]
     assert cli.main(bad) == 2
-    assert "does not exist" in capsys.readouterr().err
+    assert "is not writable" in capsys.readouterr().err
     assert not (tmp_path / "never").exists()
+
+
+def test_a_recording_may_go_into_the_out_folder_the_command_makes(tmp_path, monkeypatch):
+    """README's tour line `paper --rerun results/paper.rrd`, in a fresh folder."""
+    monkeypatch.chdir(tmp_path)
+    argv = ["compare", "--controllers", "stiff_pid", "--trajectory", "hold"]
+    argv += ["--duration", "0.1", "--rerun", "results/run.rrd", "--no-figures", "--quiet"]
+    assert cli.main(argv) == 0
+    assert (tmp_path / "results" / "run.rrd").is_file()
 
 
 def test_view_without_display_is_a_clear_error(recorded, monkeypatch):

@@ -104,9 +104,12 @@ def check_target(path: str | Path) -> None:
     Raises
     ------
     ValueError
-        Wrong suffix, a folder of that name, a missing or read-only folder, or
-        rerun-sdk missing.
+        Wrong suffix, a folder of that name, a folder that is not there and cannot be
+        made (it is made when the recording is written, like ``--out``), a read-only
+        folder, or rerun-sdk missing.
     """
+    from .outputs import check_output_folder
+
     path = Path(path)
     if path.suffix != ".rrd":
         raise ValueError(f"Rerun recording must end in .rrd, got {str(path)!r}")
@@ -114,8 +117,8 @@ def check_target(path: str | Path) -> None:
     if path.is_dir():  # os.replace would only fail once the recording is made
         raise ValueError(f"cannot write Rerun recording {path}: it is a folder")
     if not folder.is_dir():
-        raise ValueError(f"cannot write Rerun recording {path}: folder {folder} does not exist")
-    if not os.access(folder, os.W_OK):
+        check_output_folder(folder, f"cannot write Rerun recording {path}: its folder")
+    elif not os.access(folder, os.W_OK):
         raise ValueError(f"cannot write Rerun recording {path}: folder {folder} is not writable")
     _rerun()
 
@@ -367,6 +370,7 @@ def record_runs(records, path: str | Path, *, spawn: bool = False) -> Path:
         raise ValueError("no successful run to record")
     names = [r.config.name for r in ok]
     mechanisms = [r.config.name for r in ok if r.result.qpos is not None]
+    path.parent.mkdir(parents=True, exist_ok=True)  # e.g. inside the --out to be made
 
     def write(tmp: str) -> None:
         rec = rr.RecordingStream("maryland_mj", recording_id=f"maryland_mj:{'+'.join(names)}")
