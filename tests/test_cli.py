@@ -3,6 +3,8 @@ nothing written (bad options, a bad --out, bad rig options); and `maryland-bench
 fails (exit 1) on a model that is not stable held at home.
 """
 
+import argparse
+
 import pytest
 
 from maryland_mj import cli
@@ -100,3 +102,14 @@ def test_model_command_fails_on_an_unstable_model(monkeypatch, capsys):
     monkeypatch.setattr(tools, "_hold_at_home", lambda model: (1e-9, 1.0, ["unstable"]))
     assert cli.main(["model"]) == 1
     assert "FAILED: the model is not stable held at home" in capsys.readouterr().out
+
+
+def test_help_states_each_default_once():
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, command in sub.choices.items():
+        for action in command._actions:
+            text = command._get_formatter()._get_help_string(action) or ""
+            text = text.replace("%(default)s", str(action.default))
+            assert text.count("default") <= 1, (name, action.dest, text)
+            assert "(default: None)" not in text, (name, action.dest)

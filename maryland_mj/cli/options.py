@@ -18,7 +18,19 @@ from ..bench.registry import BUILTIN
 from ..simulation import PLANTS, RunSettings
 from ..simulation.settings import ModelCompileError
 
-FORMATTER = argparse.ArgumentDefaultsHelpFormatter
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's default-showing help, once: an option whose help states its default
+    already (a resolved physics default, "the trajectory's"), or whose default is None or
+    a flag's False, shows no second "(default: ...)"."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text or action.default in (None, False, argparse.SUPPRESS):
+            return text
+        return super()._get_help_string(action)
+
+
+FORMATTER = _Formatter
 
 
 def choices(names) -> str:
