@@ -569,3 +569,14 @@ def test_sigkill_during_the_study_plot_leaves_the_old_png(tmp_path):
     proc = subprocess.run([sys.executable, "-c", KILL_DURING_PLOT, str(png)], check=False)
     assert proc.returncode == -signal.SIGKILL
     assert png.read_bytes() == b"\x89PNG the old figure"
+
+
+def test_compare_prints_the_platform_error_the_suite_scores(tmp_path, capsys):
+    argv = ["compare", "--controllers", "stiff_pid", "--trajectory", "helix", "--duration"]
+    argv += ["0.5", "--out", str(tmp_path), "--no-figures", "--quiet"]
+    assert cli.main(argv) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].endswith("RMS|e_p| mm")
+    rms = json.loads((tmp_path / "metrics.json").read_text())["runs"][0]["metrics"]
+    row = next(line for line in lines if line.startswith("helix_stiff_pid_mujoco"))
+    assert float(row.split()[-1]) == pytest.approx(1e3 * rms["platform_rms_error_m"], rel=1e-3)

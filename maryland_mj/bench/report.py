@@ -48,10 +48,11 @@ def paper_table(records: Sequence[RunRecord], plant: str, a: str = "pid", b: str
 
 
 def runs_table(records: Sequence[RunRecord]) -> str:
-    """One line per run and motor: SSE/MSE of torque and angle error, peak errors, saturation."""
+    """One line per run and motor: SSE/MSE of torque and angle error, peak errors, saturation;
+    on each run's first line its platform RMS error (mm), the suite's primary measure."""
     head = (
         f"{'run':<34} {'motor':>5} {'SSE τ':>11} {'MSE τ':>11} {'SSE θ':>11} {'MSE θ':>11}"
-        f" {'max|eτ|':>9} {'max|eθ|°':>9} {'sat':>6}"
+        f" {'max|eτ|':>9} {'max|eθ|°':>9} {'sat':>6} {'RMS|e_p| mm':>12}"
     )
     lines = [head, "-" * len(head)]
     for r in records:
@@ -59,6 +60,8 @@ def runs_table(records: Sequence[RunRecord]) -> str:
             lines.append(f"{r.config.name:<34} FAILED — {r.reason}")
             continue
         m = r.metrics
+        rms = m.get("platform_rms_error_m")
+        platform = "-" if rms is None else f"{1e3 * rms:.4g}"
         for j in range(3):
             lines.append(
                 f"{r.config.name if j == 0 else '':<34} {j + 1:>5} {_fmt(m['sse_torque'][j]):>11}"
@@ -66,6 +69,7 @@ def runs_table(records: Sequence[RunRecord]) -> str:
                 f" {_fmt(m['mse_angle'][j]):>11} {m['max_abs_torque_error'][j]:>9.3f}"
                 f" {np.degrees(m['max_abs_angle_error'][j]):>9.2f}"
                 f" {m['saturation_fraction'][j]:>6.1%}"
+                + (f" {platform:>12}" if j == 0 else "")
             )
     return "\n".join(lines)
 
