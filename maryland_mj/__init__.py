@@ -44,12 +44,15 @@ _LAZY = {
     "trajectories": "physics",
     "SimulationDiverged": "simulation",
     "SimulationResult": "simulation",
+    "RunSettings": "simulation",
     "simulate": "simulation",
+    "score_controller": "bench.score",
 }
 
 __all__ = [
     "MotorParams",
     "Params",
+    "RunSettings",
     "SimulationDiverged",
     "SimulationResult",
     "__version__",
@@ -57,6 +60,7 @@ __all__ = [
     "kinematics",
     "load_model",
     "model_params",
+    "score_controller",
     "simulate",
     "state_from_platform",
     "trajectories",

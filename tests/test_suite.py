@@ -173,3 +173,20 @@ def test_a_leaderboard_of_no_scores_is_bad_input(tmp_path, bad_input, capsys):
     (tmp_path / "junk.json").write_text('{"schema": "other"}')
     bad_input(capsys, ["leaderboard", "--scores", str(tmp_path)], "is no maryland-score v1 score")
     bad_input(capsys, ["leaderboard", "--scores", str(tmp_path / "none")], "does not exist")
+
+
+def test_a_controller_object_is_scored_as_its_spec_would_be(tmp_path):
+    from maryland_mj.bench.score import check_score, score_controller, score_suite
+    from maryland_mj.controllers import PID
+
+    tasks = ["circle/ideal", "circle/load_step"]
+    mine = PID(kp=300.0, ki=3000.0, kd=10.0, error="position")  # stiff_pid's gains
+    doc = score_controller(mine, tasks=tasks, name="notebook PID", progress=False)
+    spec = score_suite("stiff_pid", tasks=tasks, jobs=1, progress=False)
+    assert [t["summary"] for t in doc["tasks"]] == [t["summary"] for t in spec["tasks"]]
+    assert doc["score"] == spec["score"] and doc["entry"]["label"] == "notebook PID"
+    assert mine.control_period == 0.0  # copies ran, the object itself is untouched
+    with pytest.raises(ValueError, match="made from a Python object"):
+        check_score(doc, load_suite(check_reachable=False))
+    with pytest.raises(ValueError, match=r"needs a maryland_mj\.controllers\.Controller"):
+        score_controller("stiff_pid")

@@ -68,8 +68,7 @@ def runs_table(records: Sequence[RunRecord]) -> str:
                 f" {_fmt(m['mse_torque'][j]):>11} {_fmt(m['sse_angle'][j]):>11}"
                 f" {_fmt(m['mse_angle'][j]):>11} {m['max_abs_torque_error'][j]:>9.3f}"
                 f" {np.degrees(m['max_abs_angle_error'][j]):>9.2f}"
-                f" {m['saturation_fraction'][j]:>6.1%}"
-                + (f" {platform:>12}" if j == 0 else "")
+                f" {m['saturation_fraction'][j]:>6.1%}" + (f" {platform:>12}" if j == 0 else "")
             )
     return "\n".join(lines)
 

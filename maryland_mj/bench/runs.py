@@ -7,12 +7,15 @@ status "ok" (metrics and the result) or "failed" (the reason; no numbers).
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
+
+from maryland_mj.controllers.base import Controller
 
 from ..batch import PER_RUN, simulate_batch
 from ..batch import lockstep_key as batch_key
@@ -176,22 +179,31 @@ class RunRecord:
         return out
 
 
-def _simulate(config: RunConfig, disturbed: bool = True) -> SimulationResult:
-    """`simulate` of the config (a fresh controller); without its disturbances if told."""
+def _simulate(
+    config: RunConfig, disturbed: bool = True, controller: Controller | None = None
+) -> SimulationResult:
+    """`simulate` of the config (a fresh controller: built from the spec, or a copy of
+    `controller`); without its disturbances if told."""
     settings = config.settings if disturbed else config.settings.replace(disturbances=())
-    return simulate(build_controller(config.controller), config.trajectory, settings)
+    fresh = build_controller(config.controller) if controller is None else copy.deepcopy(controller)
+    return simulate(fresh, config.trajectory, settings)
 
 
-def execute(config: RunConfig) -> RunRecord:
-    """Run one config; divergence or an exception inside the run gives status "failed"."""
+def execute(config: RunConfig, controller: Controller | None = None) -> RunRecord:
+    """Run one config; divergence or an exception inside the run gives status "failed".
+
+    `controller`, if given, is run (a copy of it per run) instead of the config's spec,
+    which then only names it: how a controller object with no spec (a notebook's, a
+    policy's) is scored (`score.score_controller`).
+    """
     start = time.perf_counter()
     twin = config.deviation_from == "undisturbed" and bool(config.settings.disturbances)
     undisturbed = None
     try:
-        result = _simulate(config)
+        result = _simulate(config, controller=controller)
         if twin:  # the same run, same seeds, without the disturbances
             try:
-                undisturbed = _simulate(config, disturbed=False)
+                undisturbed = _simulate(config, disturbed=False, controller=controller)
             except SimulationDiverged as exc:
                 raise SimulationDiverged(
                     exc.time, f"the undisturbed twin run: {exc.reason}", exc.messages

@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from maryland_mj.controllers.base import Controller
+
 from ..physics.sensors import quantises
 from .baseline import DEFAULT_TOLERANCE, QUANTISED_RTOL, TOLERANCES, compare
 from .provenance import case_fingerprint, engine_differences, reproduction_rtol, versions
@@ -41,6 +43,7 @@ __all__ = [
     "execute_task",
     "load_score",
     "overall_score",
+    "score_controller",
     "score_document",
     "score_suite",
     "task_score",
@@ -150,10 +153,12 @@ def score_document(
     controller: str,
     records: Sequence[RunRecord],
     entry: dict[str, Any] | None = None,
+    fingerprint: str | None = None,
 ) -> dict:
     """The score.json document of a suite's finished runs (module docstring, `SCHEMA`);
     `entry` says what the controller is where it came from a tuning file
-    (`experiments.tuning.tuned_entry`)."""
+    (`experiments.tuning.tuned_entry`); `fingerprint` replaces the spec's
+    (`provenance.case_fingerprint`) for a controller object."""
     tasks = []
     for task, record in zip(suite.tasks, records, strict=True):
         ok = record.status == "ok"
@@ -185,7 +190,7 @@ def score_document(
         "schema": SCHEMA,
         "controller": controller,
         **({"entry": entry} if entry else {}),
-        "fingerprint": case_fingerprint(controller),
+        "fingerprint": fingerprint or case_fingerprint(controller),
         "suite": {"name": suite.name, "version": suite.version, "digest": suite.digest},
         "reference": {
             "controller": suite.reference_controller,
@@ -242,6 +247,85 @@ def score_suite(
     configs = suite.configs(controller)
     records = run_all(configs, jobs=jobs, progress=progress, worker=execute_task)
     return score_document(suite, controller, records, entry)
+
+
+def score_controller(
+    controller: Controller,
+    suite: Suite | str = "maryland-v1",
+    *,
+    name: str | None = None,
+    progress: bool = True,
+    tasks: Sequence[str] | None = None,
+) -> dict:
+    """Score a controller object on a suite, in this process: no spec or file needed.
+
+    For a notebook's controller or a learned policy (`controllers.PolicyController`):
+    every task runs a copy of `controller` (``copy.deepcopy``; `simulate` resets it), one
+    after another. The document is `score_suite`'s, with ``controller`` naming the class
+    (``object:module.Class``) and ``entry`` its label; `check_score` cannot rerun it (it
+    has no spec to build): score the object again to check it.
+
+    Parameters
+    ----------
+    controller : Controller
+        The controller to score.
+    suite : Suite or str
+        A loaded suite, or a shipped suite's name or a file.
+    name : str, optional
+        The entry's label (default: the controller's ``name``).
+    progress : bool
+        Show a progress line on stderr.
+    tasks : sequence of str, optional
+        Only these task names (no suite score).
+
+    Raises
+    ------
+    ValueError
+        Not a `Controller`, a bad suite or an unknown task name (before any run).
+    """
+    from .progress import Progress
+
+    if not isinstance(controller, Controller):
+        raise ValueError(
+            f"score_controller needs a maryland_mj.controllers.Controller, got "
+            f"{type(controller).__name__}"
+        )
+    suite = load_suite(suite) if not isinstance(suite, Suite) else suite
+    if tasks is not None:
+        unknown = sorted(set(tasks) - {t.name for t in suite.tasks})
+        if unknown:
+            raise ValueError(f"unknown task(s) {unknown} in suite {suite.name}")
+        suite = _subset(suite, tasks)
+    cls = type(controller)
+    spec = f"object:{cls.__module__}.{cls.__qualname__}"
+    label = name or getattr(controller, "name", cls.__name__)
+    bar = Progress(len(suite.tasks), enabled=progress)
+    records = []
+    for config in suite.configs(spec):
+        records.append(_scored(execute(config, controller)))
+        bar.step(config.name, records[-1].status, records[-1].wall_time_s)
+    entry = {"label": label, "track": "benchmark", "objective": None, "object": spec}
+    return score_document(suite, spec, records, entry, _object_fingerprint(cls))
+
+
+def _object_fingerprint(cls: type) -> str:
+    """The package's code fingerprint and the source file of a controller object's class
+    (where it has one: not a class typed into an interactive session)."""
+    import hashlib
+    import inspect
+    from pathlib import Path
+
+    from .provenance import code_fingerprint
+
+    digest = hashlib.sha256(code_fingerprint().encode())
+    try:
+        source = Path(inspect.getsourcefile(cls) or "")
+    except TypeError:  # a built-in or interactively defined class
+        source = Path()
+    if source.is_file():
+        digest.update(str(source).encode())
+        digest.update(source.read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def _subset(suite: Suite, names: Sequence[str]) -> Suite:
@@ -302,6 +386,11 @@ def check_score(
     fingerprint of the code (the package, its models and suites, or a user's controller
     file that changed after scoring) is a note: the numbers are what is checked.
     """
+    if doc["controller"].startswith("object:"):
+        raise ValueError(
+            f"the score of {doc['controller']} was made from a Python object "
+            "(score_controller): it has no spec to rerun; score the object again to check it"
+        )
     names = [t["name"] for t in doc["tasks"]]
     subset = _subset(suite, names) if len(names) != len(suite.tasks) else suite
     new = score_suite(

@@ -18,6 +18,7 @@ from ..bench.registry import BUILTIN
 from ..simulation import PLANTS, RunSettings
 from ..simulation.settings import ModelCompileError
 
+
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
     """argparse's default-showing help, once: an option whose help states its default
     already (a resolved physics default, "the trajectory's"), or whose default is None or
