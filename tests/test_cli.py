@@ -20,6 +20,7 @@ from maryland_mj import cli
         (["--plant", ","], "--plant names no plant"),
         (["--plant", "mujoco,moon"], "unknown plant 'moon'"),
         (["--jobs", "0"], "argument --jobs: expected a whole number >= 1, got '0'"),
+        (["--jobs", "100000"], "argument --jobs: expected at most"),
         (["--out", ""], "--out must name a folder, got an empty string"),
         (["--out", "/proc/maryland"], "is not writable"),
         (["--rerun", "/proc/maryland/run.rrd"], "is not writable"),

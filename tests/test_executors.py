@@ -129,3 +129,11 @@ def _alive(pid: int) -> bool:
     except FileNotFoundError:
         return False
     return state != "Z"
+
+
+def test_a_pool_never_has_more_workers_than_tasks():
+    from maryland_mj.bench.executors import default_jobs, max_jobs
+
+    assert default_jobs(6, 1) == 1 and default_jobs(6, 4) == 4 and default_jobs(2, 10) == 2
+    assert default_jobs(None, 1) == 1 and default_jobs(None) >= 1
+    assert max_jobs() >= 4

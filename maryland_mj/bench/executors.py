@@ -45,12 +45,19 @@ EXECUTORS = ("sequential", "process", "dask")
 """Where work runs: this process, a local process pool, a Dask cluster (by address)."""
 
 
+JOBS_PER_CORE = 4
+"""The most worker processes `--jobs` may ask for, per core (more only thrash)."""
+
+
+def max_jobs() -> int:
+    """The largest `--jobs` this machine accepts (`JOBS_PER_CORE` per core)."""
+    return JOBS_PER_CORE * (os.cpu_count() or 1)
+
+
 def default_jobs(jobs: int | None, tasks: int | None = None) -> int:
-    """Worker processes to use: `jobs`, or all cores (at most one per task)."""
-    if jobs is not None:
-        return max(1, int(jobs))
-    cores = os.cpu_count() or 1
-    return max(1, min(cores, tasks)) if tasks else cores
+    """Worker processes to use: `jobs`, or all cores; never more than the tasks."""
+    workers = max(1, int(jobs)) if jobs is not None else (os.cpu_count() or 1)
+    return max(1, min(workers, tasks)) if tasks else workers
 
 
 FORK_UNSAFE = ("torch", "tensorflow", "jax")

@@ -56,9 +56,25 @@ def positive_int(text: str) -> int:
     return value
 
 
+def jobs_count(text: str) -> int:
+    """argparse type of --jobs: a whole number from 1 to `executors.max_jobs`."""
+    from ..bench.executors import JOBS_PER_CORE, max_jobs
+
+    value = positive_int(text)
+    if value > max_jobs():
+        raise argparse.ArgumentTypeError(
+            f"expected at most {max_jobs()} ({JOBS_PER_CORE} per core of this machine), "
+            f"got {text!r}"
+        )
+    return value
+
+
 def add_jobs_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--jobs", type=positive_int, default=None, help="parallel processes (default: all cores)"
+        "--jobs",
+        type=jobs_count,
+        default=None,
+        help="parallel processes, never more than the runs (default: all cores)",
     )
 
 
