@@ -84,3 +84,20 @@ def test_relative_module_is_one_line(tmp_path, capsys, bad_input):
         ["compare", "--controllers", ".mod:Class", "--out", str(tmp_path / "o")],
         "cannot import controller module '.mod'",
     )
+
+
+def test_a_damaged_committed_tuning_does_not_take_the_registry_down(tmp_path, monkeypatch):
+    """A tuning written over a committed file, or a damaged one, left every command (and
+    --help) dying at import, where the presets are built."""
+    from maryland_mj.bench import registry
+
+    bad = tmp_path / "tuned_position.json"
+    bad.write_text('{"controllers": {"pid": {"controller": "PID(kp=')
+    monkeypatch.setattr(registry, "tuned_file", lambda name: bad)
+    monkeypatch.setattr(registry, "DAMAGED_TUNINGS", {})
+    assert registry._tuned_presets() == {}
+    assert bad in registry.DAMAGED_TUNINGS
+    kept = {k: v for k, v in registry.BUILTIN.items() if not k.startswith("tuned_")}
+    monkeypatch.setattr(registry, "BUILTIN", kept)
+    with pytest.raises(ValueError, match="the committed tuning .* is damaged"):
+        registry.build_controller("tuned_pid_position")

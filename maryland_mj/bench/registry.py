@@ -182,13 +182,25 @@ def _tuned_presets() -> dict[str, Callable[..., Controller]]:
             path = tuned_file(tuning)
         except FileNotFoundError:  # not tuned yet: `maryland-bench tune` writes it
             continue
-        doc = read_document(path, "committed tuning", fmt="json")
-        for label, entry in doc["controllers"].items():
-            cls_name, kwargs = parse_spec(entry["controller"])
-            name = f"tuned_{spec_label(label)}{suffix}"
-            presets[name] = _named(BUILTIN[cls_name], name, **kwargs)
+        try:
+            doc = read_document(path, "committed tuning", fmt="json")
+            found = {}
+            for label, entry in doc["controllers"].items():
+                cls_name, kwargs = parse_spec(entry["controller"])
+                name = f"tuned_{spec_label(label)}{suffix}"
+                found[name] = (_named(BUILTIN[cls_name], name, **kwargs), label)
+        except Exception as exc:  # a damaged file must not take every command down
+            DAMAGED_TUNINGS[path] = f"{type(exc).__name__}: {exc}".splitlines()[0]
+            continue
+        for name, (factory, label) in found.items():
+            presets[name] = factory
             PRESET_TUNINGS[name] = (path, label)
     return presets
+
+
+DAMAGED_TUNINGS: dict[Path, str] = {}
+"""Committed tuning files that could not be read into presets, and why (their presets are
+missing; `build_controller` of a ``tuned_*`` name says so)."""
 
 
 PRESET_TUNINGS: dict[str, tuple[Path, str]] = {}
@@ -506,9 +518,15 @@ def build_controller(spec: str) -> Controller:
     factory = BUILTIN.get(name)
     if factory is None:
         if ":" not in name:
+            damaged = "".join(
+                f"; the committed tuning {path} is damaged ({why}): restore it "
+                "(git checkout) or rerun the tuning that writes it"
+                for path, why in DAMAGED_TUNINGS.items()
+                if name.startswith("tuned_")
+            )
             raise ValueError(
                 f"unknown controller {name!r}; built-in: {sorted(BUILTIN)}, "
-                "or give module:Class / file.py:Class"
+                f"or give module:Class / file.py:Class{damaged}"
             )
         factory = _load_class(name)
     kwargs = typed_kwargs(spec, target_class(factory))
