@@ -99,5 +99,5 @@ def test_a_damaged_committed_tuning_does_not_take_the_registry_down(tmp_path, mo
     assert bad in registry.DAMAGED_TUNINGS
     kept = {k: v for k, v in registry.BUILTIN.items() if not k.startswith("tuned_")}
     monkeypatch.setattr(registry, "BUILTIN", kept)
-    with pytest.raises(ValueError, match="the committed tuning .* is damaged"):
+    with pytest.raises(ValueError, match=r"the committed tuning .* is damaged"):
         registry.build_controller("tuned_pid_position")
