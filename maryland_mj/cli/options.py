@@ -234,24 +234,17 @@ def add_deviation_option(p: argparse.ArgumentParser) -> None:
 def _json_tables(text: str, option: str) -> list:
     """One JSON option's value: JSON text, or a .json/.toml file (a list, or a table with a
     "disturbances" list), as a list of what it holds."""
-    import json
-
-    from ..documents import read_document
+    from ..documents import parse_document, read_value
 
     if text.lstrip().startswith(("{", "[")):
-        try:
-            doc = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{option} is not valid JSON ({exc}): {text!r}") from None
+        doc = parse_document(text, option, "json")
     else:
         path = Path(text)
-        if path.suffix == ".toml":
-            doc = read_document(path, f"{option} file", fmt="toml")
-        else:
-            try:
-                doc = json.loads(path.read_text())
-            except (OSError, json.JSONDecodeError) as exc:
-                raise ValueError(f"{option} file {text}: {exc}") from None
+        if path.suffix not in (".json", ".toml"):
+            raise ValueError(
+                f"{option} takes JSON text ({{...}} or [...]) or a .json/.toml file, got {text!r}"
+            )
+        doc = read_value(path, f"{option} file")
         if isinstance(doc, dict) and set(doc) == {"disturbances"}:
             doc = doc["disturbances"]
     return doc if isinstance(doc, list) else [doc]

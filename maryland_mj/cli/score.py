@@ -62,13 +62,13 @@ def scorecard(doc: dict) -> str:
 def _baselines(folder: Path, doc: dict) -> dict[str, dict]:
     """The committed scores of the same suite version in `folder` (a missing folder or an
     unreadable file: none), by file name; the entry itself left out."""
-    import json
+    from ..documents import read_value
 
     out = {}
     for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
         try:
-            other = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError):
+            other = read_value(path, "score file")
+        except ValueError:  # a bad file beside the committed ones draws nothing
             continue
         if (
             isinstance(other, dict)
