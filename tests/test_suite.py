@@ -190,3 +190,40 @@ def test_a_controller_object_is_scored_as_its_spec_would_be(tmp_path):
         check_score(doc, load_suite(check_reachable=False))
     with pytest.raises(ValueError, match=r"needs a maryland_mj\.controllers\.Controller"):
         score_controller("stiff_pid")
+
+
+def test_a_suite_of_too_many_tasks_is_refused_before_any_is_built(tmp_path, monkeypatch):
+    from maryland_mj.bench import suite as suites
+    from maryland_mj.bench.suite import MAX_TASKS
+
+    def drawn(name):
+        raise AssertionError(f"{name} was drawn")
+
+    monkeypatch.setattr(suites, "get_trajectory", drawn)
+    text = suite_path("maryland-v1").read_text()
+    seeds = ", ".join(str(s) for s in range(5000, 5000 + MAX_TASKS + 1))
+    huge = tmp_path / "huge-v1.toml"
+    huge.write_text(
+        text.replace("maryland-v1", "huge-v1").replace(
+            "random_seeds = [1000, 1001, 1002, 1003, 1004, 1005]", f"random_seeds = [{seeds}]"
+        )
+    )
+    with pytest.raises(ValueError, match=f"more than the {MAX_TASKS} tasks a suite may have"):
+        load_suite(huge)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["stiff_pid", "--tasks", ""], "--tasks names no task"),
+        (["stiff_pid", "--tasks", " , "], "--tasks names no task"),
+    ],
+)
+def test_score_refuses_an_empty_task_list(tmp_path, capsys, bad_input, argv, message):
+    bad_input(capsys, ["score", *argv, "--out", str(tmp_path / "o")], message)
+
+
+def test_score_check_refuses_the_options_it_would_ignore(sample_score, capsys, bad_input):
+    path = str(sample_score / "score.json")
+    for extra in (["--tasks", "paper/ideal"], ["--suite", "maryland-v1"], ["--out", "x"]):
+        bad_input(capsys, ["score", "--check", path, *extra], "do not apply")

@@ -326,6 +326,7 @@ def test_a_raising_evaluation_is_no_cost(tmp_path):
         (["--controllers", "{mine}:Inverted"], "bounds must be finite with lower < upper"),
         (["--controllers", "{mine}:NoSpace"], "declares no search space"),
         (["--heldout", "moon"], "unknown held-out case(s) ['moon']"),
+        (["--random-heldout", "2000000"], "random_heldout must be a whole number from 0 to 1000"),
         (["--optimizer", "de", "--budget", "20"], "differential evolution needs 15 for 'pid'"),
     ],
 )

@@ -42,6 +42,9 @@ __all__ = [
     "tasks_digest",
 ]
 
+MAX_TASKS = 10_000
+"""The most tasks a suite may have (its product of trajectories and conditions)."""
+
 FORMATS = (1,)
 """Layouts of a suite file this loader reads (the file's ``format``)."""
 
@@ -226,6 +229,10 @@ def _trajectories(table: Any) -> list[str]:
     ):
         raise ValueError(f"trajectories.random_seeds must be whole numbers >= 0, got {seeds!r}")
     out = [*named, *(f"{RANDOM_PREFIX}{s}" for s in seeds)]
+    if len(out) > MAX_TASKS:  # before any is drawn: each is a reachability check
+        raise ValueError(
+            f"{len(out)} trajectories, more than the {MAX_TASKS} tasks a suite may have"
+        )
     if not out or len(set(out)) != len(out):
         raise ValueError(f"trajectories must be a non-empty list without repeats, got {out}")
     for name in out:
@@ -388,6 +395,11 @@ def _tasks(
     conditions_table = doc.get("conditions")
     if not isinstance(conditions_table, dict) or not conditions_table:
         raise ValueError("[conditions] must hold at least one condition table")
+    if len(trajectories) * len(conditions_table) > MAX_TASKS:
+        raise ValueError(
+            f"{len(trajectories)} trajectories x {len(conditions_table)} conditions is more "
+            f"than the {MAX_TASKS} tasks a suite may have"
+        )
     conditions = {}
     settings_of = {}
     for cname, table in conditions_table.items():

@@ -87,12 +87,26 @@ def cmd_score(args: argparse.Namespace) -> int:
     from ..bench.outputs import check_output_folder, write_json
     from ..bench.provenance import engine_note
     from ..bench.registry import build_controller
-    from ..bench.suite import load_suite
+    from ..bench.suite import DEFAULT_SUITE, load_suite
 
     timer = Timer()
     if args.check:
         if args.controller is not None:
             raise ValueError("give a CONTROLLER or --check SCORE.json, not both")
+        ignored = [
+            flag
+            for flag, value in (
+                ("--tasks", args.tasks),
+                ("--suite", args.suite),
+                ("--out", args.out),
+            )
+            if value is not None
+        ]
+        if ignored:
+            raise ValueError(
+                f"--check reruns the stored score as it was made: {', '.join(ignored)} "
+                "do not apply (it writes nothing)"
+            )
         doc, suite = score.load_score(args.check)
         note = engine_note(doc["versions"], args.check)
         if note:
@@ -116,10 +130,14 @@ def cmd_score(args: argparse.Namespace) -> int:
         controller, entry = tuned_entry(controller)
     elif "," in controller.split("(")[0]:
         raise ValueError("score takes one controller; run it once per controller")
-    out = check_output_folder(args.out)
-    suite = load_suite(args.suite)
+    out = check_output_folder(args.out or "results")
+    suite = load_suite(args.suite or DEFAULT_SUITE)
     build_controller(controller)  # a bad spec is bad input, before any run
-    tasks = args.tasks.split(",") if args.tasks else None
+    tasks = None
+    if args.tasks is not None:
+        tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
+        if not tasks:
+            raise ValueError("--tasks names no task (leave it out to score the whole suite)")
     doc = score.score_suite(
         controller, suite, jobs=args.jobs, progress=not args.quiet, tasks=tasks, entry=entry
     )
@@ -212,8 +230,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "The score is defined in docs/metrics.md (Scores).",
     )
     p.add_argument("controller", nargs="?", default=None, metavar="CONTROLLER")
-    p.add_argument("--suite", default=DEFAULT_SUITE, help="a shipped suite or a suite file")
-    p.add_argument("--out", default="results", help="output folder (score.json, scores.png)")
+    p.add_argument(
+        "--suite", default=None, help=f"a shipped suite or a suite file (default: {DEFAULT_SUITE})"
+    )
+    p.add_argument(
+        "--out", default=None, help="output folder (score.json, scores.png; default: results)"
+    )
     p.add_argument(
         "--check",
         metavar="SCORE.json",

@@ -46,6 +46,10 @@ HELDOUT: dict[str, dict[str, Any]] = {
 RANDOM_HELDOUT = 20
 """Size of the seeded held-out set of random smooth trajectories (`random_heldout`)."""
 
+MAX_RANDOM_HELDOUT = 1000
+"""The largest random held-out set (each case is a run of every tuned controller at two
+physics settings; 2 000 000 built its set for minutes and a gigabyte)."""
+
 RANDOM_PAYLOAD = (0.5, 1.5)
 """Range of the platform-mass factor drawn per random held-out case (uniform)."""
 
@@ -195,10 +199,11 @@ class Protocol:
             )
         trajectory = get_trajectory(self.trajectory)
         if isinstance(self.random_heldout, bool) or not (
-            isinstance(self.random_heldout, int) and self.random_heldout >= 0
+            isinstance(self.random_heldout, int) and 0 <= self.random_heldout <= MAX_RANDOM_HELDOUT
         ):
             raise ValueError(
-                f"random_heldout must be a whole number >= 0, got {self.random_heldout!r}"
+                f"random_heldout must be a whole number from 0 to {MAX_RANDOM_HELDOUT}, "
+                f"got {self.random_heldout!r}"
             )
         if not isinstance(self.settings, RunSettings):
             raise TypeError(
