@@ -16,6 +16,7 @@ import pytest
 
 from maryland_mj import cli
 from maryland_mj.bench import baseline, runs
+from maryland_mj.bench.outputs import MANIFEST
 from maryland_mj.bench.provenance import ENGINE_KEYS, versions
 from maryland_mj.bench.registry import build_controller, parse_spec, split_specs
 from maryland_mj.bench.runs import RunConfig, RunRecord
@@ -61,7 +62,7 @@ def test_paper_outputs(paper_out):
         "platform_path.png",
     ):
         assert (paper_out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert not list(paper_out.glob(".*"))  # no scratch files left behind
+    assert [p.name for p in paper_out.glob(".*")] == [MANIFEST]  # no scratch files left
 
 
 def test_paper_reproduces_exactly(paper_out, tmp_path):
@@ -311,7 +312,10 @@ def test_a_run_that_kills_its_process_fails_alone_with_one_job(tmp_path, capsys,
     assert not runs["paper_Crash_mujoco"]["metrics"]
     if jobs:
         assert runs["paper_stiff_pid_mujoco"]["status"] == "ok"
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.csv", "metrics.json"]
+    assert sorted(p.name for p in out.iterdir() if p.name != MANIFEST) == [
+        "metrics.csv",
+        "metrics.json",
+    ]
 
 
 def _died(status: int) -> str:
@@ -509,8 +513,9 @@ def test_a_metric_missing_from_the_baseline_is_a_problem(tmp_path, capsys):
 
 def test_stale_figures_and_scratch_folders_are_removed(tmp_path, short_options):
     out = tmp_path / "out"
-    out.mkdir()
-    (out / "torque_decoupled.png").write_bytes(b"old figure")
+    both = ["compare", "--controllers", "pid", "--out", str(out), "--duration", "0.2"]
+    assert cli.main([*both, "--plant", "mujoco,decoupled", "--quiet"]) == 0
+    assert (out / "torque_decoupled.png").is_file()  # an earlier command's figure
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
     (out / f".figures-{dead.pid}-x").mkdir()
@@ -580,3 +585,20 @@ def test_compare_prints_the_platform_error_the_suite_scores(tmp_path, capsys):
     rms = json.loads((tmp_path / "metrics.json").read_text())["runs"][0]["metrics"]
     row = next(line for line in lines if line.startswith("helix_stiff_pid_mujoco"))
     assert float(row.split()[-1]) == pytest.approx(1e3 * rms["platform_rms_error_m"], rel=1e-3)
+
+
+def test_figures_the_tool_did_not_write_are_never_removed(tmp_path, capsys):
+    """A user's files that match the figure patterns, in a folder the tool wrote once."""
+    out = tmp_path / "out"
+    out.mkdir()
+    theirs = [out / "torque_notes.png", out / "trajectory.png"]
+    for path in theirs:
+        path.write_text("the user's")
+    argv = ["compare", "--controllers", "stiff_pid", "--trajectory", "hold"]
+    argv += ["--duration", "0.1", "--out", str(out), "--quiet"]
+    assert cli.main(argv) == 0
+    written = {p.name for p in out.glob("torque_*.png")}
+    assert cli.main([*argv, "--no-figures"]) == 0  # now the tool's own figures go
+    assert not any((out / name).exists() for name in written if name != "torque_notes.png")
+    assert (out / "torque_notes.png").read_text() == "the user's"
+    capsys.readouterr()

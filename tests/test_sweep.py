@@ -7,6 +7,7 @@ import json
 import pytest
 
 from maryland_mj import cli
+from maryland_mj.bench.outputs import MANIFEST
 from maryland_mj.bench.report import summary_rows
 from maryland_mj.bench.runs import RunConfig
 from maryland_mj.experiments import sweep, sweep_file
@@ -369,7 +370,7 @@ def test_resume_follows_the_modules_a_controller_imports(tmp_path, monkeypatch, 
     target.write_text(target.read_text() + "# retuned\n")
     assert cli.main(argv) == 0
     assert "0 stored case(s) reused; 1 stored case(s) rerun" in capsys.readouterr().err
-    assert sorted(p.name for p in (tmp_path / "o" / "h").iterdir()) == [
+    assert sorted(p.name for p in (tmp_path / "o" / "h").iterdir() if p.name != MANIFEST) == [
         "cases.jsonl",
         "summary.csv",
         "summary.json",
@@ -398,12 +399,16 @@ def test_an_old_figure_never_stays_beside_new_numbers(tmp_path, capsys, monkeypa
         "maryland-bench: failed: [Errno 28] No space left on device"
     )
     assert {name: (folder / name).read_bytes() for name in old} == old
-    assert sorted(p.name for p in folder.iterdir()) == ["cases.jsonl", "summary.csv", *old]
+    assert sorted(p.name for p in folder.iterdir() if p.name != MANIFEST) == [
+        "cases.jsonl",
+        "summary.csv",
+        *old,
+    ]
     monkeypatch.undo()
     assert cli.main([*argv, "--no-figures"]) == 0  # new numbers: the old plot goes
     summary = json.loads((folder / "summary.json").read_text())
     assert len(summary["summary"]) == 2
-    assert sorted(p.name for p in folder.iterdir()) == [
+    assert sorted(p.name for p in folder.iterdir() if p.name != MANIFEST) == [
         "cases.jsonl",
         "summary.csv",
         "summary.json",

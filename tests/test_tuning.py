@@ -614,16 +614,20 @@ def test_a_tuning_without_figures_removes_the_old_convergence_plot(tmp_path):
     gains = tmp_path / "t[1].json"  # a name glob would misread
     plot = tmp_path / "t[1]_convergence.png"
     other = tmp_path / "t1_convergence.png"
-    for path in (gains, plot, other):
-        path.write_text("an earlier tuning's")
+    mine = tmp_path / "t[1].json.notes.png"
     argv = ["tune", "--objective", "torque", "--controllers", "pid", "--error", "position"]
-    argv += ["--budget", "2"]
-    argv += ["--starts", "1", "--trajectory", "hold", "--heldout", "", "--random-heldout", "0"]
-    argv += ["--executor", "sequential", "--gains", str(gains), "--quiet", "--no-figures"]
-    assert cli.main(argv) in (0, 1)  # converged or not: either way a new tuning
+    argv += ["--budget", "2", "--starts", "1", "--trajectory", "hold", "--heldout", ""]
+    argv += ["--random-heldout", "0", "--executor", "sequential", "--gains", str(gains)]
+    assert cli.main([*argv, "--quiet"]) == 0  # with its plot: one set
+    assert plot.is_file()
+    for path in (other, mine):
+        path.write_text("the user's")
+    assert cli.main([*argv, "--quiet", "--no-figures"]) == 0
     assert tuning.load(gains)["protocol"]["budget"] == 2
-    assert not plot.exists() and other.read_text() == "an earlier tuning's"
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([gains.name, other.name])
+    assert not plot.exists()  # the earlier tuning's plot went with it
+    assert other.read_text() == mine.read_text() == "the user's"  # never a file not ours
+    names = sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("."))
+    assert names == sorted([gains.name, other.name, mine.name])
 
 
 @pytest.mark.parametrize("error", ["speed", "position"])

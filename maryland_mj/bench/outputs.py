@@ -159,6 +159,26 @@ def _remove_stale_scratch(out_dir: Path) -> None:
             continue
 
 
+MANIFEST = ".maryland-outputs.json"
+"""A folder's record of the files each set (by its marker) wrote: what `publish` may
+remove when the set is written again."""
+
+
+def _manifest(out_dir: Path) -> dict[str, list[str]]:
+    """The folder's manifest; empty where there is none or it is not one."""
+    try:
+        doc = json.loads((out_dir / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(doc, dict):
+        return {}
+    return {
+        k: [n for n in v if isinstance(n, str) and "/" not in n]
+        for k, v in doc.items()
+        if isinstance(k, str) and isinstance(v, list)
+    }
+
+
 def publish(
     out_dir: Path,
     write: Callable[[Path], None],
@@ -170,11 +190,13 @@ def publish(
     `write(scratch)` writes every file into a scratch folder inside `out_dir`; only when
     all of them are written are they moved in (renames, which need no space): first the
     old `marker` (the set's index, metrics.json or summary.json) is removed, then every
-    other new file is moved in and the files matching a `stale` pattern that this
-    command did not write are removed, and the new `marker` is moved in last. A failure
-    while writing (a full disk, a figure that cannot be drawn) leaves the previous
-    results as they were; a kill amid the renames leaves no marker, never an old one
-    beside new files. Returns the files moved in, the marker last.
+    other new file is moved in and the files of the previous set under the same marker
+    (as the folder's manifest, `MANIFEST`, recorded them) that match a `stale` pattern
+    and that this command did not write are removed — never a file the tool did not
+    write, whatever its name —, and the new `marker` is moved in last, then the manifest.
+    A failure while writing (a full disk, a figure that cannot be drawn) leaves the
+    previous results as they were; a kill amid the renames leaves no marker, never an
+    old one beside new files. Returns the files moved in, the marker last.
     """
     out_dir = Path(out_dir)
     made = [p for p in (out_dir, *out_dir.parents) if not p.exists()]
@@ -196,6 +218,8 @@ def publish(
         new = sorted(p.name for p in scratch.iterdir() if p.name != marker)
         if not (scratch / marker).is_file():
             raise RuntimeError(f"{marker} was not written")  # a bug, not a user's error
+        manifest = _manifest(out_dir)
+        previous = set(manifest.get(marker, ()))
         (out_dir / marker).unlink(missing_ok=True)
         written = []
         for name in new:
@@ -203,9 +227,12 @@ def publish(
             written.append(out_dir / name)
         for pattern in stale:
             for path in out_dir.glob(pattern):
-                if path not in written and path.name != marker:
+                if path.name in previous and path not in written and path.name != marker:
                     path.unlink(missing_ok=True)
         os.replace(scratch / marker, out_dir / marker)
+        manifest[marker] = [*new, marker]
+        with contextlib.suppress(OSError):  # without it, the next run removes nothing
+            atomic_write(out_dir / MANIFEST, (json.dumps(manifest, indent=1) + "\n").encode())
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     return [*written, out_dir / marker]

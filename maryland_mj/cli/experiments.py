@@ -141,25 +141,29 @@ def cmd_tune(args: argparse.Namespace) -> int:
         signals.raise_pending()  # unless the command's own signal took the worker down
         raise Failed(str(exc)) from exc
     plot = out.with_name(f"{out.stem}_convergence.png")
-    try:  # the old plot goes as the new tuning comes in: never an old plot beside it
-        publish(
-            out.parent,
-            lambda tmp: tuning.save(doc, tmp / out.name),
-            out.name,
-            [glob.escape(plot.name)],
-        )
+    plot_failed: list[str] = []
+
+    def write(tmp: Path) -> None:
+        tuning.save(doc, tmp / out.name)
+        if args.no_figures:
+            return
+        from ..bench.plots import plot_convergence
+
+        try:  # a plot that fails must not lose the tuning: the file goes in without it
+            plot_convergence(doc, tmp / plot.name)
+        except (OSError, ValueError) as exc:
+            plot_failed.append(str(exc))
+
+    try:  # one set: the old plot goes as the new tuning comes in, never beside it
+        publish(out.parent, write, out.name, [glob.escape(plot.name)])
     except (OSError, ValueError) as exc:  # after the searches: a failure, not bad input
         raise WritingFailed(f"writing the tuning to {out} failed: {exc}") from exc
     _print_tuning(doc)
     print(f"tuned gains saved to {out}")
+    if plot_failed:
+        raise WritingFailed(f"the convergence plot failed: {plot_failed[0]}")
     if not args.no_figures:
-        from ..bench.plots import plot_convergence
-
-        try:
-            figure = plot_convergence(doc, plot)
-        except (OSError, ValueError) as exc:
-            raise WritingFailed(f"the convergence plot failed: {exc}") from exc
-        print(f"convergence: {figure}")
+        print(f"convergence: {plot}")
     print(timer.summary())
     unconverged = [label for label, e in doc["controllers"].items() if not e["converged"]]
     if unconverged:  # the file is written and says so; a small budget is no failure

@@ -84,7 +84,7 @@ def _baselines(folder: Path, doc: dict) -> dict[str, dict]:
 def cmd_score(args: argparse.Namespace) -> int:
     """Score a controller on a suite (or `--check` a stored score)."""
     from ..bench import score
-    from ..bench.outputs import check_output_folder, write_json
+    from ..bench.outputs import check_output_folder, publish, write_json
     from ..bench.provenance import engine_note
     from ..bench.registry import build_controller
     from ..bench.suite import DEFAULT_SUITE, load_suite
@@ -143,14 +143,17 @@ def cmd_score(args: argparse.Namespace) -> int:
     )
     timer.add("simulation", sum(t["wall_time_s"] for t in doc["tasks"]))
     print(scorecard(doc))
-    try:
-        write_json(out / "score.json", doc)
-        written = ["score.json"]
+    written = ["score.json"] + ([] if args.no_figures else ["scores.png"])
+
+    def write(tmp: Path) -> None:
+        write_json(tmp / "score.json", doc)
         if not args.no_figures:
             from ..bench.plots import plot_scores
 
-            plot_scores(doc, _baselines(Path(args.baselines), doc), out / "scores.png")
-            written.append("scores.png")
+            plot_scores(doc, _baselines(Path(args.baselines), doc), tmp / "scores.png")
+
+    try:  # one set or none: a failed plot leaves the previous score and figure as they were
+        publish(out, write, "score.json", ["scores.png"])
     except (OSError, ValueError) as exc:
         raise WritingFailed(f"writing the score to {out} failed: {exc}") from exc
     print(f"wrote {', '.join(written)} to {out}/")
