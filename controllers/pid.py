@@ -48,10 +48,11 @@ class PID(LinearController):
 
     name = "pid"
 
-    # Wide enough not to bind for this plant: gains per unit error (rad/s or rad).
+    # Wide enough not to bind for this plant: gains per unit error (rad/s or rad). The
+    # position ki reaches 1e7: tuned by the suite score it went to 1e5 (the old bound).
     search_space: ClassVar[dict[str, SearchSpace]] = {
         "speed": {"kp": ("log", 1e-3, 1e3), "ki": ("log", 1e-3, 1e5), "kd": ("log", 1e-4, 1e2)},
-        "position": {"kp": ("log", 1e-2, 1e5), "ki": ("log", 1e-2, 1e5), "kd": ("log", 1e-3, 1e3)},
+        "position": {"kp": ("log", 1e-2, 1e5), "ki": ("log", 1e-2, 1e7), "kd": ("log", 1e-3, 1e3)},
     }
 
     def __init__(
