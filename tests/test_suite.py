@@ -227,3 +227,24 @@ def test_score_check_refuses_the_options_it_would_ignore(sample_score, capsys, b
     path = str(sample_score / "score.json")
     for extra in (["--tasks", "paper/ideal"], ["--suite", "maryland-v1"], ["--out", "x"]):
         bad_input(capsys, ["score", "--check", path, *extra], "do not apply")
+
+
+def test_a_score_of_a_users_file_is_checkable_from_another_folder(tmp_path, monkeypatch, capsys):
+    work, elsewhere = tmp_path / "work", tmp_path / "elsewhere"
+    work.mkdir(), elsewhere.mkdir()
+    (work / "mine.py").write_text(
+        "from maryland_mj.controllers import PID\n\n"
+        "class Mine(PID):\n"
+        "    def __init__(self, **kw):\n"
+        "        super().__init__(kp=300.0, ki=3000.0, kd=10.0, error='position', **kw)\n"
+    )
+    monkeypatch.chdir(work)
+    argv = ["score", "mine.py:Mine", "--tasks", "circle/ideal", "--out", "s", "--no-figures"]
+    assert cli.main([*argv, "--quiet", "--jobs", "1"]) == 0
+    doc = json.loads((work / "s" / "score.json").read_text())
+    assert doc["controller"] == f"{work / 'mine.py'}:Mine"  # finds the code from anywhere
+    assert doc["entry"]["label"] == "mine.py:Mine"  # shown as the user wrote it
+    monkeypatch.chdir(elsewhere)
+    capsys.readouterr()
+    assert cli.main(["score", "--check", str(work / "s" / "score.json"), "--quiet"]) == 0
+    assert "score check passed" in capsys.readouterr().out

@@ -50,6 +50,7 @@ from ..documents import read_document, shipped_file
 __all__ = [
     "BUILTIN",
     "TUNINGS",
+    "anchored_spec",
     "build_controller",
     "format_spec",
     "parse_spec",
@@ -275,6 +276,21 @@ def _parse_call(spec: str) -> tuple[str, dict[str, Any]]:
             raise ValueError(f"controller spec {spec!r}: keyword {kw.arg!r} given twice")
         kwargs[kw.arg] = _value(kw.value, spec)
     return name, kwargs
+
+
+def anchored_spec(spec: str) -> str:
+    """The spec with the path of a controller file made absolute (``mine.py:MyPD(kp=1)``
+    → ``/home/me/work/mine.py:MyPD(kp=1)``): what a stored score or tuning keeps, so that
+    it finds the code again from any folder. Any other spec is returned as it is."""
+    match = _SPEC_PATTERN.match(spec)
+    if not match:
+        return spec
+    name = match["name"]
+    module, colon, cls = name.rpartition(":")
+    if not colon or not (module.endswith(".py") or "/" in module):
+        return spec
+    head = spec[: match.start("name")] + str(Path(module).resolve()) + ":" + cls
+    return head + spec[match.end("name") :]
 
 
 def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:

@@ -130,6 +130,13 @@ def cmd_score(args: argparse.Namespace) -> int:
         controller, entry = tuned_entry(controller)
     elif "," in controller.split("(")[0]:
         raise ValueError("score takes one controller; run it once per controller")
+    else:
+        from ..bench.registry import anchored_spec
+
+        anchored = anchored_spec(controller)
+        if anchored != controller:  # a user's file: kept by its absolute path, shown as given
+            entry = {"label": controller, "track": "benchmark", "objective": None}
+            controller = anchored
     out = check_output_folder(args.out or "results")
     suite = load_suite(args.suite or DEFAULT_SUITE)
     build_controller(controller)  # a bad spec is bad input, before any run

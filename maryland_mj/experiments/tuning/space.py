@@ -11,7 +11,7 @@ import numpy as np
 
 from maryland_mj.controllers.base import ERROR_SIGNALS, Controller, JointController
 
-from ...bench.registry import build_controller, format_spec, parse_spec, spec_label
+from ...bench.registry import anchored_spec, build_controller, format_spec, parse_spec, spec_label
 
 BOUND_MARGIN = 0.01
 """A parameter within this fraction of its search range from a bound is flagged."""
@@ -148,7 +148,7 @@ def candidate(spec: str, error: str) -> Candidate:
     ValueError
         A bad spec, or a controller class without a valid search space.
     """
-    name, kwargs = parse_spec(spec)
+    name, kwargs = parse_spec(anchored_spec(spec))  # a file by its absolute path
     controller = build_controller(spec)
     if _takes_error(controller):
         kwargs = {**kwargs, "error": error}
