@@ -602,3 +602,19 @@ def test_figures_the_tool_did_not_write_are_never_removed(tmp_path, capsys):
     assert not any((out / name).exists() for name in written if name != "torque_notes.png")
     assert (out / "torque_notes.png").read_text() == "the user's"
     capsys.readouterr()
+
+
+def test_paper_says_the_caveat_and_the_verdict_next_to_table_ii(tmp_path, capsys):
+    assert cli.main(["paper", "--out", str(tmp_path), "--quiet", "--no-figures"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("The paper's Table I (geometry, masses) is lost")
+    runs = {
+        r["name"]: r["metrics"] for r in json.loads((tmp_path / "metrics.json").read_text())["runs"]
+    }
+    pid = 1e3 * runs["paper_pid_mujoco"]["platform_rms_error_m"]
+    ratio = sum(runs["paper_pid_mujoco"]["sse_torque"]) / sum(
+        runs["paper_fopid_mujoco"]["sse_torque"]
+    )
+    line = next(x for x in out.splitlines() if x.startswith("  platform RMS error: pid"))
+    assert f"pid {pid:.4g} mm" in line and f"the motors {ratio:.3g}" in line
+    assert "does not hold on this plant (neither tracks" in line

@@ -47,6 +47,42 @@ def paper_table(records: Sequence[RunRecord], plant: str, a: str = "pid", b: str
     return "\n".join(lines)
 
 
+PAPER_CAVEAT = (
+    "The paper's Table I (geometry, masses) is lost: the model's numbers are ours "
+    "(docs/model.md), so compare its ratios, not its absolute values, with the paper's."
+)
+"""The one line a reader of the paper's numbers needs first."""
+
+
+def paper_verdict(
+    records: Sequence[RunRecord], plant: str, a: str = "pid", b: str = "fopid"
+) -> str:
+    """Under Table II: each controller's platform RMS error (mm), the measure a reader of a
+    tracking study cares about, and the paper's claim against the torque-SSE ratio."""
+    by_ctrl = {r.config.controller: r for r in records if r.config.settings.plant == plant}
+    ra, rb = by_ctrl.get(a), by_ctrl.get(b)
+    if not (ra and rb and ra.status == rb.status == "ok"):
+        return ""
+
+    def rms(r: RunRecord) -> str:
+        value = r.metrics.get("platform_rms_error_m")
+        return "no platform pose" if value is None else f"{1e3 * value:.4g} mm"
+
+    ratio = sum(ra.metrics["sse_torque"]) / sum(rb.metrics["sse_torque"])
+    verdict = "holds" if ratio > 2 else "does not hold"
+    errors = [r.metrics.get("platform_rms_error_m") for r in (ra, rb)]
+    lost = all(e is None or e > NO_TRACKING_M for e in errors)
+    return (
+        f"  platform RMS error: {a} {rms(ra)}, {b} {rms(rb)}; torque SSE {a}/{b} summed over "
+        f"the motors {ratio:.3g}: the paper's 'more than two' {verdict} on this plant"
+        + (f" (neither tracks: both over {1e3 * NO_TRACKING_M:g} mm)" if lost else "")
+    )
+
+
+NO_TRACKING_M = 0.01
+"""A platform RMS error (m) above which `paper_verdict` says a controller does not track."""
+
+
 def runs_table(records: Sequence[RunRecord]) -> str:
     """One line per run and motor: SSE/MSE of torque and angle error, peak errors, saturation;
     on each run's first line its platform RMS error (mm), the suite's primary measure."""

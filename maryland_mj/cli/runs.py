@@ -31,15 +31,20 @@ REFERENCE_CONTROLLERS = ("model_based", "pid", "fopid", "pid_ff", "fopid_ff")
 
 def cmd_paper(args: argparse.Namespace) -> int:
     """The paper's study (Section V): PID and PI^λD^μ, coupled and decoupled plant."""
-    from ..bench.report import paper_table
+    from ..bench.report import PAPER_CAVEAT, paper_table, paper_verdict
     from ..bench.runs import paper_runs
 
     timer = Timer()
     settings = run_settings(args)
     check_targets(args)
     records = simulate_runs(paper_runs(settings), args, timer)
+    print(PAPER_CAVEAT)
+    print()
     for plant in PAPER_PLANTS:
         print(paper_table(records, plant))
+        verdict = paper_verdict(records, plant)
+        if verdict:
+            print(verdict)
         print()
     return finish(args, records, "maryland-bench paper", timer, "paper")
 
