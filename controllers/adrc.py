@@ -64,9 +64,10 @@ class ADRC(Controller):
     b0 : float
         The model's input gain (rad/s² per V). Default 8: Kt/(Ra J) with J the rotor
         and the input link alone (8.8 for the nominal plant); with the whole mechanism's
-        joint-space inertia at home (the oracle's, platform and legs included) it is
-        4.8–5.4, so the default overestimates the gain by 1.5–1.7×, which a linear ADRC
-        tolerates (the observer takes the rest as disturbance). `search_space` tunes it.
+        joint-space inertia at home (the oracle's, platform and legs included:
+        ``maryland-bench plant`` prints it) it is 3.13 on every joint, so the default
+        overestimates the gain 2.6×, which a linear ADRC tolerates (the observer takes
+        the rest as disturbance). `search_space` tunes it.
 
     Raises
     ------

@@ -100,9 +100,13 @@ def test_baselines_are_tunable_by_the_protocol():
 
 
 def test_adrc_default_input_gain_is_what_its_docstring_says():
-    """b0 = 8 against Kt/(Ra J): 8.8 with the rotor and input link alone, 4.8-5.4 with
-    the mechanism's joint-space inertia at home (the oracle's)."""
+    """b0 = 8 against Kt/(Ra J): 8.8 with the rotor and input link alone, 3.13 with the
+    mechanism's joint-space inertia at home (the oracle's). The 4.8-5.4 this test once
+    asserted were the inertia at input angles (0, 0, 0.35) rad: the platform's home
+    position had been passed as the angles."""
     from maryland_mj.physics.dynamics import joint_space_model
+    from maryland_mj.physics.kinematics import inverse
+    from maryland_mj.physics.linearize import design_model
     from maryland_mj.physics.params import Params
 
     params = Params()
@@ -110,7 +114,8 @@ def test_adrc_default_input_gain_is_what_its_docstring_says():
     assert ADRC().b0 == 8.0
     alone = motor.kt / (motor.ra * (motor.jm + params.input_inertia))
     assert alone == pytest.approx(8.8, abs=0.05)
-    inertia, _ = joint_space_model(np.array(params.home), np.zeros(3), params)
+    theta = inverse(np.array(params.home), params)
+    inertia, _ = joint_space_model(theta, np.zeros(3), params)
     whole = motor.kt / (motor.ra * np.diag(inertia))
-    assert whole.min() == pytest.approx(4.8, abs=0.05)
-    assert whole.max() == pytest.approx(5.4, abs=0.05)
+    np.testing.assert_allclose(whole, 3.13, atol=0.01)  # the same on every joint: symmetry
+    np.testing.assert_array_equal(design_model().b0, whole)

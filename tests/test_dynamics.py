@@ -126,3 +126,40 @@ def test_realistic_variants_differ_by_measured_amount(model):
         inverse_dynamics(*static),
         rtol=1e-7,
     )
+
+
+@pytest.mark.parametrize("pose", [None, (0.02, -0.01, 0.33)])
+def test_the_design_model_is_the_oracles_and_mujocos_plant(pose):
+    """`design_model` against two references: gravity at rest is the oracle's load torque
+    and MuJoCo's inverse dynamics; the linear model's input block is (Kt/Ra) M⁻¹."""
+    from maryland_mj.physics.linearize import design_model
+
+    params = Params()
+    model = design_model(pose, params)
+    p = model.pose[None]
+    rest = np.zeros((1, 3))
+    np.testing.assert_allclose(model.gravity, inverse_dynamics(p, rest, rest, params)[0], rtol=1e-9)
+    mj = mujoco_inverse_dynamics(load_model(params), p, rest, rest)[0]
+    np.testing.assert_allclose(model.gravity, mj, rtol=1e-5)
+    motor = params.motor
+    b = np.asarray(model.linear.B)[3:]
+    np.testing.assert_allclose(b, motor.kt / motor.ra * np.linalg.inv(model.inertia), rtol=1e-9)
+    np.testing.assert_allclose(model.b0, motor.kt / (motor.ra * np.diag(model.inertia)))
+    np.testing.assert_allclose(model.holding_voltage, motor.ra / motor.kt * model.gravity)
+    assert sum(z.real > 0 for z in model.linear.poles()) == 3  # gravity: unstable when held
+
+
+def test_the_plant_command_prints_and_writes_it(tmp_path, capsys, bad_input):
+    import json
+
+    from maryland_mj import cli
+
+    out = tmp_path / "plant.json"
+    assert cli.main(["plant", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert np.allclose(doc["b0_rad_s2_per_v"], 3.13, atol=0.01)
+    assert np.array(doc["linear"]["A"]).shape == (6, 6) and "b0 = Kt/(Ra M_ii)" in (
+        capsys.readouterr().out
+    )
+    bad_input(capsys, ["plant", "--pose", "0,0"], "--pose must be three numbers x,y,z in m")
+    bad_input(capsys, ["plant", "--pose", "0,0,2"], "")  # outside the workspace: one line

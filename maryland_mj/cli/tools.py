@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -81,8 +82,45 @@ def cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_plant(args: argparse.Namespace) -> int:
+    """Print (and write) what a model-based controller is designed from, at a pose."""
+    from ..bench.outputs import write_json
+    from ..physics.linearize import design_model
+    from ..physics.params import Params
+
+    params = Params.from_file(args.params) if args.params else Params()
+    pose = None
+    if args.pose is not None:
+        try:
+            pose = np.array([float(v) for v in args.pose.split(",")])
+        except ValueError:
+            pose = np.array([])
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            raise ValueError(f"--pose must be three numbers x,y,z in m, got {args.pose!r}")
+    if args.json is not None:
+        from ..bench.outputs import check_output_folder
+
+        check_output_folder(Path(args.json).parent, "--json's folder")
+    model = design_model(pose, params)
+    ss = model.linear
+    np.set_printoptions(precision=5, suppress=False, linewidth=100)
+    print(f"pose {model.pose} m; input angles {model.theta} rad")
+    print(f"M(theta) (kg m^2):\n{model.inertia}")
+    print(f"gravity torque at rest (N m): {model.gravity}")
+    print(f"holding voltage (V): {model.holding_voltage}")
+    print(f"b0 = Kt/(Ra M_ii) (rad/s^2 per V): {model.b0}")
+    print(f"motor: {model.motor}")
+    print("linear model V -> (theta, omega), continuous (python-control StateSpace):")
+    print(f"A =\n{np.asarray(ss.A)}\nB =\n{np.asarray(ss.B)}")
+    print(f"poles (1/s): {np.sort_complex(ss.poles())}")
+    if args.json is not None:
+        write_json(Path(args.json), model.to_dict())
+        print(f"wrote {args.json}")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add model and view to the subcommands."""
+    """Add model, plant and view to the subcommands."""
     p = sub.add_parser(
         "model",
         help="check the MuJoCo model against the Lagrangian oracle",
@@ -91,6 +129,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--variant", default="lumped", choices=list(VARIANTS))
     p.add_argument("--params", default=None, help="TOML/JSON parameter file (default: Params())")
     p.set_defaults(func=cmd_model)
+
+    p = sub.add_parser(
+        "plant",
+        help="the plant for model-based design at a pose: M, gravity, b0, the linear model",
+        formatter_class=FORMATTER,
+        description="Python: maryland_mj.physics.linearize.design_model(pose, params).",
+    )
+    p.add_argument("--pose", default=None, help="platform position x,y,z in m (default: home)")
+    p.add_argument("--params", default=None, help="TOML/JSON parameter file (default: Params())")
+    p.add_argument("--json", default=None, metavar="FILE.json", help="also write it as JSON")
+    p.set_defaults(func=cmd_plant)
 
     p = sub.add_parser(
         "view",

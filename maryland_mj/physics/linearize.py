@@ -15,6 +15,8 @@ what a controller measures. Its six poles are the slow (mechanical) poles of
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import control
 import mujoco
 import numpy as np
@@ -28,7 +30,9 @@ from .params import Params
 
 __all__ = [
     "LINEARIZATION",
+    "DesignModel",
     "closed_loop_spectral_radius",
+    "design_model",
     "linearize_home",
     "linearize_joint_space",
 ]
@@ -89,8 +93,10 @@ def linearize_home(params: Params | None = None, *, eps: float = 1e-6) -> contro
     return control.ss(a, b, c, np.zeros((6, model.nu)), dt=model.opt.timestep)
 
 
-def linearize_joint_space(params: Params | None = None, *, eps: float = 1e-6) -> control.StateSpace:
-    """The oracle's continuous linear model V → (θ, θ̇) about the home pose.
+def linearize_joint_space(
+    params: Params | None = None, *, eps: float = 1e-6, pose: np.ndarray | None = None
+) -> control.StateSpace:
+    """The oracle's continuous linear model V → (θ, θ̇) about the home pose (or `pose`).
 
     The oracle gives V = M_V(θ) θ̈ + h_V(θ, θ̇) (`dynamics.joint_space_voltage`: the load
     and the rotor, back EMF, steady electrics). About home, at rest and with the holding
@@ -106,6 +112,9 @@ def linearize_joint_space(params: Params | None = None, *, eps: float = 1e-6) ->
         The plant (default: `Params()`).
     eps : float
         Finite-difference step (rad, rad/s).
+    pose : array_like, shape (3,), optional
+        The platform position (m) to linearise about, at rest with its holding voltage
+        (default: home).
 
     Returns
     -------
@@ -115,7 +124,8 @@ def linearize_joint_space(params: Params | None = None, *, eps: float = 1e-6) ->
     """
     params = Params() if params is None else params
     model = joint_space_voltage(params)
-    home = inverse(np.array([0.0, 0.0, params.home_height]), params)
+    where = np.array([0.0, 0.0, params.home_height]) if pose is None else np.asarray(pose, float)
+    home = inverse(where, params)
     rest = np.zeros(3)
     inertia, _ = model(home, rest)
     steps = eps * np.eye(3)
@@ -163,3 +173,88 @@ def closed_loop_spectral_radius(controller, params: Params | None = None) -> flo
     loop = control.series(control.append(joint, joint, joint), plant[seen, :])
     closed = control.feedback(loop, np.eye(3))
     return float(np.abs(closed.poles()).max())
+
+
+@dataclass(frozen=True)
+class DesignModel:
+    """What a model-based controller is designed from, at one pose (`design_model`)."""
+
+    pose: np.ndarray
+    """Platform position (m)."""
+    theta: np.ndarray
+    """Input angles there (rad), limbs 1, 2, 3."""
+    inertia: np.ndarray
+    """M(θ) (kg·m²), 3 × 3: the motor-shaft torque per unit input acceleration, rotors in."""
+    gravity: np.ndarray
+    """Gravity's torque at the motor shafts at rest (N·m), what holding the pose takes."""
+    holding_voltage: np.ndarray
+    """Ra/Kt · gravity (V): the voltage that holds the pose (steady electrics)."""
+    b0: np.ndarray
+    """Per joint, Kt / (Ra M_ii) (rad/s² per V): the input gain an ADRC or a per-joint
+    design assumes (the joint's own inertia, the coupling left out)."""
+    linear: control.StateSpace
+    """`linearize_joint_space` at the pose: continuous, V → (θ, θ̇)."""
+    motor: dict
+    """The motor constants (`MotorParams`: ra Ω, la H, kt N·m/A, kv V·s/rad, jm kg·m²,
+    bm N·m·s/rad, v_max V, friction N·m)."""
+
+    def to_dict(self) -> dict:
+        """Plain JSON-ready values (the linear model as its A, B, C, D)."""
+        ss = self.linear
+        return {
+            "pose_m": self.pose.tolist(),
+            "theta_rad": self.theta.tolist(),
+            "inertia_kg_m2": self.inertia.tolist(),
+            "gravity_torque_nm": self.gravity.tolist(),
+            "holding_voltage_v": self.holding_voltage.tolist(),
+            "b0_rad_s2_per_v": self.b0.tolist(),
+            "linear": {
+                "A": np.asarray(ss.A).tolist(),
+                "B": np.asarray(ss.B).tolist(),
+                "C": np.asarray(ss.C).tolist(),
+                "D": np.asarray(ss.D).tolist(),
+                "states": ["theta1", "theta2", "theta3", "omega1", "omega2", "omega3"],
+                "inputs": ["V1", "V2", "V3"],
+                "poles": [[float(z.real), float(z.imag)] for z in ss.poles()],
+            },
+            "motor": self.motor,
+        }
+
+
+def design_model(pose: np.ndarray | None = None, params: Params | None = None) -> DesignModel:
+    """The plant as a model-based design needs it, at a pose (default: home).
+
+    From the Lagrangian oracle (`dynamics.joint_space_model`): M(θ) and the gravity torque
+    at rest, the holding voltage, the per-joint input gain b0 = Kt/(Ra M_ii) and the
+    linear model about the pose (`linearize_joint_space`, a python-control `StateSpace`),
+    with the motor constants. ``maryland-bench plant`` prints it.
+
+    Parameters
+    ----------
+    pose : array_like, shape (3,), optional
+        Platform position (m); default: home.
+    params : Params, optional
+        The plant (default: `Params()`).
+
+    Raises
+    ------
+    ValueError
+        A pose outside the workspace.
+    """
+    from .dynamics import joint_space_model
+
+    params = Params() if params is None else params
+    where = np.array([0.0, 0.0, params.home_height]) if pose is None else np.asarray(pose, float)
+    theta = inverse(where, params)
+    inertia, gravity = joint_space_model(theta, np.zeros(3), params)
+    motor = params.motor
+    return DesignModel(
+        pose=where,
+        theta=np.asarray(theta, float),
+        inertia=inertia,
+        gravity=gravity,
+        holding_voltage=motor.ra / motor.kt * gravity,
+        b0=motor.kt / (motor.ra * np.diag(inertia)),
+        linear=linearize_joint_space(params, pose=where),
+        motor={k: getattr(motor, k) for k in motor.__dataclass_fields__},
+    )
