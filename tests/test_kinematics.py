@@ -79,7 +79,7 @@ def test_theta_ddot_matches_finite_differences():
 
 
 def test_unreachable_pose_names_point_and_limb():
-    with pytest.raises(ValueError, match=r"p=\(0\.7, 0, 0\.35\) m is unreachable by limb 0"):
+    with pytest.raises(ValueError, match=r"p=\(0\.7, 0, 0\.35\) m is unreachable by limb 1"):
         inverse(np.array([0.7, 0.0, 0.35]))
     p = np.array([[0, 0, 0.35], [0, 0, 0.35], [0, -0.4, 0.2]])
     with pytest.raises(ValueError, match=r"\(sample \(2,\)\) is unreachable by limb"):

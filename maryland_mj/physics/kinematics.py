@@ -81,7 +81,7 @@ def limb_vectors(p: ArrayLike, params: Params | None = None) -> NDArray[np.float
 def _unreachable(p: NDArray, bad: NDArray, what: str) -> ValueError:
     idx = np.argwhere(bad)[0]
     point = p[tuple(idx[:-1])]
-    limb = int(idx[-1])
+    limb = int(idx[-1]) + 1  # limbs are numbered 1, 2, 3 (docs/model.md)
     where = f" (sample {tuple(int(i) for i in idx[:-1])})" if idx.size > 1 else ""
     return ValueError(
         f"platform position p=({point[0]:.6g}, {point[1]:.6g}, {point[2]:.6g}) m{where} is "
