@@ -101,3 +101,34 @@ def test_a_damaged_committed_tuning_does_not_take_the_registry_down(tmp_path, mo
     monkeypatch.setattr(registry, "BUILTIN", kept)
     with pytest.raises(ValueError, match=r"the committed tuning .* is damaged"):
         registry.build_controller("tuned_pid_position")
+
+
+@pytest.mark.parametrize(
+    ("module_code", "init_code", "message"),
+    [
+        ("raise SystemExit(0)", "pass", "cannot load controller file"),
+        ("raise KeyboardInterrupt", "pass", "KeyboardInterrupt"),
+        ("", "raise SystemExit(0)", "raised SystemExit: 0"),
+        ("", "raise RuntimeError('no rig attached')", "raised RuntimeError: no rig attached"),
+    ],
+)
+def test_user_code_that_exits_or_raises_is_bad_input_not_exit_0(
+    tmp_path, capsys, bad_input, module_code, init_code, message
+):
+    """A controller file that raised SystemExit(0) made compare, score and the others
+    exit 0 with no output: a CI gate passed by the file it checks."""
+    mine = tmp_path / "mine.py"
+    mine.write_text(
+        "from maryland_mj.controllers import PID\n"
+        f"{module_code}\n"
+        "class Mine(PID):\n"
+        "    def __init__(self, **kw):\n"
+        f"        {init_code}\n"
+        "        super().__init__(**kw)\n"
+    )
+    out = tmp_path / "out"
+    for argv in (
+        ["compare", "--controllers", f"{mine}:Mine", "--duration", "0.1", "--out", str(out)],
+        ["score", f"{mine}:Mine", "--out", str(out)],
+    ):
+        bad_input(capsys, argv, message, out)

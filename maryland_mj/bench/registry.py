@@ -497,7 +497,8 @@ def _load_module(target: str) -> types.ModuleType:
             module = importlib.util.module_from_spec(spec)
             try:
                 spec.loader.exec_module(module)
-            except Exception as exc:  # the user's file: a syntax error, a failed import, ...
+            except BaseException as exc:  # the user's file: a syntax error, SystemExit, ...
+                _reraise_signal(exc)
                 raise ValueError(
                     f"cannot load controller file {path}: {type(exc).__name__}: {exc}"
                 ) from None
@@ -510,11 +511,23 @@ def _load_module(target: str) -> types.ModuleType:
         )
     try:
         module = importlib.import_module(module_name)
-    except Exception as exc:  # ImportError, or whatever the module raises on import
+    except BaseException as exc:  # ImportError, or whatever the module raises on import
+        _reraise_signal(exc)
         raise ValueError(
             f"cannot import controller module {module_name!r}: {type(exc).__name__}: {exc}"
         ) from None
     return module
+
+
+def _reraise_signal(exc: BaseException) -> None:
+    """Re-raise `exc` if it is a signal's (Ctrl-C, SIGTERM): the command stops. The same
+    exception raised by user code (a SystemExit(0), a KeyboardInterrupt with no signal)
+    is the user code's failure, which the caller reports in one line: an exit status the
+    command never decided (0 with no output) would pass a CI gate."""
+    from ..signals import STOP, received
+
+    if isinstance(exc, STOP) and received():
+        raise exc
 
 
 def _class_of(module: types.ModuleType, target: str) -> type:
@@ -550,6 +563,13 @@ def build_controller(spec: str) -> Controller:
         controller = factory(**kwargs)
     except TypeError as exc:
         raise ValueError(f"controller spec {spec!r}: {exc}") from None
+    except ValueError:
+        raise
+    except BaseException as exc:  # a user's constructor may raise anything, SystemExit(0) too
+        _reraise_signal(exc)
+        raise ValueError(
+            f"building controller {spec!r} raised {type(exc).__name__}: {exc}"
+        ) from None
     if not isinstance(controller, Controller):
         raise ValueError(f"controller spec {spec!r} did not build a controllers.Controller")
     if kwargs or ":" in name:
