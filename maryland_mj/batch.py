@@ -107,7 +107,8 @@ def simulate_batch(
     ------
     ValueError
         `runs` of another length than `controllers`, a key outside `PER_RUN`, a
-        setting outside `SHARED` and `PER_RUN`, or `threads` < 1.
+        setting outside `SHARED` and `PER_RUN`, `threads` < 1, or one controller object
+        given twice (two runs would share, and overwrite, its state).
 
     Notes
     -----
@@ -115,6 +116,14 @@ def simulate_batch(
     time in the same period on more than one thread, their messages are given to them
     in run order, which may not be the order in which the threads printed them.
     """
+    seen: dict[int, int] = {}
+    for k, controller in enumerate(controllers):
+        if id(controller) in seen:
+            raise ValueError(
+                f"controllers {seen[id(controller)]} and {k} are one object: each run needs "
+                "its own (copy.deepcopy it)"
+            )
+        seen[id(controller)] = k
     per_run = _per_run_settings(controllers, trajectory, runs, overrides)
     threads = 1 if threads is None else threads
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:

@@ -232,7 +232,16 @@ class MarylandTrackingEnv(gymnasium.Env):
     # ------------------------------------------------------------------ gymnasium API
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Start an episode at rest at the trajectory's start; (observation, info)."""
+        """Start an episode at rest at the trajectory's start; (observation, info).
+
+        Raises
+        ------
+        ValueError
+            Any `options`: the environment takes none (its episode is set by its
+            constructor), and an option it ignored would look applied.
+        """
+        if options:
+            raise ValueError(f"reset takes no options, got {sorted(options)}")
         super().reset(seed=seed)
         settings, self.condition = self.settings, None
         if self._conditions is not None:

@@ -146,6 +146,19 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
             A member stepped past its episode's end with autoreset disabled, or a step
             before the first reset.
         """
+        if self.closed:
+            raise RuntimeError("the vector environment is closed")
+        try:
+            actions = np.asarray(actions, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"actions must be numbers, shape ({self.num_envs}, 3), got {type(actions).__name__}"
+            ) from None
+        if actions.shape != (self.num_envs, 3):
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, 3) (three voltages per member), "
+                f"got {actions.shape}"
+            )
         self._open()
         mode = self.autoreset_mode
         resetting = (
@@ -153,14 +166,19 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
             if mode == AutoresetMode.NEXT_STEP
             else np.zeros(self.num_envs, dtype=bool)
         )
+        # Every member's action is checked before any member moves: a refused one leaves
+        # the whole batch as it was.
+        volts = {
+            i: env._checked_action(action)
+            for i, (action, env) in enumerate(
+                zip(iterate(self.action_space, actions), self.envs, strict=True)
+            )
+            if not resetting[i]
+        }
         going = []
-        for i, (action, env) in enumerate(
-            zip(iterate(self.action_space, actions), self.envs, strict=True)
-        ):
-            if resetting[i]:
-                continue
+        for i, volt in volts.items():
+            env = self.envs[i]
             loop = env._loop
-            volt = env._checked_action(action)
             try:
                 loop.apply(volt, "action")  # clipped and held; the batch steps it below
             except SimulationDiverged as exc:
@@ -197,7 +215,7 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
         )
 
     def close_extras(self, **kwargs: Any) -> None:
-        """Close the members and free the batch (and its threads)."""
+        """Close the members and free the batch (and its threads); no step after it."""
         super().close_extras(**kwargs)
         if self._physics is not None:
             self._physics.close()

@@ -338,3 +338,10 @@ def test_the_batch_is_gone_when_simulate_batch_returns():
     assert [type(r).__name__ for r in results][1:] == ["SimulationDiverged", "ZeroDivisionError"]
     assert all(r.__traceback__ is None for r in results[1:])
     assert not any(type(o) is Batch for o in gc.get_objects())
+
+
+def test_one_controller_object_twice_is_refused():
+    """It gave two wrong "successful" runs: both shared, and overwrote, its state."""
+    pid = PID(kp=300.0, ki=3000.0, kd=10.0, error="position")
+    with pytest.raises(ValueError, match="controllers 0 and 1 are one object"):
+        simulate_batch([pid, pid], "hold", duration=0.1)

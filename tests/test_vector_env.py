@@ -166,3 +166,30 @@ def test_steps_outside_an_episode_are_refused():
     with pytest.raises(RuntimeError, match="member of a vector environment"):
         env.envs[0].step(np.zeros(3))  # its physics is the batch's
     env.close()
+
+
+def test_misuse_is_refused_before_any_member_moves():
+    """An action refused for member k had moved members 0..k-1; a closed vector
+    environment stepped on; wrong shapes gave unrelated messages."""
+    env = MarylandTrackingVectorEnv(3, trajectory="hold", duration=0.1)
+    env.reset(seed=0)
+    before = [e._loop.k for e in env.envs]
+    bad = np.zeros((3, 3))
+    bad[2, 0] = np.nan
+    with pytest.raises(ValueError, match="action must be finite"):
+        env.step(bad)
+    assert [e._loop.k for e in env.envs] == before  # nobody moved
+    with pytest.raises(ValueError, match=r"actions must have shape \(3, 3\)"):
+        env.step(np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="actions must be numbers"):
+        env.step([["a", "b", "c"]] * 3)
+    env.step(np.zeros((3, 3)))  # and it still steps
+    env.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        env.step(np.zeros((3, 3)))
+
+
+def test_an_unknown_reset_option_is_refused():
+    env = menv.MarylandTrackingEnv("hold", duration=0.1)
+    with pytest.raises(ValueError, match=r"reset takes no options, got \['trajectory'\]"):
+        env.reset(seed=0, options={"trajectory": "helix"})
