@@ -248,3 +248,60 @@ def test_a_score_of_a_users_file_is_checkable_from_another_folder(tmp_path, monk
     capsys.readouterr()
     assert cli.main(["score", "--check", str(work / "s" / "score.json"), "--quiet"]) == 0
     assert "score check passed" in capsys.readouterr().out
+
+
+def _edited(sample_score, tmp_path, change) -> str:
+    doc = json.loads((sample_score / "score.json").read_text())
+    change(doc)
+    path = tmp_path / "edited.json"
+    path.write_text(json.dumps(doc))
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda d: d["score_by_condition"].update(rig=99.0), "score_by_condition is not what"),
+        (lambda d: d["failed"].append("circle/rig"), "failed ["),
+        (lambda d: d["tasks"][0].update(score=5.0), "task circle/ideal: its score is not"),
+        (
+            lambda d: d["tasks"][1]["summary"].update(platform_rms_error_mm=0.001),
+            "task circle/rig: its summary is not",
+        ),
+        (lambda d: d["tasks"][0]["config"].update(duration=1.0), "its config is not what was run"),
+        (lambda d: d["reference"].update(controller="pid"), "reference {"),
+    ],
+)
+def test_score_check_recomputes_every_derived_field(
+    sample_score, tmp_path, capsys, change, message
+):
+    """P1: an edited score_by_condition, failed list, task score, summary, config or
+    reference "reproduced bit for bit"."""
+    path = _edited(sample_score, tmp_path, change)
+    assert cli.main(["score", "--check", path, "--quiet", "--jobs", "2"]) == 1
+    assert message in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda d: d.update(tasks=[]), "scores no task"),
+        (lambda d: d.update(versions={}), "do not name the engine that made it"),
+        (lambda d: d["suite"].update(name="/tmp/forged-v1.toml"), "is not one this package ships"),
+    ],
+)
+def test_a_score_that_would_check_nothing_or_choose_its_tolerance_is_refused(
+    sample_score, tmp_path, capsys, bad_input, change, message
+):
+    path = _edited(sample_score, tmp_path, change)
+    bad_input(capsys, ["score", "--check", path], message)
+
+
+def test_a_suite_with_an_edited_reference_number_is_refused(tmp_path):
+    """P1: the digest did not cover [reference]; a forged copy scored under the shipped
+    name, version and digest."""
+    text = suite_path("maryland-v1").read_text()
+    forged = tmp_path / "maryland-v1.toml"
+    forged.write_text(text.replace('"paper/ideal" = 7.97', '"paper/ideal" = 8.97', 1))
+    with pytest.raises(ValueError, match=r"its frozen reference .* is not what maryland-v1 froze"):
+        load_suite(forged, check_reachable=False)

@@ -32,7 +32,7 @@ from ..physics.sensors import quantises
 from .baseline import DEFAULT_TOLERANCE, QUANTISED_RTOL, TOLERANCES, compare
 from .provenance import case_fingerprint, engine_differences, reproduction_rtol, versions
 from .runs import RunConfig, RunRecord, execute, execute_many, run_all
-from .suite import Suite, load_suite
+from .suite import Suite, available_suites, load_suite
 
 __all__ = [
     "PRIMARY",
@@ -328,6 +328,49 @@ def _object_fingerprint(cls: type) -> str:
     return digest.hexdigest()[:16]
 
 
+def _close(a: Any, b: Any, rtol: float) -> bool:
+    """Equal, numbers within `rtol` (exactly when it is 0), through dicts and lists."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_close(a[k], b[k], rtol) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_close(x, y, rtol) for x, y in zip(a, b, strict=True))
+    numbers = (int, float)
+    if isinstance(a, numbers) and isinstance(b, numbers) and not isinstance(a, bool):
+        return a == b or math.isclose(a, b, rel_tol=rtol, abs_tol=0.0)
+    return a == b
+
+
+def _derived_problems(stored: dict, new: dict, rtol: float) -> list[str]:
+    """What a stored score shows that its rerun does not: every field derived from the
+    runs (per task its score, summary, status, trajectory, condition and configuration;
+    the per-condition scores, the failed tasks, the reference) — so that an edited file
+    cannot pass as reproduced."""
+    problems = []
+    for key in ("reference", "failed", "suite"):
+        if stored.get(key) != new.get(key):
+            problems.append(
+                f"{key} {stored.get(key)!r} is not what the runs give: {new.get(key)!r}"
+            )
+    if not _close(stored.get("score_by_condition"), new["score_by_condition"], rtol):
+        problems.append("score_by_condition is not what the runs give")
+    if [t["name"] for t in stored["tasks"]] != [t["name"] for t in new["tasks"]]:
+        return [*problems, "its tasks are not in the suite's order"]
+    for old, task in zip(stored["tasks"], new["tasks"], strict=True):
+        for key in ("trajectory", "condition", "status"):
+            if old.get(key) != task[key]:
+                problems.append(f"task {task['name']}: its {key} is not what was run")
+        try:  # the same run, whatever layout of a configuration the file was written in
+            same = RunConfig.from_dict(old["config"]).to_dict() == task["config"]
+        except (TypeError, ValueError):
+            same = False
+        if not same:
+            problems.append(f"task {task['name']}: its config is not what was run")
+        for key in ("score", "summary"):
+            if not _close(old.get(key), task[key], rtol):
+                problems.append(f"task {task['name']}: its {key} is not what the run gives")
+    return problems
+
+
 def _subset(suite: Suite, names: Sequence[str]) -> Suite:
     from dataclasses import replace
 
@@ -342,6 +385,16 @@ def _check_document(doc: Any) -> None:
     for key, kind in (("controller", str), ("suite", dict), ("tasks", list), ("versions", dict)):
         if not isinstance(doc.get(key), kind):
             raise ValueError(f"has no valid {key!r}")
+    if not doc["tasks"]:
+        raise ValueError("scores no task (a check of nothing proves nothing)")
+    from .provenance import ENGINE_KEYS
+
+    missing = [k for k in ENGINE_KEYS if not doc["versions"].get(k)]
+    if missing:  # the file would choose its own tolerance (cross-engine) by leaving them out
+        raise ValueError(f"its versions do not name the engine that made it: no {missing}")
+    names = [t.get("name") for t in doc["tasks"] if isinstance(t, dict)]
+    if len(set(names)) != len(names):
+        raise ValueError("names a task twice")
     for k, task in enumerate(doc["tasks"]):
         if not isinstance(task, dict):
             raise ValueError(f"task {k} is not a table")
@@ -362,7 +415,13 @@ def load_score(path) -> tuple[dict, Suite]:
         _check_document(doc)
     except ValueError as exc:
         raise ValueError(f"score file {path}: {exc}") from None
-    suite = load_suite(doc["suite"].get("name", "?"))
+    name = doc["suite"].get("name")
+    if not isinstance(name, str) or name not in available_suites():
+        raise ValueError(
+            f"score file {path}: suite {name!r} is not one this package ships "
+            f"({', '.join(available_suites())}); a score is checked on a shipped suite only"
+        )
+    suite = load_suite(name)
     if suite.version != doc["suite"].get("version") or suite.digest != doc["suite"].get("digest"):
         raise ValueError(
             f"score file {path}: made on {doc['suite']} which this package does not ship "
@@ -424,11 +483,12 @@ def check_score(
     ]
     problems += compare(baseline_like, records)
     exact = not engine_differences(doc["versions"])
+    quantised = any(quantises(t["config"].get("sensors")) for t in doc["tasks"])
+    problems += _derived_problems(doc, new, reproduction_rtol(doc["versions"], quantised=quantised))
     old_score, new_score = doc.get("score"), new["score"]
     if (old_score is None) != (new_score is None):
         problems.append(f"overall score {old_score!r} became {new_score!r}")
     elif old_score is not None:
-        quantised = any(quantises(t["config"].get("sensors")) for t in doc["tasks"])
         rtol = reproduction_rtol(doc["versions"], quantised=quantised)
         if not math.isclose(new_score, old_score, rel_tol=rtol, abs_tol=0.0):
             problems.append(f"overall score drifted from {old_score!r} to {new_score!r}")

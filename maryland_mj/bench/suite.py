@@ -38,6 +38,7 @@ __all__ = [
     "available_suites",
     "freeze_reference",
     "load_suite",
+    "reference_digest",
     "suite_path",
     "tasks_digest",
 ]
@@ -69,6 +70,7 @@ _TOP_KEYS = {
     "reference",
     "digest",
     "split",
+    "reference_digest",
 }
 _PHYSICS_KEYS = {"plant", "motor", "integrator", "dt", "control_period"}
 _CONDITION_KEYS = {"description", "sensors", "disturbances", "params_scale", "nominal"}
@@ -280,6 +282,13 @@ def tasks_digest(tasks: tuple[Task, ...] | list[Task]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def reference_digest(controller: str, rms_mm: dict[str, float]) -> str:
+    """A hash of a suite's frozen reference: its controller and per-task errors (what
+    every score divides by), kept in the file's ``reference_digest``."""
+    text = json.dumps({"controller": controller, "rms_error_mm": rms_mm}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def _reference(path: Path, table: Any, names: list[str]) -> tuple[str, dict[str, float]]:
     if not isinstance(table, dict) or set(table) - {"controller", "rms_error_mm"}:
         raise ValueError("[reference] must hold `controller` and `rms_error_mm`")
@@ -354,6 +363,13 @@ def _build(path: Path, doc: dict[str, Any], check_reachable: bool) -> Suite:
     tasks, conditions, settings_of = _tasks(doc)
     names = [t.name for t in tasks]
     reference, rms = _reference(path, doc.get("reference"), names)
+    if rms and doc.get("reference_digest") != reference_digest(reference, rms):
+        raise ValueError(
+            "its frozen reference (controller and per-task errors) is not what "
+            f"{name} froze (reference_digest {reference_digest(reference, rms)}, file "
+            f"{doc.get('reference_digest')!r}): every score divides by it; new reference "
+            "numbers are a new version"
+        )
     digest = tasks_digest(tasks)
     if doc.get("digest") != digest:
         raise ValueError(
@@ -463,4 +479,11 @@ def freeze_reference(path: str | Path, score: dict[str, Any]) -> None:
         _REFERENCE_BLOCK,
         *(f'"{name}" = {value!r}' for name, value in rms.items()),
     ]
-    path.write_text(path.read_text().rstrip("\n") + "\n" + "\n".join(lines) + "\n")
+    text = path.read_text().rstrip("\n")
+    # A top-level key goes before the first table: after the file's `digest` line.
+    line = (
+        f'reference_digest = "{reference_digest(suite.reference_controller, rms)}"'
+        "  # of [reference] (maryland_mj.bench.suite.reference_digest)"
+    )
+    text = re.sub(r"(?m)^(digest = .*)$", lambda m: m.group(1) + "\n" + line, text, count=1)
+    path.write_text(text + "\n" + "\n".join(lines) + "\n")
