@@ -340,7 +340,7 @@ def blueprint(rrb, names: Sequence[str], mechanisms: Sequence[str]):
     return rrb.Blueprint(layout, collapse_panels=True)
 
 
-def record_runs(records, path: str | Path, *, spawn: bool = False) -> Path:
+def record_runs(records, path: str | Path) -> Path:
     """Write one recording with every successful run; optionally open the viewer.
 
     Parameters
@@ -348,9 +348,8 @@ def record_runs(records, path: str | Path, *, spawn: bool = False) -> Path:
     records : sequence of RunRecord
         Runs from `maryland_mj.bench.runs.run_all`; failed runs are left out.
     path : str or Path
-        The ``.rrd`` file to write (atomically).
-    spawn : bool
-        Also open the native viewer on it (`maryland_mj.bench.viewing.view`).
+        The ``.rrd`` file to write (atomically); `viewing.view` opens it (the recording
+        layer does not import the viewing one: data flows one way).
 
     Returns
     -------
@@ -385,10 +384,6 @@ def record_runs(records, path: str | Path, *, spawn: bool = False) -> Path:
         atomic_save(path, write)
     except Exception as exc:
         raise ValueError(f"writing Rerun recording {path} failed: {exc}") from exc
-    if spawn:
-        from .viewing import view
-
-        view(path, wait=False)
     return path
 
 

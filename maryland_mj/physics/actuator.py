@@ -23,7 +23,7 @@ act_dot_j): the python motor then returns the true di/dt (slope Ra/La, `motor_sl
 and computes its torque from the stage's own current (actearly off), so (q, q̇, i) are
 integrated together to 4th order. The native ``<dcmotor>`` applies its exact-filter
 update to the RK4 slope, which is first order under RK4 (and less accurate than under
-implicitfast): `check_integrator` refuses that pair.
+implicitfast): `check_actuator_integrator` refuses that pair.
 
 MuJoCo callbacks are process-global: `python_motor_callbacks` installs the callback
 for one (model, data) pair and restores whatever was there before on exit, also
@@ -50,13 +50,13 @@ import numpy as np
 from .params import MotorParams
 
 __all__ = [
+    "ACTUATORS",
     "CALLBACK_MOTORS",
-    "MOTORS",
     "BatchMotorHook",
     "MotorHook",
     "add_motors",
     "batch_motor_callbacks",
-    "check_integrator",
+    "check_actuator_integrator",
     "current_slope",
     "holding_controls",
     "load_compiled_motor",
@@ -66,7 +66,7 @@ __all__ = [
     "rotor_model",
 ]
 
-MOTORS = {
+ACTUATORS = {
     "python": "DC motor, current from the Python mjcb_act_dyn callback compiled by numba (default)",
     "python_interpreted": "the same DC motor callback run by the Python interpreter (to edit it)",
     "native": "MuJoCo's native <dcmotor> actuator with the same constants (cross-check)",
@@ -87,17 +87,17 @@ def add_motors(mjspec: mujoco.MjSpec, motor: MotorParams, kind: str) -> None:
     Raises
     ------
     ValueError
-        Unknown `kind`, or one that `check_integrator` refuses.
+        Unknown `kind`, or one that `check_actuator_integrator` refuses.
     """
-    if kind not in MOTORS:
-        raise ValueError(f"unknown motor {kind!r}; choose one of {sorted(MOTORS)}")
-    check_integrator(kind, mjspec.option.integrator)
+    if kind not in ACTUATORS:
+        raise ValueError(f"unknown motor {kind!r}; choose one of {sorted(ACTUATORS)}")
+    check_actuator_integrator(kind, mjspec.option.integrator)
     rk4 = mjspec.option.integrator == mujoco.mjtIntegrator.mjINT_RK4
     for act in mjspec.actuators:
         _configure(act, motor, kind, rk4)
 
 
-def check_integrator(kind: str, integrator: mujoco.mjtIntegrator) -> None:
+def check_actuator_integrator(kind: str, integrator: mujoco.mjtIntegrator) -> None:
     """Raise ValueError for a motor that cannot be integrated consistently by `integrator`.
 
     MuJoCo's ``<dcmotor>`` (kind "native") under RK4: its exact-filter current update
@@ -144,7 +144,7 @@ def holding_controls(
     ----------
     motor : MotorParams
     kind : str
-        One of `MOTORS`.
+        One of `ACTUATORS`.
     torque : ndarray, shape (nu,)
         Motor torque to hold (N·m).
 
@@ -606,7 +606,7 @@ def rotor_model(
     motor : MotorParams, optional
         Default `MotorParams()`.
     kind : str
-        One of `MOTORS`.
+        One of `ACTUATORS`.
     timestep : float
         Physics step (s).
     integrator : mujoco.mjtIntegrator
@@ -619,10 +619,10 @@ def rotor_model(
     Raises
     ------
     ValueError
-        A motor that `check_integrator` refuses.
+        A motor that `check_actuator_integrator` refuses.
     """
     motor = MotorParams() if motor is None else motor
-    check_integrator(kind, integrator)
+    check_actuator_integrator(kind, integrator)
     mjspec = mujoco.MjSpec()
     mjspec.option.timestep = timestep
     mjspec.option.integrator = integrator

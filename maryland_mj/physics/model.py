@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from ..documents import shipped_file
-from .actuator import MOTORS, add_motors, holding_controls
+from .actuator import ACTUATORS, add_motors, holding_controls
 from .dynamics import inverse_dynamics
 from .kinematics import LIMB_ANGLES, LimbState, limb_state
 from .layout import LIMBS, PARAMS_TEXT, PLATFORM_BODY, body_name, joint_name
@@ -78,7 +78,7 @@ def default_physics(motor: str) -> tuple[str, float]:
     Parameters
     ----------
     motor : str
-        One of `actuator.MOTORS`.
+        One of `actuator.ACTUATORS`.
 
     Returns
     -------
@@ -258,8 +258,8 @@ def load_mjspec(
     params = Params() if params is None else params
     if not isinstance(params, Params):
         raise TypeError(f"params must be maryland_mj.Params, got {type(params).__name__}")
-    if motor not in MOTORS:
-        raise ValueError(f"unknown motor {motor!r}; choose one of {sorted(MOTORS)}")
+    if motor not in ACTUATORS:
+        raise ValueError(f"unknown motor {motor!r}; choose one of {sorted(ACTUATORS)}")
     if variant not in VARIANTS:
         raise ValueError(f"unknown model variant {variant!r}; choose one of {sorted(VARIANTS)}")
     default_integrator, default_step = default_physics(motor)
@@ -314,7 +314,7 @@ def load_model(
     timestep : float, optional
         Physics step (s); default the motor's, `default_physics`.
     motor : str
-        The input actuators, one of `actuator.MOTORS`: "torque" (ctrl in N·m, as the
+        The input actuators, one of `actuator.ACTUATORS`: "torque" (ctrl in N·m, as the
         MJCF file is written), "python" (DC motor through a Python callback) or "native"
         (MuJoCo's ``<dcmotor>``). For the DC motors ctrl is the voltage (V) and the
         activation the current (A).

@@ -65,7 +65,7 @@ PLANTS = {
 EXACT = "exact"
 """`SimulationResult.integrator` of the decoupled plant (exact zero-order hold, no choice)."""
 
-MOTORS = {name: actuator.MOTORS[name] for name in ("python", "python_interpreted", "native")}
+MOTORS = {name: actuator.ACTUATORS[name] for name in ("python", "python_interpreted", "native")}
 """Motor realisations of the MuJoCo plant (the decoupled plant has its own exact motor)."""
 
 NOISE_KEYS = {
@@ -163,7 +163,7 @@ def check_integrator(integrator: str, *, plant: str = "mujoco", motor: str = "py
     """Raise ValueError for an unknown integrator, or one this plant and motor cannot use.
 
     The decoupled plant is integrated exactly (only the motor's default is accepted
-    there); the native motor refuses RK4 (`actuator.check_integrator`).
+    there); the native motor refuses RK4 (`actuator.check_actuator_integrator`).
     """
     option = integrator_option(integrator)
     if plant == "decoupled" and integrator != default_physics(motor)[0]:
@@ -172,7 +172,7 @@ def check_integrator(integrator: str, *, plant: str = "mujoco", motor: str = "py
             "plant is integrated exactly"
         )
     if plant == "mujoco":
-        actuator.check_integrator(motor, option)
+        actuator.check_actuator_integrator(motor, option)
 
 
 def check_plant_params(
