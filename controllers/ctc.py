@@ -58,7 +58,9 @@ class ComputedTorque(Controller):
 
     # KP from a 1 rad/s to a 300 rad/s error bandwidth, KD from a tenth of to ten times
     # the critical damping of those.
-    search_space: ClassVar[SearchSpace] = {"kp": ("log", 1.0, 1e5), "kd": ("log", 0.1, 1e3)}
+    # Up to KP 1e7 1/s², KD 1e5 1/s: tuned by the suite score, KD ended at the former bound
+    # 1e3 (with KP 6.9e4); the sampled loop bounds them long before these.
+    search_space: ClassVar[SearchSpace] = {"kp": ("log", 1.0, 1e7), "kd": ("log", 0.1, 1e5)}
 
     def __init__(
         self,

@@ -148,13 +148,15 @@ class LQR(Controller):
     name = "lqr"
 
     # r stays 1 (a common factor of all weights leaves K unchanged). Each gain is of the
-    # order of its weight's square root: about 3 to 3000 V/rad on the angle, 0.1 to 100
-    # V·s/rad on the speed, 3 to 3e4 V/(rad·s) on the integral; the defaults (3e5, 30,
-    # 1e7) sit at least 1.5 decades from every bound.
+    # order of its weight's square root until the sampled loop's limit (about 1e5 V/rad at
+    # 1 ms, reached near the upper bounds); the defaults (3e5, 30, 1e7) sit at least 1.5
+    # decades from every bound. The upper bounds are 4 decades above what the torque cost
+    # needed: tuned by the suite score all three weights ended at the former ones (1e7,
+    # 1e4, 1e9).
     search_space: ClassVar[SearchSpace] = {
-        "q_angle": ("log", 10.0, 1e7),
-        "q_speed": ("log", 0.01, 1e4),
-        "q_integral": ("log", 10.0, 1e9),
+        "q_angle": ("log", 10.0, 1e11),
+        "q_speed": ("log", 0.01, 1e8),
+        "q_integral": ("log", 10.0, 1e13),
     }
 
     def __init__(
