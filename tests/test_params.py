@@ -79,7 +79,7 @@ def test_file_errors_are_clear(tmp_path):
         Params.from_file(bad)
     with pytest.raises(ValueError, match=r"parameter file .*missing\.toml not found"):
         Params.from_file(tmp_path / "missing.toml")
-    with pytest.raises(ValueError, match=r"cannot read parameter file .*: Is a directory"):
+    with pytest.raises(ValueError, match=r"cannot read parameter file .*: it is a folder"):
         Params.from_file(tmp_path)
     bad.write_text("[[a]]\nb = 1\n")
     bad.with_suffix(".json").write_text("[1, 2]")

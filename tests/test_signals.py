@@ -147,7 +147,7 @@ def test_sigterm_in_an_in_process_run_is_no_failed_run(monkeypatch, tmp_path, ca
     """The exception SIGTERM raises passes through `execute` (it is no run failure)."""
     calls = []
 
-    def terminated_once(config, disturbed=True):
+    def terminated_once(config, disturbed=True, controller=None):
         calls.append(config.name)
         os.kill(os.getpid(), signal.SIGTERM)
         raise AssertionError("the signal should have stopped the run")

@@ -250,7 +250,7 @@ def test_a_score_of_a_users_file_is_checkable_from_another_folder(tmp_path, monk
     assert "score check passed" in capsys.readouterr().out
 
 
-def _edited(sample_score, tmp_path, change) -> str:
+def _edited_score(sample_score, tmp_path, change) -> str:
     doc = json.loads((sample_score / "score.json").read_text())
     change(doc)
     path = tmp_path / "edited.json"
@@ -277,7 +277,7 @@ def test_score_check_recomputes_every_derived_field(
 ):
     """P1: an edited score_by_condition, failed list, task score, summary, config or
     reference "reproduced bit for bit"."""
-    path = _edited(sample_score, tmp_path, change)
+    path = _edited_score(sample_score, tmp_path, change)
     assert cli.main(["score", "--check", path, "--quiet", "--jobs", "2"]) == 1
     assert message in capsys.readouterr().out
 
@@ -293,7 +293,7 @@ def test_score_check_recomputes_every_derived_field(
 def test_a_score_that_would_check_nothing_or_choose_its_tolerance_is_refused(
     sample_score, tmp_path, capsys, bad_input, change, message
 ):
-    path = _edited(sample_score, tmp_path, change)
+    path = _edited_score(sample_score, tmp_path, change)
     bad_input(capsys, ["score", "--check", path], message)
 
 
