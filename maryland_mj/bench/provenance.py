@@ -160,9 +160,29 @@ def _package_files() -> list[Path]:
 
 
 @functools.cache
+DESIGN_LIBRARIES = ("scipy", "control", "numba", "llvmlite")
+"""Libraries whose releases can move a number without changing this package's files: the
+FOPID's and LQR's designs (SciPy, python-control) and the compiled motor (numba, llvmlite)."""
+
+
+def _library_versions() -> list[tuple[str, str]]:
+    from importlib import metadata
+
+    out = []
+    for name in DESIGN_LIBRARIES:
+        try:
+            out.append((name, metadata.version(name)))
+        except metadata.PackageNotFoundError:
+            out.append((name, "absent"))
+    return out
+
+
 def code_fingerprint() -> str:
-    """A hash of the package's code, models and committed tunings, with the versions."""
+    """A hash of the package's code, models and committed tunings, with the versions of
+    the engine and of `DESIGN_LIBRARIES` (a resumed sweep or a score check says when one
+    of them changed)."""
     digest = hashlib.sha256(repr(sorted(versions().items())).encode())
+    digest.update(repr(_library_versions()).encode())
     for path in _package_files():
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
