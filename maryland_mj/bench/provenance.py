@@ -159,7 +159,6 @@ def _package_files() -> list[Path]:
     return sorted(set(files))
 
 
-@functools.cache
 DESIGN_LIBRARIES = ("scipy", "control", "numba", "llvmlite")
 """Libraries whose releases can move a number without changing this package's files: the
 FOPID's and LQR's designs (SciPy, python-control) and the compiled motor (numba, llvmlite)."""
@@ -177,6 +176,7 @@ def _library_versions() -> list[tuple[str, str]]:
     return out
 
 
+@functools.cache
 def code_fingerprint() -> str:
     """A hash of the package's code, models and committed tunings, with the versions of
     the engine and of `DESIGN_LIBRARIES` (a resumed sweep or a score check says when one
