@@ -19,6 +19,7 @@ def test_the_fingerprint_follows_the_design_libraries(monkeypatch):
     not in the fingerprint: a resumed sweep reused cases another release would change."""
     from maryland_mj.bench import provenance
 
-    before = provenance.code_fingerprint()
+    fingerprint = provenance.code_fingerprint.__wrapped__  # not the process's cached one
+    before = fingerprint()
     monkeypatch.setattr(provenance, "_library_versions", lambda: [("scipy", "0.0")])
-    assert provenance.code_fingerprint() != before
+    assert fingerprint() != before
