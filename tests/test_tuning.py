@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -656,3 +657,36 @@ def test_committed_tuning_on_a_1024_count_encoder_is_converged_nested_and_reprod
         settings = tuning.protocol_settings(doc)
         cost = TuningCost(cand.name, cand.fixed, cand.space, "minjerk", "torque", settings)
         assert_reproduces(cost(cand.space.encode(entry["gains"])), entry["train_cost"], doc, rig)
+
+
+BENCHMARK_TUNINGS = sorted(
+    (Path(__file__).resolve().parents[1] / "benchmarks" / "tuned").glob("benchmark_*.json")
+)
+"""The benchmark track's committed tunings (the score objective on the training split)."""
+
+
+@pytest.mark.parametrize("path", BENCHMARK_TUNINGS, ids=lambda p: p.stem)
+def test_committed_benchmark_tuning_is_converged_inside_its_space_and_reproducible(path):
+    """Each score-tuned entry: converged (its best start stopped on its own criterion, the
+    physics check within tolerance), no parameter at a bound but the orders' physical
+    (0, 2), never worse than its hand-set start on the training split, nested families
+    no worse than their special case; and its training cost is what the score's own
+    function gives for it now."""
+    from maryland_mj.experiments.tuning.objective import split_cost
+
+    doc = tuning.load(path)
+    protocol = doc["protocol"]
+    assert protocol["cost"] == "score" and protocol["split"] == tuning.TRAIN_SPLIT
+    for label, entry in doc["controllers"].items():
+        assert entry["converged"], (label, entry["notes"])
+        assert set(entry["at_bound"]) <= {"lam", "mu"}, (label, entry["at_bound"])
+        handset = entry["starts"][0]["start_cost"]
+        assert entry["train_cost"] <= handset, label
+        assert entry["tuning_cost"]["evaluations"] == entry["evaluations"]
+        assert sum(s["selected"] for s in entry["starts"]) == 1
+    for pair in doc["comparisons"]:
+        special, general = (doc["controllers"][pair[k]] for k in ("special_case", "general"))
+        assert general["train_cost"] <= special["train_cost"] * (1 + NESTED_SLACK)
+    label, entry = next(iter(doc["controllers"].items()))
+    (again,) = split_cost(tuning.TRAIN_SPLIT, [entry["controller"]])
+    assert_reproduces(again["cost"], entry["train_cost"], doc, sensors={"encoder_counts": 1})
