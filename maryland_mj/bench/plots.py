@@ -183,17 +183,24 @@ def plot_convergence(doc: dict, path: Path) -> Path:
         ax.set_yscale("log")
         ax.set_xlabel("evaluations")
         flag = "" if entry["converged"] else " (NOT converged)"
-        ax.set_title(f"{label}: best {entry['train_cost']:.4g}{flag}", fontsize=9)
+        chosen = next((s["label"] for s in entry["starts"] if s.get("selected")), None)
+        pick = f"; chosen: {chosen}" if chosen else ""
+        ax.set_title(f"{label}: best {entry['train_cost']:.4g}{pick}{flag}", fontsize=9)
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
     protocol = doc["protocol"]
-    axes[0, 0].set_ylabel(f"training cost (Σ motors {protocol['cost']} MSE)")
+    if protocol.get("cost") == "score":
+        axes[0, 0].set_ylabel(f"training cost: 1 / score on {protocol['split']}")
+        trained = f"trained on {protocol['split']}, start chosen on {protocol['validation']}"
+    else:
+        axes[0, 0].set_ylabel(f"training cost: Σ motors {protocol['cost']} MSE")
+        trained = f"trained on {protocol['trajectory']} ({protocol['error']} error)"
     fig.suptitle(
         f"tuning convergence: {protocol['optimizer']}, {protocol['starts']} starts, "
-        f"{protocol['budget']} evaluations per controller, {protocol['error']} error, "
-        f"trained on {protocol['trajectory']}",
+        f"{protocol['budget']} evaluations per controller, {trained}",
         fontsize=10,
     )
+    fig.tight_layout(rect=(0, 0, 1, 0.94))  # the title above the panels, never cut off
     return save_figure(fig, path)
 
 
