@@ -16,7 +16,6 @@ from __future__ import annotations
 from typing import ClassVar
 
 import numpy as np
-import scipy.signal
 from numpy.typing import NDArray
 
 from .base import Controller, Observation, SearchSpace, check_number
@@ -46,6 +45,8 @@ def eso_matrices(omega_o: float, b0: float, period: float) -> tuple[NDArray, NDA
     gain = np.array([3 * omega_o, 3 * omega_o**2, omega_o**3])
     a_obs = a - np.outer(gain, [1.0, 0.0, 0.0])
     b_obs = np.column_stack([[0.0, b0, 0.0], gain])
+    import scipy.signal  # loaded when first used: 2 s at the command line's start
+
     phi, gamma, *_ = scipy.signal.cont2discrete(
         (a_obs, b_obs, np.eye(3), np.zeros((3, 2))), period, method="zoh"
     )

@@ -17,10 +17,13 @@ such as ``maryland_mj.MotorParams``): this package never imports the physics.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:  # python-control loads when first used (it imports SciPy's signal)
+    import control
 
 __all__ = [
     "bode_ideal_loop",
@@ -52,6 +55,8 @@ def motor_transfer_function(motor, inductance: bool = True) -> control.TransferF
     control.TransferFunction
         rad/(V·s) in continuous time.
     """
+    import control
+
     electrical = control.tf([motor.kt], [motor.la if inductance else 0.0, motor.ra])
     rotor = control.tf([1.0], [motor.jm, motor.bm])
     speed = control.feedback(electrical * rotor, motor.kv)
@@ -166,6 +171,8 @@ def loop_margins(
         gains.get("lam", 1.0),
         gains.get("mu", 1.0),
     )
+    import control
+
     g = control.frequency_response(plant, w).complex
     g = np.asarray(g).reshape(-1)
     loop = control.frd(c * g, w)

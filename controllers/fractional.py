@@ -17,11 +17,14 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import signal, special
+
+if TYPE_CHECKING:  # SciPy's signal and python-control load when first used (2 s at start-up)
+    import control
+    from scipy import signal
 
 __all__ = [
     "DiscreteStateSpace",
@@ -73,6 +76,8 @@ def oustaloup(alpha: float, wb: float, wh: float, n: int) -> signal.ZerosPolesGa
     scipy.signal.ZerosPolesGain
     """
     _check_band(alpha, wb, wh, n, signed=True)
+    from scipy import signal
+
     zeros, poles = _oustaloup_roots(alpha, wb, wh, int(n))
     return signal.ZerosPolesGain(-zeros, -poles, wh**alpha)
 
@@ -111,6 +116,8 @@ def refined_oustaloup(
     quad_zeros = np.array([0.0, -b * wh / d])
     quad_poles = np.roots([d * (1.0 - alpha), b * wh, d * alpha])
     gain = (d * wh / b) ** alpha * d / (d * (1.0 - alpha))
+    from scipy import signal
+
     return signal.ZerosPolesGain(
         np.concatenate([-zeros, quad_zeros]), np.concatenate([-poles, quad_poles]), gain
     )
@@ -140,6 +147,8 @@ def grunwald_letnikov_weights(alpha: float, n: int) -> NDArray[np.float64]:
 
 def gamma_weights(alpha: float, n: int) -> NDArray[np.float64]:
     """Reference for the GL weights from the Gamma function (α not a non-negative integer)."""
+    from scipy import special
+
     j = np.arange(int(n), dtype=float)
     log = special.gammaln(j - alpha) - special.gammaln(j + 1.0) - special.gammaln(-alpha)
     sign = special.gammasgn(j - alpha) * special.gammasgn(-alpha)
@@ -173,10 +182,14 @@ class DiscreteStateSpace:
 
     def to_control(self) -> control.StateSpace:
         """The filter as a discrete python-control `StateSpace` (one channel)."""
+        import control
+
         return control.ss(self.a, self.b.reshape(-1, 1), self.c.reshape(1, -1), self.d, dt=self.dt)
 
     def frequency_response(self, w: ArrayLike) -> NDArray[np.complex128]:
         """H(e^{jωTs}) at angular frequencies w (rad/s), evaluated by python-control."""
+        import control
+
         w = np.atleast_1d(np.asarray(w, dtype=float))
         return control.frequency_response(self.to_control(), w).complex.reshape(-1)
 
@@ -189,11 +202,15 @@ def cascade(first: DiscreteStateSpace, second: DiscreteStateSpace) -> DiscreteSt
     """
     if first.dt != second.dt:
         raise ValueError(f"cannot cascade filters sampled at {first.dt} s and {second.dt} s")
+    import control
+
     sys = control.series(first.to_control(), second.to_control())
     return DiscreteStateSpace(sys.A, sys.B, sys.C, float(sys.D[0, 0]), first.dt)
 
 
 def _sections(zpk: signal.ZerosPolesGain, dt: float) -> NDArray[np.float64]:
+    from scipy import signal
+
     z, p, k = signal.bilinear_zpk(zpk.zeros, zpk.poles, zpk.gain, fs=1.0 / dt)
     return signal.zpk2sos(z, p, k)
 

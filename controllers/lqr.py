@@ -25,13 +25,15 @@ voltage is clipped, the integrals hold their values (conditional integration).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
-import control
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .base import Controller, Observation, SearchSpace, check_number
+
+if TYPE_CHECKING:  # python-control loads when first used (it imports SciPy's signal)
+    import control
 
 __all__ = ["LQR", "lqr_gain"]
 
@@ -104,6 +106,8 @@ def lqr_gain(
     period = check_number("LQR", "period", period)
     if period <= 0:
         raise ValueError(f"LQR period must be > 0 s, got {period!r}")
+    import control
+
     plant = control.sample_system(control.ss(a, b, np.eye(_NX), np.zeros((_NX, _NU))), period)
     q = np.diag(np.repeat([q_angle, q_speed, q_integral], 3))
     # The integrators' input: Ts·θ̃ (rad·s per period), the rows of θ in x.

@@ -26,7 +26,6 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.optimize
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
@@ -286,6 +285,8 @@ def differential_evolution(
         values = [_finite(v) for v in map(fun, points)]
         history.extend(zip(points, values, strict=True))
         return values
+
+    import scipy.optimize  # loaded when DE runs (1 s at the command line's start)
 
     res = scipy.optimize.differential_evolution(
         fun,

@@ -14,7 +14,6 @@ from . import (
     dynamics,
     kinematics,
     layout,
-    linearize,
     model,
     params,
     sensors,
@@ -46,3 +45,13 @@ __all__ = [
     "state_from_platform",
     "trajectories",
 ]
+
+
+def __getattr__(name: str):
+    # `linearize` loads on first use: it imports python-control (and with it SciPy's
+    # signal), 1.5 s that a command checking its input should not wait for.
+    if name == "linearize":
+        import importlib
+
+        return importlib.import_module(".linearize", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

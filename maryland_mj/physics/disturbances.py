@@ -36,7 +36,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 
 __all__ = [
     "DISTURBANCE_KEYS",
@@ -269,6 +268,8 @@ class DisturbanceSchedule:
 def _band_noise(item: Mapping[str, Any], n: int, control_period: float) -> NDArray:
     """n samples (n, 3) of white noise low-passed at `band` Hz, standard deviation `value`."""
     rng = np.random.default_rng(item["seed"])
+    from scipy import signal  # loaded when a noise band is first drawn (2 s at start-up)
+
     sos = signal.butter(_NOISE_ORDER, item["band"], fs=1.0 / control_period, output="sos")
     white = rng.standard_normal((n, 3))
     # Scale by the filter's white-noise gain (the root of its impulse response's energy),
