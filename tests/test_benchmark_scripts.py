@@ -17,6 +17,7 @@ TINY = {
     "closed_loop_rate.py": ["--repeats", "1", "--duration", "0.02"],
     "env_rate.py": ["--repeats", "1", "--duration", "0.02", "--members", "2"],
     "integrator_cost.py": ["--repeats", "1", "--duration", "0.02"],
+    "objective_rate.py": ["--points", "2", "--repeats", "1", "--tasks", "1"],
     "paper_timing.py": ["--duration", "0.05"],
     "step_rate.py": ["--steps", "100"],
     "tuning_rate.py": ["--evaluations", "2", "--repeats", "1", "--duration", "0.05"],
