@@ -4,8 +4,8 @@
 # all, benchmarks/scores/LEADERBOARD.md. Run from the repository root in the locked
 # environment (requirements/lock.txt). An entry is NAME=CONTROLLER: a spec (hand-set and
 # the paper track's presets) or a tuning file's TUNING.json:LABEL (the benchmark track,
-# labelled by how it was tuned). About 40 s of CPU per PID-like entry on this 2-core
-# machine (a score is 63 runs of 6-15 s), about 3x that for ctc (its model runs in Python).
+# labelled by how it was tuned). About 55 s of simulation per PID-like entry (63 runs of
+# 6-15 s and 18 twins), 1-1.5 min of wall time on this 2-core machine, 2-3x that for ctc.
 #
 #   bash benchmarks/scores/make_scores.sh                     # every entry
 #   bash benchmarks/scores/make_scores.sh adrc bench_ctc      # some, by NAME
