@@ -12,6 +12,8 @@ import time
 import types
 from pathlib import Path
 
+import pytest
+
 from maryland_mj import cli
 
 # ------------------------------------------------- one crash takes only the guilty run down
@@ -137,3 +139,14 @@ def test_a_pool_never_has_more_workers_than_tasks():
     assert default_jobs(6, 1) == 1 and default_jobs(6, 4) == 4 and default_jobs(2, 10) == 2
     assert default_jobs(None, 1) == 1 and default_jobs(None) >= 1
     assert max_jobs() >= 4
+
+
+@pytest.mark.parametrize("address", ["inproc://x", "nonsense", "tcp://host", "tcp://:8786"])
+def test_a_malformed_scheduler_address_is_bad_input_before_anything(address):
+    """P11: inproc://x gave an unpack error; 'nonsense' a client that hung 20 s."""
+    from maryland_mj.bench.executors import check_executor
+
+    with pytest.raises(ValueError, match="is no scheduler address: give tcp://host:port"):
+        check_executor("dask", address)
+    check_executor("dask", "tcp://127.0.0.1:8786")
+    check_executor("dask", "tcp://[::1]:8786")

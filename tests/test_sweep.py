@@ -660,3 +660,33 @@ def test_bad_rig_settings_in_a_sweep_file_are_one_line(tmp_path, capsys, lines, 
     path.write_text('controllers = ["stiff_pid"]\nduration = 0.2\n' + lines)
     out = tmp_path / "o"
     bad_input(capsys, ["sweep", str(path), "--out", str(out), "--quiet"], message, out)
+
+
+def test_a_store_that_is_a_link_or_held_by_another_sweep_is_refused(tmp_path):
+    """P11: a cases.jsonl that was a symlink was appended to through the link; two sweeps
+    on one --out both ran every case."""
+    from maryland_mj.experiments.sweep import CaseStore
+
+    elsewhere = tmp_path / "theirs.txt"
+    elsewhere.write_text("someone's file\n")
+    link = tmp_path / "o" / "cases.jsonl"
+    link.parent.mkdir()
+    link.symlink_to(elsewhere)
+    with pytest.raises(ValueError, match="is a symbolic link"):
+        CaseStore(link)
+    store = CaseStore(tmp_path / "p" / "cases.jsonl")
+    with store.locked(), pytest.raises(ValueError, match="another sweep is writing to"):
+        with CaseStore(tmp_path / "p" / "cases.jsonl").locked():
+            pass
+    with store.locked():  # released when the first sweep ends
+        pass
+
+
+def test_a_stored_case_with_a_nan_is_rerun_not_reused(tmp_path):
+    """P11: a NaN metric in a stored case stopped a resumed sweep after its runs."""
+    from maryland_mj.experiments.sweep import CaseStore
+
+    path = tmp_path / "cases.jsonl"
+    path.write_text('{"key": "a", "metrics": {"sse_torque": [NaN, 1, 2]}}\n{"key": "b"}\n')
+    store = CaseStore(path)
+    assert list(store.load()) == ["b"] and store.malformed == 1

@@ -19,6 +19,7 @@ import contextlib
 import ctypes
 import multiprocessing
 import os
+import re
 import signal
 import sys
 from collections.abc import Callable, Iterable, Iterator
@@ -262,12 +263,21 @@ class BatchTask:
         return list(self.fun.many(items))
 
 
+_ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:.]+\]|[^\s:/\[\]]+):[0-9]{1,5}$")
+"""A Dask scheduler's address as `--scheduler` takes it (distributed's own parser raised
+an unpack error for inproc://x, and a half-made client hung for 20 s on 'nonsense')."""
+
+
 def check_executor(executor: str, address: str | None) -> None:
     """Raise ValueError for an unknown executor or a Dask executor without an address."""
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; choose one of {EXECUTORS}")
     if executor == "dask" and not address:
         raise ValueError("the dask executor needs a scheduler address (--scheduler tcp://...)")
+    if executor == "dask" and not _ADDRESS.match(address):
+        raise ValueError(
+            f"--scheduler {address!r} is no scheduler address: give tcp://host:port (or tls://)"
+        )
 
 
 @contextlib.contextmanager
@@ -287,8 +297,11 @@ def dask_client(address: str):
         ) from exc
     try:
         client = Client(address, timeout="10s")
-    except OSError as exc:
-        raise ValueError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from exc
+    except Exception as exc:  # OSError, or a malformed address (inproc://x: an unpack error)
+        raise ValueError(
+            f"cannot reach the Dask scheduler at {address!r}: {type(exc).__name__}: {exc} "
+            "(give tcp://host:port)"
+        ) from None
     try:
         yield client
     finally:

@@ -113,6 +113,10 @@ class CaseStore:
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
+        if self.path.is_symlink():  # appending through it would write someone else's file
+            raise ValueError(
+                f"sweep store {self.path} is a symbolic link; a store must be a file of its own"
+            )
         self.malformed = 0
         """Lines of the last `load` that are no entry at all (not a table with a key)."""
 
@@ -123,15 +127,35 @@ class CaseStore:
         if not self.path.exists():
             return done
         for line in self.path.read_text().splitlines():
-            try:
-                entry = json.loads(line)
-            except json.JSONDecodeError:
+            try:  # NaN or Infinity is no JSON this store writes: the line is malformed
+                entry = json.loads(line, parse_constant=_no_constant)
+            except ValueError:
                 entry = None  # an interrupted write, or an edit
             if isinstance(entry, dict) and isinstance(entry.get("key"), str):
                 done[entry["key"]] = entry
             elif line.strip():
                 self.malformed += 1
         return done
+
+    @contextlib.contextmanager
+    def locked(self):
+        """Hold the store's folder for one sweep: a second sweep on the same --out is
+        refused (both ran every case, each appending the other's)."""
+        import fcntl
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path.parent, os.O_RDONLY)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise ValueError(
+                    f"another sweep is writing to {self.path.parent}: wait for it, or give "
+                    "another --out"
+                ) from None
+            yield self
+        finally:
+            os.close(fd)  # releases the lock
 
     def repair(self) -> None:
         """Cut a torn last line (no newline at the end) off the store."""
@@ -154,6 +178,10 @@ class CaseStore:
             fh.write(json.dumps(entry, allow_nan=False) + "\n")
             fh.flush()
             os.fsync(fh.fileno())
+
+
+def _no_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a number a store holds")
 
 
 def _entry(case: Case, index: int, result: dict[str, Any]) -> dict[str, Any]:
@@ -372,7 +400,7 @@ def run_sweep(
     with contextlib.ExitStack() as stack:
         # Dask: connected (or refused, ValueError) before the store is touched.
         client = stack.enter_context(dask_client(address)) if executor == "dask" else None
-        store = CaseStore(store)
+        store = stack.enter_context(CaseStore(store).locked())
         if fresh:
             store.clear()
         return _resume(cases, store, executor, jobs, client, progress, retry_failed, notice)
