@@ -59,6 +59,7 @@ def test_entities_and_row_counts(recorded):
             for j in (1, 2, 3):
                 assert rows[f"/{run}/series/{quantity}/motor{j}"][1] == n
         assert rows[f"/{run}/series/closure_violation"][1] == n
+        assert rows[f"/{run}/series/platform_error"][1] == n
     poses = math.ceil(n / POSE_STRIDE)
     for i in (1, 2, 3):
         for part in ("input", "bar", "rod_a", "rod_b"):
@@ -196,6 +197,7 @@ def test_each_run_is_one_colour_family(recorded):
     for k, record in enumerate(records):
         root = f"/{record.config.name}/series"
         assert colours[f"{root}/closure_violation"] == RUN_COLOURS[k]
+        assert colours[f"{root}/platform_error"] == RUN_COLOURS[k]
         for quantity in SERIES:
             hsv = [
                 colorsys.rgb_to_hsv(*(c / 255 for c in colours[f"{root}/{quantity}/motor{j}"]))
@@ -215,18 +217,42 @@ def test_blueprint_groups_the_series_per_motor_and_keeps_one_legend():
         c.contents for c in blueprint(rrb, names, names[:2]).root_container.contents
     )
     assert [v.origin for v in views_3d] == ["/a_mujoco/world", "/b_mujoco/world"]
-    assert [t.name for t in tabs.contents] == ["motor 1", "motor 2", "motor 3"]
-    for motor, grid in enumerate(tabs.contents, start=1):
+    assert [t.name for t in tabs.contents] == ["motor 1", "motor 2", "motor 3", "loop closures"]
+    (closures,) = tabs.contents[3].contents
+    assert closures.contents == [f"/{n}/series/closure_violation" for n in names]
+    assert closures.name == "loop-closure violation (µm)"
+    for motor, grid in enumerate(tabs.contents[:3], start=1):
         assert [v.name for v in grid.contents] == [
             f"{lab} ({unit})" for lab, unit in SERIES.values()
         ]
         for plot, quantity in zip(grid.contents, SERIES, strict=True):
             assert plot.contents == [f"/{n}/series/{quantity}/motor{motor}" for n in names]
             assert plot.properties["PlotLegend"].visible.as_arrow_array().to_pylist() == [False]
-    assert key.contents == [f"/{n}/series/closure_violation" for n in names]
+    assert key.contents == [f"/{n}/series/platform_error" for n in names]
+    assert key.name == "platform error |p − p_d| (mm)"
     assert key.properties["PlotLegend"].visible.as_arrow_array().to_pylist() == [True]
     only_series = blueprint(rrb, names[2:], []).root_container
     assert len(only_series.contents) == 2  # the tabs and the key, no 3D view
+
+
+def test_the_scored_error_and_the_closures_are_logged_in_units_a_person_reads(recorded):
+    """The platform error |p − p_d| in mm (what the suite scores), the loop closure in µm
+    (it read "0.018" in "(m)" for 1.8e-8 m)."""
+    records, path = recorded
+    _, chunks = read(path)
+    r = records[0].result
+    name = records[0].config.name
+
+    def logged(quantity):
+        values = []
+        for batch in chunks[f"/{name}/series/{quantity}"]:
+            column = batch.column(batch.schema.names.index("Scalars:scalars"))
+            values += [v[0] for v in column.to_pylist()]
+        return np.array(values)
+
+    error = 1e3 * np.linalg.norm(r.platform - r.platform_des, axis=1)
+    np.testing.assert_allclose(logged("platform_error"), error, rtol=1e-12)
+    np.testing.assert_allclose(logged("closure_violation"), 1e6 * r.closure_violation)
 
 
 def test_3d_views_see_the_whole_mechanism_through_the_scene_camera(recorded, model):

@@ -8,14 +8,17 @@ Per run, under the entity root `/{run name}`:
   `world/desired_path`, `world/actual_path` — the platform's paths (MuJoCo runs; the
   decoupled plant has no mechanism to draw, only its series);
 - `series/{quantity}/motor{1,2,3}` — θ_d and θ, desired and obtained motor torque,
-  torque and angle errors, voltage, current; `series/closure_violation`.
+  torque and angle errors, voltage, current; `series/platform_error` — |p − p_d| in mm,
+  the quantity the suite scores; `series/closure_violation` — in µm (1e-9..1e-6 m: a
+  unit in which a person reads it).
 
 One timeline, `sim_time` (s). Whole series go in with `send_columns`. Each run has one
 colour family (`RUN_COLOURS`): its motors are a dark, the base and a light shade of it.
 The default blueprint puts the 3D views next to each other, all seen from the scene's
 named camera (`CAMERA`), and below them one tab per motor with a plot per quantity
-holding that motor's series of every run, legends hidden; beside the tabs, the
-loop-closure plot (one series per run, in its base colour) carries the one legend.
+holding that motor's series of every run, legends hidden, and a tab with the loop-closure
+violation; beside the tabs, the platform-error plot (one series per run, in its base
+colour) carries the one legend.
 The file is written to a temporary name and renamed when complete (finalised with its
 footer), so a failed write leaves nothing behind.
 """
@@ -278,9 +281,11 @@ def _log_run(rr, rec, record, position: int, models: dict) -> None:
             colour = series_colour(position, j)
             path = f"{root}/series/{quantity}/motor{j}"
             _log_series(rr, rec, path, series[:, j - 1], f"{name} motor {j}", colour, index)
-    path = f"{root}/series/closure_violation"
     colour = series_colour(position)
-    _log_series(rr, rec, path, r.closure_violation, name, colour, index)
+    error_mm = 1e3 * np.linalg.norm(r.platform - r.platform_des, axis=1)
+    _log_series(rr, rec, f"{root}/series/platform_error", error_mm, name, colour, index)
+    closure_um = 1e6 * np.asarray(r.closure_violation)
+    _log_series(rr, rec, f"{root}/series/closure_violation", closure_um, name, colour, index)
 
 
 def _motor_plots(rrb, names: Sequence[str], motor: int) -> list:
@@ -301,12 +306,23 @@ def _motor_plots(rrb, names: Sequence[str], motor: int) -> list:
 
 
 def _key_plot(rrb, names: Sequence[str]):
-    """The loop-closure violation of every run: one series per run, with the legend."""
+    """The platform error of every run (what the suite scores): one series per run, with
+    the legend."""
     return rrb.TimeSeriesView(
-        name="loop-closure violation (m)",
+        name="platform error |p − p_d| (mm)",
+        origin="/",
+        contents=[f"/{n}/series/platform_error" for n in names],
+        plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
+    )
+
+
+def _closure_plot(rrb, names: Sequence[str]):
+    """The loop-closure violation of every run (µm), legend hidden (the key has it)."""
+    return rrb.TimeSeriesView(
+        name="loop-closure violation (µm)",
         origin="/",
         contents=[f"/{n}/series/closure_violation" for n in names],
-        plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
+        plot_legend=rrb.PlotLegend(visible=False),
     )
 
 
@@ -329,6 +345,7 @@ def blueprint(rrb, names: Sequence[str], mechanisms: Sequence[str]):
             rrb.Grid(*_motor_plots(rrb, names, motor), grid_columns=4, name=f"motor {motor}")
             for motor in (1, 2, 3)
         ],
+        rrb.Grid(_closure_plot(rrb, names), name="loop closures"),
         active_tab=0,
     )
     plots = rrb.Horizontal(tabs, _key_plot(rrb, names), column_shares=[3, 1])
