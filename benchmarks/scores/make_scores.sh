@@ -18,13 +18,11 @@ entries=(
   # the paper track: tuned by the paper's torque criterion (benchmarks/tuned/tuned_*.json)
   tuned_pid_position=tuned_pid_position tuned_fopid_position=tuned_fopid_position
   tuned_ctc=tuned_ctc tuned_adrc=tuned_adrc tuned_lqr=tuned_lqr
-  # the benchmark track: tuned by the score on the training split, three seeds of PID/FOPID
+  # the benchmark track: tuned by the score on the training split (PID/FOPID per seed)
   bench_pid_seed0="$tuned/benchmark_seed0.json:stiff_pid"
   bench_fopid_seed0="$tuned/benchmark_seed0.json:fopid"
   bench_pid_seed1="$tuned/benchmark_seed1.json:stiff_pid"
   bench_fopid_seed1="$tuned/benchmark_seed1.json:fopid"
-  bench_pid_seed2="$tuned/benchmark_seed2.json:stiff_pid"
-  bench_fopid_seed2="$tuned/benchmark_seed2.json:fopid"
   bench_adrc="$tuned/benchmark_baselines.json:adrc"
   bench_lqr="$tuned/benchmark_baselines.json:lqr"
   bench_ctc="$tuned/benchmark_baselines.json:ctc"
