@@ -21,8 +21,6 @@ entries=(
   # the benchmark track: tuned by the score on the training split (PID/FOPID per seed)
   bench_pid_seed0="$tuned/benchmark_seed0.json:stiff_pid"
   bench_fopid_seed0="$tuned/benchmark_seed0.json:fopid"
-  bench_pid_seed1="$tuned/benchmark_seed1.json:stiff_pid"
-  bench_fopid_seed1="$tuned/benchmark_seed1.json:fopid"
   bench_adrc="$tuned/benchmark_baselines.json:adrc"
   bench_lqr="$tuned/benchmark_baselines.json:lqr"
   bench_ctc="$tuned/benchmark_baselines.json:ctc"
