@@ -116,7 +116,8 @@ def cmd_score(args: argparse.Namespace) -> int:
         )
         for line in notes:
             print(f"note: {line}")
-        subject = f"{args.check} ({doc['controller']} on {suite.name}, {len(doc['tasks'])} tasks)"
+        who = doc["entry"]["label"] if isinstance(doc.get("entry"), dict) else doc["controller"]
+        subject = f"{args.check} ({who} on {suite.name}, {len(doc['tasks'])} tasks)"
         if not report_check("score check", subject, problems, exact):
             return 1
         print(timer.summary())
