@@ -120,25 +120,33 @@ def _geometric(*strata: np.ndarray, axis: int = -1) -> np.ndarray:
     return np.exp(total / sum(x.shape[axis] for x in strata))
 
 
-def score_interval(doc: dict[str, Any], suite: Suite) -> tuple[float, float, float]:
-    """(score, low, high): the score recomputed from the tasks and its `CONFIDENCE`
-    interval by a bootstrap stratified by condition (module docstring)."""
+def _stratified(strata: tuple[np.ndarray, ...], statistic) -> tuple[float, float, float]:
+    """(value, low, high): `statistic` of the strata and its `CONFIDENCE` interval by a
+    bootstrap that resamples each stratum on its own (`scipy.stats.bootstrap` with one
+    sample per stratum; percentile method, seeded). No spread in any stratum: no interval
+    to resample (the reference's own score)."""
     from scipy.stats import bootstrap
 
-    strata = tuple(_task_logs(doc, suite).values())
-    score = float(_geometric(*strata))
-    if all(np.ptp(x) == 0 for x in strata):  # no spread to resample (the reference)
-        return score, score, score
+    value = float(statistic(*strata))
+    if all(np.ptp(x) == 0 for x in strata):
+        return value, value, value
     res = bootstrap(
         strata,
-        _geometric,
+        statistic,
         n_resamples=RESAMPLES,
         confidence_level=CONFIDENCE,
         method="percentile",
         vectorized=True,
         rng=np.random.default_rng(0),
     )
-    return score, float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return value, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def score_interval(doc: dict[str, Any], suite: Suite) -> tuple[float, float, float]:
+    """(score, low, high): the score recomputed from the tasks and its `CONFIDENCE`
+    interval by a bootstrap stratified by condition (module docstring)."""
+    strata = tuple(_task_logs(doc, suite).values())
+    return _stratified(strata, _geometric)
 
 
 def probability_of_improvement(
@@ -149,7 +157,6 @@ def probability_of_improvement(
     Ties count one half (as in rliable's probability of improvement); the interval is a
     bootstrap over tasks stratified by condition, like `score_interval`'s.
     """
-    from scipy.stats import bootstrap
 
     def scores(doc):
         return {
@@ -162,23 +169,11 @@ def probability_of_improvement(
     for condition in suite.conditions:
         names = [t.name for t in suite.tasks if t.condition == condition]
         strata.append(np.array([float(sa[n] > sb[n]) + 0.5 * (sa[n] == sb[n]) for n in names]))
-    p = float(np.concatenate(strata).mean())
 
     def mean(*xs: np.ndarray, axis: int = -1) -> np.ndarray:
         return sum(x.sum(axis=axis) for x in xs) / sum(x.shape[axis] for x in xs)
 
-    if all(np.ptp(x) == 0 for x in strata):
-        return p, p, p
-    res = bootstrap(
-        tuple(strata),
-        mean,
-        n_resamples=RESAMPLES,
-        confidence_level=CONFIDENCE,
-        method="percentile",
-        vectorized=True,
-        rng=np.random.default_rng(0),
-    )
-    return p, float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return _stratified(tuple(strata), mean)
 
 
 def entry_of(doc: dict[str, Any]) -> dict[str, Any]:

@@ -238,12 +238,7 @@ def score_suite(
     ValueError
         A bad controller spec or suite, an unknown task name (before any run).
     """
-    suite = load_suite(suite) if not isinstance(suite, Suite) else suite
-    if tasks is not None:
-        unknown = sorted(set(tasks) - {t.name for t in suite.tasks})
-        if unknown:
-            raise ValueError(f"unknown task(s) {unknown} in suite {suite.name}")
-        suite = _subset(suite, tasks)
+    suite = _chosen(suite, tasks)
     configs = suite.configs(controller)
     records = run_all(configs, jobs=jobs, progress=progress, worker=execute_task)
     return score_document(suite, controller, records, entry)
@@ -290,12 +285,7 @@ def score_controller(
             f"score_controller needs a maryland_mj.controllers.Controller, got "
             f"{type(controller).__name__}"
         )
-    suite = load_suite(suite) if not isinstance(suite, Suite) else suite
-    if tasks is not None:
-        unknown = sorted(set(tasks) - {t.name for t in suite.tasks})
-        if unknown:
-            raise ValueError(f"unknown task(s) {unknown} in suite {suite.name}")
-        suite = _subset(suite, tasks)
+    suite = _chosen(suite, tasks)
     cls = type(controller)
     spec = f"object:{cls.__module__}.{cls.__qualname__}"
     label = name or getattr(controller, "name", cls.__name__)
@@ -369,6 +359,18 @@ def _derived_problems(stored: dict, new: dict, rtol: float) -> list[str]:
             if not _close(old.get(key), task[key], rtol):
                 problems.append(f"task {task['name']}: its {key} is not what the run gives")
     return problems
+
+
+def _chosen(suite: Suite | str, tasks: Sequence[str] | None) -> Suite:
+    """The suite (loaded by name or file) cut to `tasks` (None: all); ValueError names
+    an unknown task."""
+    suite = load_suite(suite) if not isinstance(suite, Suite) else suite
+    if tasks is None:
+        return suite
+    unknown = sorted(set(tasks) - {t.name for t in suite.tasks})
+    if unknown:
+        raise ValueError(f"unknown task(s) {unknown} in suite {suite.name}")
+    return _subset(suite, tasks)
 
 
 def _subset(suite: Suite, names: Sequence[str]) -> Suite:
