@@ -43,12 +43,12 @@ def main() -> None:
     if args.tasks is not None:  # a tiny workload: the first N tasks of the split
         from dataclasses import replace
 
-        suite = objective_module._suite(TRAIN_SPLIT)
+        suite = objective_module.loaded_suite(TRAIN_SPLIT)
         keep = suite.tasks[: args.tasks]
         rms = {t.name: suite.reference_rms_mm[t.name] for t in keep}
-        objective_module._suite.cache_clear()
+        objective_module.loaded_suite.cache_clear()
         small = replace(suite, tasks=keep, reference_rms_mm=rms)
-        objective_module._suite = lambda name: small
+        objective_module.loaded_suite = lambda name: small
     cost, xs = points(args.points)
     seconds = objective_module.suite_seconds(TRAIN_SPLIT)
     alone = batched = np.inf

@@ -43,6 +43,7 @@ __all__ = [
     "probability_of_improvement",
     "read_scores",
     "score_interval",
+    "track_of",
 ]
 
 CONFIDENCE = 0.95
@@ -58,6 +59,12 @@ TRACKS = {
     "the paper study, not tuned for what the suite ranks",
 }
 """The leaderboard's tracks, in the order they are printed."""
+
+
+def track_of(objective: str | None) -> str:
+    """The track of an entry tuned by `objective` (None: hand-set): the paper's criteria
+    are the paper track, the benchmark's score and hand-set gains the benchmark track."""
+    return "benchmark" if objective in (None, "score") else "paper"
 
 
 def read_scores(folder: str | Path) -> list[tuple[Path, dict[str, Any]]]:
@@ -195,7 +202,7 @@ def entry_of(doc: dict[str, Any]) -> dict[str, Any]:
         return {
             "label": f"{name} ({label} tuned by {objective} on the {protocol['trajectory']} "
             f"trajectory, budget {protocol['budget']})",
-            "track": "benchmark" if objective == "score" else "paper",
+            "track": track_of(objective),
             "controller": label,
             "objective": objective,
             "budget": protocol["budget"],

@@ -13,6 +13,12 @@ DEFAULT_SCORES = Path("benchmarks") / "scores"
 """The committed baselines' scores (`benchmarks/scores/*.json`), drawn next to a new one."""
 
 
+def _entry_label(doc: dict) -> str:
+    """What a score file's controller is: its entry's label, else its spec."""
+    entry = doc.get("entry")
+    return entry["label"] if isinstance(entry, dict) else doc["controller"]
+
+
 def scorecard(doc: dict) -> str:
     """A table: one row per trajectory, one column per condition, RMS error (mm) and the
     task's score; then the score per condition and overall."""
@@ -21,9 +27,8 @@ def scorecard(doc: dict) -> str:
     trajectories = list(dict.fromkeys(t["name"].split("/")[0] for t in tasks))
     cell = {(t["name"].split("/")[0], t["condition"]): t for t in tasks}
     width = max(15, *(len(c) + 2 for c in conditions))
-    who = doc["entry"]["label"] if "entry" in doc else doc["controller"]
     lines = [
-        f"{who} on {doc['suite']['name']}: platform RMS error (mm) [score = "
+        f"{_entry_label(doc)} on {doc['suite']['name']}: platform RMS error (mm) [score = "
         f"{doc['reference']['controller']}'s error / this error]",
         "trajectory".ljust(12) + "".join(c.rjust(width) for c in conditions),
     ]
@@ -116,8 +121,7 @@ def cmd_score(args: argparse.Namespace) -> int:
         )
         for line in notes:
             print(f"note: {line}")
-        who = doc["entry"]["label"] if isinstance(doc.get("entry"), dict) else doc["controller"]
-        subject = f"{args.check} ({who} on {suite.name}, {len(doc['tasks'])} tasks)"
+        subject = f"{args.check} ({_entry_label(doc)} on {suite.name}, {len(doc['tasks'])} tasks)"
         if not report_check("score check", subject, problems, exact):
             return 1
         print(timer.summary())
@@ -179,21 +183,17 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 
     suite = load_suite(args.suite, check_reachable=False)
     scores = read_scores(args.scores)
+    by_stem = {path.stem: doc for path, doc in scores}
     pairs = []
     for pair in args.versus or []:
         names = pair.split(",")
-        by_stem = {path.stem: doc for path, doc in scores}
         if len(names) != 2 or any(n not in by_stem for n in names):
             raise ValueError(
                 f"--versus {pair!r}: give two score files' names (without .json) of "
                 f"{args.scores}: {', '.join(sorted(by_stem))}"
             )
         pairs.append(names)
-    if suite.split != "test":
-        raise ValueError(
-            f"suite {suite.name} is a {suite.split} suite; a leaderboard ranks test suites"
-        )
-    print(leaderboard(scores, suite))
+    print(leaderboard(scores, suite))  # refuses a suite that is not a test suite
     for a, b in pairs:
         p, low, high = probability_of_improvement(by_stem[a], by_stem[b], suite)
         print(

@@ -13,7 +13,7 @@ from ...bench import accuracy
 from ...bench.executors import batched_map
 from ...bench.runs import RunConfig, execute, execute_many
 from ...physics.sensors import quantises
-from .objective import split_cost
+from .objective import loaded_suite, split_cost
 from .protocol import COSTS, PHYSICS_TOLERANCE, Protocol, random_heldout
 
 
@@ -161,13 +161,11 @@ def physics_check(
 
 def _quantised(protocol: Protocol) -> bool:
     """Whether a run of the protocol goes through an encoder or a PWM amplifier."""
-    if protocol.on_splits:
-        from ...bench.suite import load_suite
-
+    if protocol.on_splits:  # the splits as the objective loaded them (once per process)
         return any(
             quantises(t.settings.get("sensors"))
             for name in (protocol.split, protocol.validation)
-            for t in load_suite(name, check_reachable=False).tasks
+            for t in loaded_suite(name).tasks
         )
     return quantises(protocol.settings.sensors)
 

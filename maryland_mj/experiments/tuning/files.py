@@ -181,6 +181,8 @@ def tuned_entry(reference: str) -> tuple[str, dict[str, Any]]:
     """
     import hashlib
 
+    from ...bench.leaderboard import track_of
+
     text, _, label = reference.rpartition(":") if ".json:" in reference else (reference, "", "")
     path = Path(text)
     doc = load(path)
@@ -205,7 +207,7 @@ def tuned_entry(reference: str) -> tuple[str, dict[str, Any]]:
             f"{label} tuned by {objective} on {where} (budget {protocol['budget']}, "
             f"{protocol['starts']} starts, seed {protocol['seed']})"
         ),
-        "track": "benchmark" if objective == "score" else "paper",
+        "track": track_of(objective),
         "controller": label,
         "objective": objective,
         "split": protocol.get("split"),

@@ -29,14 +29,21 @@ from ...bench.score import execute_tasks, score_document
 from ...bench.suite import Suite, load_suite
 from .space import SearchSpace
 
-__all__ = ["SCORE_OBJECTIVE", "SuiteCost", "check_split", "split_cost", "suite_seconds"]
+__all__ = [
+    "SCORE_OBJECTIVE",
+    "SuiteCost",
+    "check_split",
+    "loaded_suite",
+    "split_cost",
+    "suite_seconds",
+]
 
 SCORE_OBJECTIVE = "score"
 """The objective's name (`Protocol.cost`, ``tune --objective``)."""
 
 
 @functools.cache
-def _suite(name: str) -> Suite:
+def loaded_suite(name: str) -> Suite:
     """A shipped suite, loaded once per process (the workers of a pool each load it)."""
     return load_suite(name, check_reachable=False)
 
@@ -67,7 +74,7 @@ def suite_seconds(suite: str) -> float:
     from ...physics.trajectories import get_trajectory
 
     total = 0.0
-    for task in _suite(suite).tasks:
+    for task in loaded_suite(suite).tasks:
         duration = task.settings.get("duration") or get_trajectory(task.trajectory).duration
         total += duration
     return total
@@ -93,7 +100,7 @@ def split_cost(
         Per spec: ``cost`` (1 / score), ``score``, ``tasks`` (task name → its score) and
         ``failed`` (the failed tasks' names).
     """
-    loaded = _suite(suite)
+    loaded = loaded_suite(suite)
     # The score reads the platform's RMS error alone: a disturbed task's undisturbed twin
     # run (for the deviation metrics) changes no score, and costs 3 of a split's 10 runs.
     lean = {"deviation_from": "start"}
