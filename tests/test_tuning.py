@@ -211,6 +211,44 @@ def test_tuning_document_has_every_field(nested):
         assert entry["train_metrics"]["cost"] == pytest.approx(entry["train_cost"])
 
 
+def test_a_later_seed_reuses_the_deterministic_start_and_ends_where_a_fresh_tuning_does(
+    nested, tmp_path
+):
+    """Pattern search from the hand-set gains makes the same evaluations whatever the seed:
+    `--reuse` takes that start from an earlier tuning (counted in the cost), searches the
+    seed's own starts, and the result is a fresh tuning's bit for bit."""
+    path = tmp_path / "seed0.json"
+    tuning.save(nested, path)
+    seed1 = Protocol(error="position", budget=12, starts=2, seed=1, **FAST)
+    fresh = tune(["pid"], seed1, executor="sequential")["controllers"]["pid"]
+    reused = tune(["pid"], seed1, executor="sequential", reuse=path)["controllers"]["pid"]
+    assert reused["gains"] == fresh["gains"] and reused["train_cost"] == fresh["train_cost"]
+    given, own = reused["starts"]
+    assert given["reused_from"] == "seed0.json" and "reused_from" not in own
+    assert {k: v for k, v in given.items() if k != "reused_from"} == fresh["starts"][0]
+    assert own == fresh["starts"][1]
+    assert reused["evaluations"] == fresh["evaluations"]
+    assert reused["tuning_cost"]["reused_evaluations"] == given["evaluations"]
+
+
+def test_a_start_is_not_reused_from_another_protocol_or_an_objective_that_moved(
+    nested, tmp_path
+):
+    from maryland_mj.experiments.tuning.search import reusable_starts
+
+    other = Protocol(error="position", budget=14, starts=2, seed=1, **FAST)
+    assert reusable_starts(nested, other, "seed0.json") == {}
+    # A record whose best cost no longer re-evaluates to itself is searched again.
+    edited = json.loads(json.dumps(nested))
+    edited["controllers"]["pid"]["starts"][0]["best_cost"] *= 1 + 1e-15
+    path = tmp_path / "edited.json"
+    tuning.save(edited, path)
+    seed1 = Protocol(error="position", budget=12, starts=2, seed=1, **FAST)
+    doc = tune(["pid"], seed1, executor="sequential", reuse=path)
+    assert not any("reused_from" in s for s in doc["controllers"]["pid"]["starts"])
+    assert "reused_evaluations" not in doc["controllers"]["pid"]["tuning_cost"]
+
+
 def test_executors_give_identical_gains(nested, dask_scheduler):
     on_dask = tune(["pid"], SMALL, executor="dask", address=dask_scheduler)
     pooled = tune(["pid"], SMALL, executor="process", jobs=2)

@@ -136,6 +136,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
             jobs=args.jobs,
             address=args.scheduler,
             progress=progress,
+            reuse=args.reuse,
         )
     except tuning.TuningFailed as exc:  # a controller raised, or a worker died: exit 1
         signals.raise_pending()  # unless the command's own signal took the worker down
@@ -350,6 +351,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_run_options(p)
     p.add_argument("--gains", default="results/tuned.json", help="where to save the tuning")
+    p.add_argument(
+        "--reuse",
+        default=None,
+        metavar="TUNING.json",
+        help="an earlier tuning of the same protocol but another --seed: its deterministic "
+        "starts (the hand-set ones) are taken from it once they re-evaluate bit for bit; "
+        "same result, less time",
+    )
     p.add_argument("--executor", default="process", choices=list(EXECUTORS))
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:port)")
     add_jobs_option(p)

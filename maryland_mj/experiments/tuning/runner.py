@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from ...bench.executors import open_map
@@ -11,8 +12,16 @@ from ...bench.provenance import versions
 from ..optimizers import SearchResult
 from .assessment import assess
 from .evaluation import comparisons, evaluate
+from .files import load
 from .protocol import COSTS, Protocol
-from .search import TuningFailed, check_budget, nested_start, order_nested, search_candidate
+from .search import (
+    TuningFailed,
+    check_budget,
+    nested_start,
+    order_nested,
+    reusable_starts,
+    search_candidate,
+)
 from .space import Candidate, candidate
 
 
@@ -21,6 +30,7 @@ def _entry(
 ) -> dict[str, Any]:
     gains = cand.space.decode(best.x)
     evaluations = sum(s["evaluations"] for s in starts)
+    reused = sum(s["evaluations"] for s in starts if "reused_from" in s)
     return {
         "spec": cand.label,
         "class": f"{cand.cls.__module__}.{cand.cls.__qualname__}",
@@ -29,19 +39,23 @@ def _entry(
         "fixed": cand.fixed,
         "train_cost": float(best.fun),
         "evaluations": evaluations,
-        "tuning_cost": _tuning_cost(protocol, evaluations, len(starts), wall),
+        "tuning_cost": _tuning_cost(protocol, evaluations, len(starts), wall, reused),
         "starts": starts,
         "bounds": cand.space.to_json(),
         "at_bound": cand.space.at_bound(best.x),
     }
 
 
-def _tuning_cost(protocol: Protocol, evaluations: int, starts: int, wall: float) -> dict:
+def _tuning_cost(
+    protocol: Protocol, evaluations: int, starts: int, wall: float, reused: int = 0
+) -> dict:
     """What a controller's search cost: evaluations, simulated seconds, wall time (s).
 
     Under the score objective each start's best point is also evaluated once on the
     validation split (counted in ``validation_evaluations``); the physics check and the
-    final evaluation are not counted (they choose nothing).
+    final evaluation are not counted (they choose nothing). Evaluations of starts taken
+    from an earlier tuning (``reused_evaluations``) count as made: they are the method's
+    cost, though this run's wall time does not include them.
     """
     if protocol.on_splits:
         from .objective import suite_seconds
@@ -54,6 +68,8 @@ def _tuning_cost(protocol: Protocol, evaluations: int, starts: int, wall: float)
 
         simulated = evaluations * get_trajectory(protocol.trajectory).duration
         extra = {}
+    if reused:
+        extra["reused_evaluations"] = reused
     return {"evaluations": evaluations, **extra, "simulated_s": simulated, "wall_s": wall}
 
 
@@ -74,6 +90,7 @@ def tune(
     jobs: int | None = None,
     address: str | None = None,
     progress: Callable[[str], None] | None = None,
+    reuse: str | Path | None = None,
 ) -> dict[str, Any]:
     """Tune controllers under one protocol; then evaluate them on the held-out cases.
 
@@ -94,6 +111,11 @@ def tune(
         Scheduler address of the "dask" executor.
     progress : callable, optional
         Called with one line of text after every start.
+    reuse : str or Path, optional
+        An earlier tuning file of the same protocol but for the seed: the starts whose
+        deterministic searches this tuning would repeat (the hand-set ones) are taken
+        from it once they re-evaluate bit for bit (`search.reusable_starts`). The result
+        is the same as without it; only the time differs.
 
     Returns
     -------
@@ -116,6 +138,9 @@ def tune(
         raise ValueError(f"controllers to tune must be distinct, got {list(specs)}")
     ordered, special_of = order_nested(cands)
     check_budget(ordered, protocol)
+    reusable = {}
+    if reuse is not None:
+        reusable = reusable_starts(load(reuse), protocol, Path(reuse).name)
     start, cpu = time.perf_counter(), _cpu_seconds()
     entries: dict[str, dict] = {}
     doing = "starting the executor"
@@ -126,7 +151,9 @@ def tune(
                 special = special_of.get(cand.label)
                 nested = nested_start(cand, entries[special]) if special else None
                 began = time.perf_counter()
-                best, starts = search_candidate(cand, protocol, pool_map, nested, progress)
+                best, starts = search_candidate(
+                    cand, protocol, pool_map, nested, progress, reusable.get(cand.label, ())
+                )
                 wall = time.perf_counter() - began
                 entries[cand.label] = _entry(cand, best, starts, protocol, wall)
             doing = f"evaluating the tuned {', '.join(map(repr, entries))} on the held-out cases"

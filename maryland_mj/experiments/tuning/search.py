@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -131,44 +132,109 @@ def _start_record(label: str, x0, res: SearchResult, space: SearchSpace) -> dict
     }
 
 
+def reusable_starts(
+    previous: dict[str, Any] | None, protocol: Protocol, source: str
+) -> dict[str, list[dict[str, Any]]]:
+    """{controller label: start records} of an earlier tuning whose searches this one
+    would repeat: the same protocol but for the seed, a deterministic optimiser and the
+    same engine (`provenance.engine_differences`). Empty when nothing can be reused.
+
+    A deterministic search (pattern search) from the same point, over the same space and
+    budget, on the same objective, makes the same evaluations whatever the seed: the
+    hand-set start of every seed repeats the first tuning's. `search_candidate` takes such
+    a start's record instead of searching again, once two of its costs (its first and
+    best points) re-evaluate to the recorded values bit for bit. Each record kept names
+    ``source`` in ``reused_from``; its evaluations count in the tuning cost as if made.
+    """
+    from ...bench.provenance import engine_differences
+
+    if previous is None or protocol.optimizer != "pattern":
+        return {}
+    mine = {k: v for k, v in protocol.to_dict().items() if k != "seed"}
+    theirs = {k: v for k, v in previous["protocol"].items() if k != "seed"}
+    if mine != theirs or engine_differences(previous.get("versions")):
+        return {}
+    return {
+        label: [
+            {**start, "reused_from": source, "bounds": entry["bounds"]} for start in entry["starts"]
+        ]
+        for label, entry in previous["controllers"].items()
+    }
+
+
+def _replay(
+    fun: Callable, label: str, x0: np.ndarray, cand: Candidate, reusable: list[dict]
+) -> tuple[SearchResult, dict[str, Any]] | None:
+    """A reusable start of the same label, point and bounds whose first and best costs
+    re-evaluate bit for bit, as (result, record); None when there is none."""
+    start, bounds = cand.space.decode(x0), json.loads(json.dumps(cand.space.to_json()))
+    for record in reusable:
+        if record["label"] != label or record["start"] != start or record["bounds"] != bounds:
+            continue
+        best = cand.space.encode(record["best"])
+        if fun(x0) != record["start_cost"] or fun(best) != record["best_cost"]:
+            continue  # the objective changed since: search again
+        result = SearchResult(
+            best,
+            record["best_cost"],
+            record["evaluations"],
+            record["stopped"],
+            record["stopped_itself"],
+        )
+        kept = ("label", "start", "start_cost", "best", "best_cost", "evaluations")
+        kept += ("stopped", "stopped_itself", "improvements", "reused_from")
+        return result, {k: record[k] for k in kept}
+    return None
+
+
 def search_candidate(
     cand: Candidate,
     protocol: Protocol,
     pool_map: Callable,
     nested: dict[str, float] | None,
     progress: Callable[[str], None] | None,
+    reusable: list[dict[str, Any]] = (),
 ) -> tuple[SearchResult, list[dict[str, Any]]]:
     """Every start's search; the best result and the per-start records.
 
     The best start is the one of lowest training cost; under the score objective, the
     one of lowest validation cost among the starts that end no worse on the training
     split than the first (the spec's own, hand-set values): selection reads the
-    validation split, and a tuning never ends worse than its hand-set start.
+    validation split, and a tuning never ends worse than its hand-set start. A start
+    found in ``reusable`` (`reusable_starts`) is taken from there, not searched again.
     """
     fun = cost_function(cand, protocol)
     optimizer = OPTIMIZERS[protocol.optimizer]
     results, records = [], []
     starts = start_points(cand, protocol, nested)
     for i, (label, x0) in enumerate(starts):
-        res = optimizer(
-            fun,
-            x0,
-            cand.space.bounds(),
-            max_evaluations=protocol.per_start,
-            # A poll or a generation as one batch in this process (`TuningCost.many`, the
-            # same costs bit for bit), one point per task on a pool (docs/batching.md).
-            map=batched_map(pool_map),
-            seed=protocol.seed + i,
-        )
-        records.append(_start_record(label, x0, res, cand.space))
+        replayed = _replay(fun, label, x0, cand, list(reusable))
+        if replayed is not None:
+            res, record = replayed
+        else:
+            res = optimizer(
+                fun,
+                x0,
+                cand.space.bounds(),
+                max_evaluations=protocol.per_start,
+                # A poll or a generation as one batch in this process (`TuningCost.many`,
+                # the same costs bit for bit), one point per task on a pool
+                # (docs/batching.md).
+                map=batched_map(pool_map),
+                seed=protocol.seed + i,
+            )
+            record = _start_record(label, x0, res, cand.space)
+        records.append(record)
         validation = ""
         if protocol.on_splits:
             records[-1]["validation_cost"] = _validation_cost(fun, res.x, protocol)
             validation = f", validation cost {records[-1]['validation_cost']:.6g}"
         if progress is not None:
+            reused = f", reused from {record['reused_from']}" if "reused_from" in record else ""
             progress(
                 f"{cand.label}: start {i + 1}/{len(starts)} ({label}): best cost "
-                f"{res.fun:.6g} after {res.evaluations} evaluations ({res.reason}){validation}"
+                f"{res.fun:.6g} after {res.evaluations} evaluations ({res.reason})"
+                f"{validation}{reused}"
             )
         results.append(res)
     chosen = _choose(results, records, protocol)
