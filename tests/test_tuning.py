@@ -231,9 +231,7 @@ def test_a_later_seed_reuses_the_deterministic_start_and_ends_where_a_fresh_tuni
     assert reused["tuning_cost"]["reused_evaluations"] == given["evaluations"]
 
 
-def test_a_start_is_not_reused_from_another_protocol_or_an_objective_that_moved(
-    nested, tmp_path
-):
+def test_a_start_is_not_reused_from_another_protocol_or_an_objective_that_moved(nested, tmp_path):
     from maryland_mj.experiments.tuning.search import reusable_starts
 
     other = Protocol(error="position", budget=14, starts=2, seed=1, **FAST)
