@@ -98,6 +98,20 @@ def test_the_leaderboard_ranks_whole_scores_of_this_version_in_their_tracks(tmp_
     assert "partial.json: `partial`" in text and "3 of its tasks" in text
 
 
+def test_an_entry_with_a_failed_task_ranks_below_every_entry_without(tmp_path):
+    # 62 tasks 100x the reference and one diverged: a geometric mean of ~90 that a
+    # failure must not buy; the steady entry at 1.1 everywhere ranks first.
+    _write(tmp_path, "fragile", _doc("fragile", lambda k, t: None if k == 5 else 100.0))
+    _write(tmp_path, "steady", _doc("steady", lambda k, t: 1.1))
+    _write(tmp_path, "worse", _doc("worse", lambda k, t: None if k in (1, 2) else 200.0))
+    text = leaderboard(read_scores(tmp_path), SUITE)
+    rows = [line for line in text.splitlines() if line.startswith("| ") and "rank" not in line]
+    assert [r.split(" | ")[1] for r in rows] == ["steady", "fragile", "worse"]
+    assert "| 1 of 63 |" in rows[1] and "| 2 of 63 |" in rows[2]
+    fragile = float(rows[1].split("**")[1])
+    assert fragile > 50.0  # its score alone would have ranked it first
+
+
 def test_tuned_entries_show_their_cost_and_the_spread_over_seeds(tmp_path):
     for seed, value in enumerate((1.2, 1.5, 1.3)):
         entry = {

@@ -13,6 +13,7 @@ froze them, else within the cross-engine tolerance).
 import json
 import math
 
+import numpy as np
 import pytest
 
 from maryland_mj import cli
@@ -61,6 +62,36 @@ def test_every_task_of_the_suite_is_valid_and_reachable(suite):
         if config.settings.disturbances:
             assert config.deviation_from == "undisturbed"
     assert set(suite.reference_rms_mm) == {t.name for t in suite.tasks}
+
+
+def test_maryland_v2_is_v1_with_a_payload_the_controller_is_not_told_of(suite):
+    """maryland-v2 changes one thing: under payload2x the controller's model (its
+    references and feed-forward) is the nominal plant, not the heavier one; every other
+    task computes what maryland-v1's does."""
+    from maryland_mj.physics.params import Params
+    from maryland_mj.simulation import ClosedLoop
+    from maryland_mj.simulation.references import reference
+
+    v2 = load_suite("maryland-v2", check_reachable=False)
+    assert (v2.name, v2.version, v2.split) == ("maryland-v2", 2, "test")
+    assert [t.name for t in v2.tasks] == [t.name for t in suite.tasks]
+    assert set(v2.reference_rms_mm) == {t.name for t in v2.tasks} and v2.digest != suite.digest
+    for old, new in zip(suite.tasks, v2.tasks, strict=True):
+        a, b = old.config("stiff_pid").settings, new.config("stiff_pid").settings
+        assert a.params == b.params
+        if new.condition == "payload2x":
+            assert a.nominal_params is None and b.nominal_params == Params()
+            assert b.params.m_p == 2.0 * Params().m_p
+        else:
+            assert a == b, new.name
+    # what a model-based controller is shown under v2's payload: the nominal model's
+    task = next(t for t in v2.tasks if t.name == "circle/payload2x")
+    loop = ClosedLoop(task.trajectory, task.config("model_based").settings)
+    nominal = reference(loop.trajectory, loop.t, Params())
+    heavy = reference(loop.trajectory, loop.t, loop.params)
+    assert np.array_equal(np.array(loop.view.voltage), nominal.voltage_ff)
+    assert not np.allclose(nominal.voltage_ff, heavy.voltage_ff, rtol=1e-3)
+    assert loop.params.m_p == 2.0 * Params().m_p  # the plant carries the payload
 
 
 def _edited(tmp_path, old, new):

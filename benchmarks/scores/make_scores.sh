@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Regenerates the committed scores on the frozen test suite (docs/metrics.md, "Scores"):
+# Regenerates the committed scores on a frozen test suite (docs/metrics.md, "Scores"):
 # every entry at full durations, then `score --check` of each, then the leaderboard of them
-# all, benchmarks/scores/LEADERBOARD.md. Run from the repository root in the locked
+# all, LEADERBOARD.md beside them. maryland-v1's go in benchmarks/scores, those of a later
+# version in benchmarks/scores/SUITE (SUITE=maryland-v2 bash ...). Run from the repository root in the locked
 # environment (requirements/lock.txt). An entry is NAME=CONTROLLER: a spec (hand-set and
 # the paper track's presets) or a tuning file's TUNING.json:LABEL (the benchmark track,
 # labelled by how it was tuned). About 55 s of simulation per PID-like entry (63 runs of
@@ -9,9 +10,12 @@
 #
 #   bash benchmarks/scores/make_scores.sh                     # every entry
 #   bash benchmarks/scores/make_scores.sh adrc bench_ctc      # some, by NAME
+#   SUITE=maryland-v2 bash benchmarks/scores/make_scores.sh   # on maryland-v2
 set -euo pipefail
-suite=maryland-v1
+suite=${SUITE:-maryland-v1}
 out=benchmarks/scores
+[ "$suite" = maryland-v1 ] || out=benchmarks/scores/$suite
+mkdir -p "$out"
 tuned=benchmarks/tuned
 entries=(
   stiff_pid=stiff_pid model_based=model_based ctc=ctc adrc=adrc lqr=lqr
@@ -21,6 +25,10 @@ entries=(
   # the benchmark track: tuned by the score on the training split (PID/FOPID per seed)
   bench_pid_seed0="$tuned/benchmark_seed0.json:stiff_pid"
   bench_fopid_seed0="$tuned/benchmark_seed0.json:fopid"
+  bench_pid_seed1="$tuned/benchmark_seed1.json:stiff_pid"
+  bench_fopid_seed1="$tuned/benchmark_seed1.json:fopid"
+  bench_pid_seed2="$tuned/benchmark_seed2.json:stiff_pid"
+  bench_fopid_seed2="$tuned/benchmark_seed2.json:fopid"
   bench_adrc="$tuned/benchmark_baselines.json:adrc"
   bench_lqr="$tuned/benchmark_baselines.json:lqr"
   bench_ctc="$tuned/benchmark_baselines.json:ctc"
@@ -44,5 +52,5 @@ done
 for entry in "${chosen[@]}"; do
   maryland-bench score --check "$out/${entry%%=*}.json"
 done
-maryland-bench leaderboard --scores "$out" --versus bench_fopid_seed0,bench_pid_seed0 \
-  > "$out/LEADERBOARD.md"
+maryland-bench leaderboard --scores "$out" --suite "$suite" \
+  --versus bench_fopid_seed0,bench_pid_seed0 > "$out/LEADERBOARD.md"

@@ -11,7 +11,10 @@ What a row shows (docs/metrics.md, "The leaderboard"):
   (`scipy.stats.bootstrap`, one sample per condition, each resampled on its own, so every
   resample keeps the suite's mix of conditions), percentile method, seeded;
 - the score per condition and the failed tasks (a failed task enters the score at
-  `score.SCORE_FLOOR`, as an error 100 times the reference's);
+  `score.SCORE_FLOOR`, as an error 100 times the reference's); entries are ranked by
+  their failed tasks first (fewest first), then by score: a run that diverged is no
+  error of 100 times the reference's that a good score elsewhere makes up for, so an
+  entry with a failure never outranks one without;
 - effort next to error: the electrical energy per task (J, mean over the tasks) and the
   share of samples at the voltage limit (mean over the tasks of the worst motor's);
 - for a tuned entry, how it was tuned and what that cost (evaluations, simulated hours,
@@ -222,6 +225,11 @@ def _family(entry: dict[str, Any]) -> tuple | None:
     return tuple(entry.get(k) for k in keys)
 
 
+def _failed(doc: dict[str, Any]) -> int:
+    """The tasks of a score document that did not end ok."""
+    return sum(1 for t in doc["tasks"] if t.get("status") != "ok")
+
+
 def _effort(doc: dict[str, Any]) -> tuple[float | None, float | None]:
     """(mean electrical energy per task in J, mean share of samples at V_max) over the
     tasks that ran."""
@@ -269,6 +277,7 @@ def leaderboard(scores: Sequence[tuple[Path, dict[str, Any]]], suite: Suite) -> 
         entry = entry_of(doc)
         score, low, high = score_interval(doc, suite)
         rows.append((path, doc, entry, score, low, high))
+    failures = {id(doc): _failed(doc) for _, doc in ranked}
     families: dict[tuple, list[float]] = {}
     for _, _, entry, score, _, _ in rows:
         if _family(entry) is not None:
@@ -277,14 +286,15 @@ def leaderboard(scores: Sequence[tuple[Path, dict[str, Any]]], suite: Suite) -> 
     lines = [
         f"{suite.name} (version {suite.version}, digest {suite.digest}): score = "
         f"{suite.reference_controller}'s platform RMS error / the controller's, geometric "
-        f"mean over the {len(suite.tasks)} tasks (a failed task at {SCORE_FLOOR:g}); "
+        f"mean over the {len(suite.tasks)} tasks (a failed task at {SCORE_FLOOR:g}); ranked "
+        "by failed tasks first, then score; "
         f"{CONFIDENCE:.0%} interval: bootstrap over tasks stratified by condition "
         "(docs/metrics.md, The leaderboard)",
     ]
     for track, description in TRACKS.items():
         mine = sorted(
             (r for r in rows if r[2].get("track", "benchmark") == track),
-            key=lambda r: (-r[3], r[0].name),
+            key=lambda r: (failures[id(r[1])], -r[3], r[0].name),
         )
         if not mine:
             continue
@@ -305,7 +315,7 @@ def leaderboard(scores: Sequence[tuple[Path, dict[str, Any]]], suite: Suite) -> 
                 if len(family) > 1
                 else "-"
             )
-            failed = sum(1 for t in doc["tasks"] if t.get("status") != "ok")
+            failed = failures[id(doc)]
             energy, saturated = _effort(doc)
             lines.append(
                 f"| {rank} | {_cell(entry['label'])} | **{_number(score)}** "
