@@ -114,3 +114,22 @@ def test_help_states_each_default_once():
             text = text.replace("%(default)s", str(action.default))
             assert text.count("default") <= 1, (name, action.dest, text)
             assert "(default: None)" not in text, (name, action.dest)
+
+
+def test_the_command_line_starts_without_the_plotting_and_signal_libraries():
+    """Building the parser and refusing bad input imports neither matplotlib nor
+    scipy.signal/scipy.stats (seconds of imports, measured): a command imports them when
+    it plots or designs, not to say that its input was wrong."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from maryland_mj import cli\n"
+        "cli.build_parser()\n"
+        "assert cli.main(['score', 'x', '--jobs', '0']) == 2\n"
+        "heavy = [m for m in ('matplotlib', 'scipy.signal', 'scipy.stats') if m in sys.modules]\n"
+        "print(heavy)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "[]"

@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 
 from ..bench import accuracy
-from ..bench.plots import plot_convergence_study
 from ..bench.registry import spec_label
 from ..bench.report import summary_rows
 from ..bench.runs import PAPER_CONTROLLERS, RunConfig
@@ -221,6 +220,8 @@ class ConvergenceStudy(Study):
 
     def plot(self, rows: list[dict[str, Any]], path: Path) -> Path:
         held = [r for r in rows if r["converged_reference"]] or rows
+        from ..bench.plots import plot_convergence_study  # matplotlib: only to plot
+
         return plot_convergence_study(held, f"{self.name}: {self.description}", path)
 
 

@@ -10,7 +10,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..bench.plots import plot_study
 from ..bench.report import summary_rows, summary_table
 from ..bench.runs import PAPER_CONTROLLERS
 from .sweep import Case
@@ -53,4 +52,6 @@ class Study:
     def plot(self, rows: list[dict[str, Any]], path: Path) -> Path:
         """The study's figure (`plot_study`)."""
         title = f"{self.name}: {self.description}"
+        from ..bench.plots import plot_study  # matplotlib: only to plot
+
         return plot_study(rows, self.factor, title, path, self.panels)

@@ -17,7 +17,6 @@ from typing import Protocol
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 
 from ..physics.actuator import CALLBACK_MOTORS, python_motor_callbacks
 from ..physics.disturbances import DisturbanceSchedule
@@ -286,6 +285,8 @@ class MujocoPlant:
 
 def _motor_discretisation(params: Params, dt: float) -> tuple[NDArray, NDArray]:
     """Exact ZOH matrices of x = (i, ω, θ), u = (V, τ_load): x⁺ = Ad x + Bd u (eq. 17)."""
+    from scipy import signal  # here, not at import: scipy.signal takes seconds to import
+
     m = params.motor
     a = np.array(
         [
