@@ -164,12 +164,19 @@ class Controller(ABC):
     gains depend on it. `special_case` declares a nested family: (the simpler class,
     the fixed values of this class's extra arguments that make it that class exactly);
     the tuning then starts one search of this class from the simpler class's optimum.
+
+    A class whose instances read files (a policy's weights, a gain table) names them in
+    `data_files`: paths, absolute or relative to the file of the class's module. Their
+    content enters the fingerprint of what the class's runs produce (a sweep's stored
+    cases, a score), as the class's own source does: a changed file makes a resumed sweep
+    run its cases again and `score --check` say that the code changed.
     """
 
     name: str = "controller"
 
     search_space: ClassVar[SearchSpace | dict[str, SearchSpace]] = {}
     special_case: ClassVar[tuple[type, dict[str, float]] | None] = None
+    data_files: ClassVar[tuple[str, ...]] = ()
 
     control_period: float = 0.0
     v_max: float = np.inf

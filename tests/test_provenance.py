@@ -23,3 +23,27 @@ def test_the_fingerprint_follows_the_design_libraries(monkeypatch):
     before = fingerprint()
     monkeypatch.setattr(provenance, "_library_versions", lambda: [("scipy", "0.0")])
     assert fingerprint() != before
+
+
+def test_the_fingerprint_follows_the_data_files_a_controller_names(tmp_path):
+    """P7: a controller's data files (a policy's weights) were not in the fingerprint: a
+    resumed sweep kept the cases of the old weights. `Controller.data_files` names them."""
+    (tmp_path / "weights.txt").write_text("1.0")
+    source = (
+        "from maryland_mj.controllers import JointController\n"
+        "class Reads(JointController):\n"
+        "    data_files = ('weights.txt',)\n"
+        "    def update(self, obs):\n"
+        "        return 0.0 * obs.theta\n"
+        "class Missing(Reads):\n"
+        "    data_files = ('absent.npz',)\n"
+    )
+    (tmp_path / "reads.py").write_text(source)
+    spec = f"{tmp_path / 'reads.py'}:Reads"
+    before = provenance.case_fingerprint(spec)
+    (tmp_path / "weights.txt").write_text("2.0")
+    assert provenance.case_fingerprint(spec) != before
+    import pytest
+
+    with pytest.raises(ValueError, match=r"Missing.data_files names .*absent.npz, which is not"):
+        provenance.case_fingerprint(f"{tmp_path / 'reads.py'}:Missing")

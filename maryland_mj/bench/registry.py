@@ -457,20 +457,35 @@ def _user_modules(module: types.ModuleType, pulled: set[str]) -> tuple[Path, ...
 
 
 def controller_sources(spec: str) -> tuple[Path, ...]:
-    """The source files of a user's controller: its module and the user modules it
-    imports (helpers, constants); () for a built-in. What a stored result's fingerprint
-    hashes besides the project's own code (`provenance.case_fingerprint`).
+    """The files a user's controller is made of: its module, the user modules it imports
+    (helpers, constants) and the data files its class names (`Controller.data_files`);
+    () for a built-in. What a stored result's fingerprint hashes besides the project's
+    own code (`provenance.case_fingerprint`).
 
     Raises
     ------
     ValueError
-        As `build_controller`, for a spec naming a class that cannot be loaded.
+        As `build_controller`, for a spec naming a class that cannot be loaded; a data
+        file the class names that is not a file.
     """
     name, _ = _parse_call(spec)
     if name in BUILTIN or ":" not in name:
         return ()
-    _load_class(name)
-    return _SOURCES[_source_key(name)]
+    cls = _load_class(name)
+    return _SOURCES[_source_key(name)] + _data_files(cls)
+
+
+def _data_files(cls: type) -> tuple[Path, ...]:
+    """The files `cls.data_files` names, relative ones from its module's folder."""
+    names = getattr(cls, "data_files", ())
+    if isinstance(names, str) or not all(isinstance(n, str) for n in names):
+        raise ValueError(f"{cls.__qualname__}.data_files must be a tuple of paths, got {names!r}")
+    folder = Path(inspect.getfile(cls)).resolve().parent
+    paths = tuple(folder / n if not Path(n).is_absolute() else Path(n) for n in names)
+    for path in paths:
+        if not path.is_file():
+            raise ValueError(f"{cls.__qualname__}.data_files names {path}, which is not a file")
+    return paths
 
 
 def _load_class(target: str) -> type:
