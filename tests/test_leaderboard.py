@@ -20,7 +20,7 @@ SUITE = load_suite(check_reachable=False)
 
 
 def _doc(controller: str, scores, *, digest=None, entry=None) -> dict:
-    """A score document of maryland-v1 whose task t scores scores(t) (None: failed)."""
+    """A score document of the default suite whose task t scores scores(t) (None: failed)."""
     tasks = []
     for k, task in enumerate(SUITE.tasks):
         s = scores(k, task)
@@ -94,7 +94,7 @@ def test_the_leaderboard_ranks_whole_scores_of_this_version_in_their_tracks(tmp_
     assert rows[0].startswith("| 1 | strong | **2.500** [2.500, 2.500] |")
     assert all(r.count(" | ") == rows[0].count(" | ") for r in rows)  # the | is escaped
     assert "| 1 | pid tuned by torque | **0.200**" in paper_track
-    assert "older.json: `older` on maryland-v1 version 1, digest 0000" in text
+    assert f"older.json: `older` on {SUITE.name} version {SUITE.version}, digest 0000" in text
     assert "partial.json: `partial`" in text and "3 of its tasks" in text
 
 

@@ -151,7 +151,7 @@ def test_score_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):
 def sample_score(tmp_path_factory):
     out = tmp_path_factory.mktemp("score")
     argv = ["score", "stiff_pid", "--tasks", "circle/ideal,circle/rig", "--out", str(out)]
-    assert cli.main([*argv, "--quiet", "--jobs", "2"]) == 0
+    assert cli.main([*argv, "--suite", "maryland-v1", "--quiet", "--jobs", "2"]) == 0
     return out
 
 

@@ -32,7 +32,7 @@ from ..physics.sensors import quantises
 from .baseline import DEFAULT_TOLERANCE, QUANTISED_RTOL, TOLERANCES, compare
 from .provenance import case_fingerprint, engine_differences, reproduction_rtol, versions
 from .runs import RunConfig, RunRecord, execute, execute_many, run_all
-from .suite import Suite, available_suites, load_suite
+from .suite import DEFAULT_SUITE, Suite, available_suites, load_suite
 
 __all__ = [
     "PRIMARY",
@@ -207,7 +207,7 @@ def score_document(
 
 def score_suite(
     controller: str,
-    suite: Suite | str = "maryland-v1",
+    suite: Suite | str = DEFAULT_SUITE,
     *,
     jobs: int | None = None,
     progress: bool = True,
@@ -246,7 +246,7 @@ def score_suite(
 
 def score_controller(
     controller: Controller,
-    suite: Suite | str = "maryland-v1",
+    suite: Suite | str = DEFAULT_SUITE,
     *,
     name: str | None = None,
     progress: bool = True,

@@ -49,7 +49,7 @@ MAX_TASKS = 10_000
 FORMATS = (1,)
 """Layouts of a suite file this loader reads (the file's ``format``)."""
 
-DEFAULT_SUITE = "maryland-v1"
+DEFAULT_SUITE = "maryland-v2"
 """The suite `maryland-bench score` runs unless told otherwise."""
 
 _NAME = re.compile(r"^(?P<prefix>[a-z][a-z0-9_-]*[a-z0-9])-v(?P<version>[1-9][0-9]*)$")

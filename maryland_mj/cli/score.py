@@ -10,6 +10,15 @@ from .common import Timer, WritingFailed, report_check
 from .options import CONTROLLER_HELP, FORMATTER, add_jobs_option
 
 DEFAULT_SCORES = Path("benchmarks") / "scores"
+"""The committed scores of maryland-v1 (relative to the working folder); those of a later
+suite version are in a folder of its name inside (`committed_scores`)."""
+
+
+def committed_scores(suite_name: str) -> Path:
+    """The folder of a shipped suite version's committed scores."""
+    return DEFAULT_SCORES if suite_name == "maryland-v1" else DEFAULT_SCORES / suite_name
+
+
 """The committed baselines' scores (`benchmarks/scores/*.json`), drawn next to a new one."""
 
 
@@ -162,7 +171,8 @@ def cmd_score(args: argparse.Namespace) -> int:
         if not args.no_figures:
             from ..bench.plots import plot_scores
 
-            plot_scores(doc, _baselines(Path(args.baselines), doc), tmp / "scores.png")
+            baselines = args.baselines or committed_scores(doc["suite"]["name"])
+            plot_scores(doc, _baselines(Path(baselines), doc), tmp / "scores.png")
 
     try:  # one set or none: a failed plot leaves the previous score and figure as they were
         publish(out, write, "score.json", ["scores.png"])
@@ -182,6 +192,8 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     from ..bench.suite import load_suite
 
     suite = load_suite(args.suite, check_reachable=False)
+    if args.scores is None:
+        args.scores = str(committed_scores(suite.name))
     scores = read_scores(args.scores)
     by_stem = {path.stem: doc for path, doc in scores}
     pairs = []
@@ -255,8 +267,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--baselines",
-        default=str(DEFAULT_SCORES),
-        help="folder of committed scores drawn next to this one",
+        default=None,
+        help="folder of committed scores drawn next to this one (default: the suite's, "
+        f"{DEFAULT_SCORES}/SUITE; {DEFAULT_SCORES} for maryland-v1)",
     )
     p.add_argument(
         "--tasks", default=None, help="only these tasks, comma-separated (no suite score)"
@@ -272,7 +285,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=FORMATTER,
     )
     p.add_argument(
-        "--scores", default=str(DEFAULT_SCORES), help="folder of score files (score.json form)"
+        "--scores",
+        default=None,
+        help="folder of score files (score.json form; default: the suite's committed ones, "
+        f"{DEFAULT_SCORES}/SUITE, {DEFAULT_SCORES} for maryland-v1)",
     )
     p.add_argument("--suite", default=DEFAULT_SUITE, help="a shipped suite or a suite file")
     p.add_argument(
