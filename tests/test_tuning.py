@@ -231,10 +231,48 @@ def test_a_later_seed_reuses_the_deterministic_start_and_ends_where_a_fresh_tuni
     assert reused["tuning_cost"]["reused_evaluations"] == given["evaluations"]
 
 
+def test_a_start_is_reused_under_another_budget_only_where_neither_budget_bound_it():
+    from maryland_mj.experiments.tuning.search import _replay
+
+    cand = candidate("pid", "position")
+    x0 = cand.space.encode(cand.start)
+    best = {k: v * 2.0 for k, v in cand.start.items() if k in cand.space.names}
+    costs = {x0.tobytes(): 1.0, cand.space.encode(best).tobytes(): 0.5}
+
+    def record(evaluations, stopped_itself, per_start):
+        return {
+            "label": "given",
+            "start": cand.space.decode(x0),
+            "bounds": json.loads(json.dumps(cand.space.to_json())),
+            "start_cost": 1.0,
+            "best": best,
+            "best_cost": 0.5,
+            "evaluations": evaluations,
+            "stopped": "mesh" if stopped_itself else "budget",
+            "stopped_itself": stopped_itself,
+            "improvements": [[1, 1.0], [evaluations, 0.5]],
+            "reused_from": "earlier.json",
+            "per_start": per_start,
+        }
+
+    def replayed(rec, per_start):
+        return _replay(
+            lambda x: costs[np.asarray(x).tobytes()], "given", x0, cand, [rec], per_start
+        )
+
+    stopped = record(150, True, 600)
+    assert replayed(stopped, 600) and replayed(stopped, 800) and replayed(stopped, 150)
+    assert replayed(stopped, 149) is None  # this budget would have bound it
+    spent = record(600, False, 600)  # the earlier budget bound it: only that budget repeats it
+    assert replayed(spent, 600) and replayed(spent, 800) is None
+    result, kept = replayed(stopped, 800)
+    assert result.fun == 0.5 and result.evaluations == 150 and "per_start" not in kept
+
+
 def test_a_start_is_not_reused_from_another_protocol_or_an_objective_that_moved(nested, tmp_path):
     from maryland_mj.experiments.tuning.search import reusable_starts
 
-    other = Protocol(error="position", budget=14, starts=2, seed=1, **FAST)
+    other = Protocol(error="position", budget=12, starts=2, seed=1, **{**FAST, "cost": "angle"})
     assert reusable_starts(nested, other, "seed0.json") == {}
     # A record whose best cost no longer re-evaluates to itself is searched again.
     edited = json.loads(json.dumps(nested))

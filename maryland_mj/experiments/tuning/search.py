@@ -136,40 +136,58 @@ def reusable_starts(
     previous: dict[str, Any] | None, protocol: Protocol, source: str
 ) -> dict[str, list[dict[str, Any]]]:
     """{controller label: start records} of an earlier tuning whose searches this one
-    would repeat: the same protocol but for the seed, a deterministic optimiser and the
-    same engine (`provenance.engine_differences`). Empty when nothing can be reused.
+    would repeat: the same protocol but for the seed and the budget, a deterministic
+    optimiser and the same engine (`provenance.engine_differences`). Empty when nothing
+    can be reused.
 
-    A deterministic search (pattern search) from the same point, over the same space and
-    budget, on the same objective, makes the same evaluations whatever the seed: the
-    hand-set start of every seed repeats the first tuning's. `search_candidate` takes such
-    a start's record instead of searching again, once two of its costs (its first and
-    best points) re-evaluate to the recorded values bit for bit. Each record kept names
-    ``source`` in ``reused_from``; its evaluations count in the tuning cost as if made.
+    A deterministic search (pattern search) from the same point, over the same space, on
+    the same objective, makes the same evaluations whatever the seed: the hand-set start
+    of every seed repeats the first tuning's. So does a search under another budget when
+    neither budget bound it (it stopped on its own mesh criterion before either was
+    reached). `search_candidate` takes such a start's record instead of searching again
+    (`_replay`), once two of its costs (its first and best points) re-evaluate to the
+    recorded values bit for bit. Each record kept names ``source`` in ``reused_from``;
+    its evaluations count in the tuning cost as if made.
     """
     from ...bench.provenance import engine_differences
 
     if previous is None or protocol.optimizer != "pattern":
         return {}
-    mine = {k: v for k, v in protocol.to_dict().items() if k != "seed"}
-    theirs = {k: v for k, v in previous["protocol"].items() if k != "seed"}
+    free = ("seed", "budget")
+    mine = {k: v for k, v in protocol.to_dict().items() if k not in free}
+    theirs = {k: v for k, v in previous["protocol"].items() if k not in free}
     if mine != theirs or engine_differences(previous.get("versions")):
         return {}
+    budget = Protocol.from_dict(previous["protocol"]).per_start
     return {
         label: [
-            {**start, "reused_from": source, "bounds": entry["bounds"]} for start in entry["starts"]
+            {**start, "reused_from": source, "bounds": entry["bounds"], "per_start": budget}
+            for start in entry["starts"]
         ]
         for label, entry in previous["controllers"].items()
     }
 
 
 def _replay(
-    fun: Callable, label: str, x0: np.ndarray, cand: Candidate, reusable: list[dict]
+    fun: Callable,
+    label: str,
+    x0: np.ndarray,
+    cand: Candidate,
+    reusable: list[dict],
+    per_start: int,
 ) -> tuple[SearchResult, dict[str, Any]] | None:
-    """A reusable start of the same label, point and bounds whose first and best costs
-    re-evaluate bit for bit, as (result, record); None when there is none."""
+    """A reusable start of the same label, point and bounds, made under this budget per
+    start or bound by neither, whose first and best costs re-evaluate bit for bit, as
+    (result, record); None when there is none."""
     start, bounds = cand.space.decode(x0), json.loads(json.dumps(cand.space.to_json()))
     for record in reusable:
         if record["label"] != label or record["start"] != start or record["bounds"] != bounds:
+            continue
+        spent = record["evaluations"]
+        # Pattern search checks its mesh before its budget: a search that stopped itself
+        # with budget to spare made complete polls only, under any budget it stays inside.
+        unbound = record["stopped_itself"] and spent < record["per_start"] and spent <= per_start
+        if record["per_start"] != per_start and not unbound:
             continue
         best = cand.space.encode(record["best"])
         if fun(x0) != record["start_cost"] or fun(best) != record["best_cost"]:
@@ -208,7 +226,7 @@ def search_candidate(
     results, records = [], []
     starts = start_points(cand, protocol, nested)
     for i, (label, x0) in enumerate(starts):
-        replayed = _replay(fun, label, x0, cand, list(reusable))
+        replayed = _replay(fun, label, x0, cand, list(reusable), protocol.per_start)
         if replayed is not None:
             res, record = replayed
         else:
