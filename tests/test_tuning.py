@@ -733,6 +733,18 @@ def test_committed_tuning_on_a_1024_count_encoder_is_converged_nested_and_reprod
         assert_reproduces(cost(cand.space.encode(entry["gains"])), entry["train_cost"], doc, rig)
 
 
+def _scored_entries() -> set[tuple[str, str]]:
+    """(tuning file name, entry label) of every committed score made from a tuning file,
+    on every suite version."""
+    scores = Path(__file__).resolve().parents[1] / "benchmarks" / "scores"
+    out = set()
+    for path in scores.rglob("*.json"):
+        entry = json.loads(path.read_text()).get("entry") or {}
+        if entry.get("file"):
+            out.add((entry["file"], entry["controller"]))
+    return out
+
+
 BENCHMARK_TUNINGS = sorted(
     (Path(__file__).resolve().parents[1] / "benchmarks" / "tuned").glob("benchmark_*.json")
 )
@@ -751,8 +763,14 @@ def test_committed_benchmark_tuning_is_converged_inside_its_space_and_reproducib
     doc = tuning.load(path)
     protocol = doc["protocol"]
     assert protocol["cost"] == "score" and protocol["split"] == tuning.TRAIN_SPLIT
+    scored = _scored_entries()
     for label, entry in doc["controllers"].items():
-        assert entry["converged"], (label, entry["notes"])
+        # A number is published only when converged: an entry that did not converge is
+        # kept as the record of what the budget gave, says why, and has no score.
+        if not entry["converged"]:
+            assert entry["notes"] or not all(s["converged"] for s in entry["starts"]), label
+            assert (path.name, label) not in scored, (path.name, label)
+            continue
         assert set(entry["at_bound"]) <= {"lam", "mu"}, (label, entry["at_bound"])
         handset = entry["starts"][0]["start_cost"]
         assert entry["train_cost"] <= handset, label
@@ -761,6 +779,7 @@ def test_committed_benchmark_tuning_is_converged_inside_its_space_and_reproducib
     for pair in doc["comparisons"]:
         special, general = (doc["controllers"][pair[k]] for k in ("special_case", "general"))
         assert general["train_cost"] <= special["train_cost"] * (1 + NESTED_SLACK)
+    assert any((path.name, label) in scored for label in doc["controllers"]), path.name
     label, entry = next(iter(doc["controllers"].items()))
     (again,) = split_cost(tuning.TRAIN_SPLIT, [entry["controller"]])
     assert_reproduces(again["cost"], entry["train_cost"], doc, sensors={"encoder_counts": 1})
