@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -38,7 +39,6 @@ from numpy.typing import NDArray
 from maryland_mj.controllers.base import BatchUpdate, Controller, Observation
 
 from .physics.actuator import batch_motor_callbacks
-from .physics.trajectories import get_trajectory
 from .simulation import (
     ClosedLoop,
     MujocoPlant,
@@ -137,25 +137,17 @@ def simulate_batch(
     return _Lockstep(controllers, per_run, settings, motor, threads).run()
 
 
-def lockstep_key(
-    controller: type[Controller], trajectory: Any, settings: RunSettings
-) -> tuple | None:
-    """What runs must share to go through one `simulate_batch` as whole-batch NumPy
-    operations (`_Vectorised`), or None for a run that would not.
+def lockstep_key(settings: RunSettings) -> tuple | None:
+    """What runs must share to go through one `simulate_batch` in lockstep, or None for
+    a run that would not (it runs alone, as `simulate`).
 
-    Such a run is on the MuJoCo plant with a batched motor, has ideal sensors, no
-    noise and no disturbances, and a controller class that updates batches
-    (`Controller.batch`); runs with equal keys also share the `SHARED` settings and
-    their length. Any other grouping gives the same results, more slowly: a batch of
-    other runs is stepped run by run (~2x the Python work of `simulate` per period,
-    measured), so callers that group runs (`bench.runs.execute_many`) batch these only.
+    Such a run is on the MuJoCo plant with a batched motor; runs with equal keys share
+    the `SHARED` settings. Anything else of a run is its own row of the batch: its
+    trajectory and length, parameters and nominal model, noise, sensors, PWM levels,
+    disturbances and controller class (`Controller.batch`, or its own `update`).
 
     Parameters
     ----------
-    controller : type
-        The run's controller class.
-    trajectory : str or Trajectory
-        The run's trajectory (its duration, where the settings set none).
     settings : RunSettings
         The run's settings.
 
@@ -164,21 +156,9 @@ def lockstep_key(
     tuple or None
         Hashable; equal for runs that can share a batch.
     """
-    if (
-        not settings.mujoco
-        or settings.motor not in _BATCHED_MOTORS
-        or not _ideal(settings)
-        or getattr(controller.batch, "__func__", None) is Controller.batch.__func__
-    ):
+    if not settings.mujoco or settings.motor not in _BATCHED_MOTORS:
         return None
-    duration = settings.for_duration(get_trajectory(trajectory).duration).duration
-    return (*(getattr(settings, name) for name in SHARED), duration)
-
-
-def _ideal(settings: RunSettings) -> bool:
-    """No noise, sensor rig, PWM or disturbances: nothing of a run's own between its
-    plant and its controller, so the batch logs and shows all runs at once."""
-    return not (settings.noise or settings.checked_sensors or settings.checked_disturbances)
+    return tuple(getattr(settings, name) for name in SHARED)
 
 
 def _per_run_settings(controllers, trajectory, runs, overrides) -> list[dict[str, Any]]:
@@ -282,7 +262,7 @@ class _Member:
 
 class _Controllers:
     """The members' controllers: batches of a class that can (`Controller.batch`), and
-    the others one at a time."""
+    the others, each updated by its own `update` (`alone`)."""
 
     def __init__(self, members: list[_Member]) -> None:
         by_class: dict[type, list[_Member]] = {}
@@ -297,42 +277,147 @@ class _Controllers:
                 batched.update(id(m) for m in chosen)
         self.alone = [m for m in members if id(m) not in batched]
 
-    def update(self, going: set[int], obs: dict[int, Observation]) -> dict[int, Any]:
-        """The voltage of every member going on, by member id, from its observation."""
-        volts: dict[int, Any] = {}
-        for number, (update, chosen) in enumerate(self.batches):
-            if not all(id(m) in going for m in chosen):
-                keep = np.array([id(m) in going for m in chosen])
-                update.keep(keep)
-                chosen = [m for m, k in zip(chosen, keep, strict=True) if k]
-                self.batches[number] = (update, chosen)
-            if not chosen:
-                continue
-            rows = update.update(_stack([obs[id(m)] for m in chosen]))
-            for m, volt in zip(chosen, rows, strict=True):
-                volts[id(m)] = volt
-        for m in self.alone:
-            if id(m) in going:
-                try:
-                    volts[id(m)] = m.controller.update(obs[id(m)])
-                except Exception as exc:  # the run's controller failed: that run stops
-                    volts[id(m)] = exc
-        return volts
-
     def finish(self) -> None:
         for update, _ in self.batches:
             update.finish()
 
 
-_ROWS = ("theta", "omega", "theta_des", "omega_des", "alpha_des", "torque_des", "voltage_ff")
+def _rows(mask: list[bool] | NDArray[np.bool_]) -> slice | NDArray[np.intp] | None:
+    """The rows where `mask` holds: None for none, every row as a slice (views of the
+    arrays it indexes, no copies), else their numbers."""
+    mask = np.asarray(mask, dtype=bool)
+    if not mask.any():
+        return None
+    return slice(None) if mask.all() else np.flatnonzero(mask)
 
 
-def _stack(observations: list[Observation]) -> Observation:
-    """One Observation of a batch: each field's rows, member by member, shape (n, 3)."""
-    out = Observation(t=observations[0].t)  # lockstep: every run is at the same t_k
-    for name in _ROWS:
-        setattr(out, name, np.array([getattr(o, name) for o in observations]))
+def _padded(rows: list, samples: int) -> NDArray[np.float64]:
+    """Per-run series of up to `samples` rows of 3, as one (runs, samples, 3) array (zeros
+    past a run's end: what a stopped run's row holds, never read as its own)."""
+    out = np.zeros((len(rows), samples, 3))
+    for i, series in enumerate(rows):
+        if len(series):
+            out[i, : len(series)] = np.asarray(series)
     return out
+
+
+class _RowSensors:
+    """The runs' rigs as operations on rows: what `_ControllerView` does to a run's θ, θ̇
+    (noise, encoder, speed by difference, delay) and `ClosedLoop.apply` to its voltage
+    (PWM levels), for every run at once, element by element the same arithmetic.
+
+    Each condition acts on the rows of the runs that have it (a slice while that is
+    every run); a run without any is shown its plant's θ, θ̇ untouched.
+    """
+
+    def __init__(self, loops: list[ClosedLoop], samples: int) -> None:
+        views = [loop.view for loop in loops]
+        self.control_period = loops[0].control_period  # shared (`SHARED`)
+        noisy = [v.noise_theta is not None for v in views]
+        self.noisy = _rows(noisy)
+        if self.noisy is not None:
+            noises = [v for v in views if v.noise_theta is not None]
+            self.noise_theta = _padded([v.noise_theta for v in noises], samples)
+            self.noise_omega = _padded([v.noise_omega for v in noises], samples)
+        self.coded = _rows([bool(v.counts) for v in views])
+        # quantise_angle's step, per coded run.
+        self.angle_step = np.array([[2.0 * math.pi / v.counts] for v in views if v.counts])
+        self.difference = _rows([v.difference for v in views])
+        delayed = np.flatnonzero([v.delay > 0 for v in views])
+        self.delayed = delayed if delayed.size else None
+        self.delay = np.array([views[i].delay for i in delayed], dtype=np.intp)
+        rig = any(v.rig for v in views)
+        # What the sensors gave at every sample: the previous one for the difference, the
+        # old ones for the delay.
+        self.measured = (
+            (np.zeros((len(views), samples, 3)), np.zeros((len(views), samples, 3)))
+            if rig
+            else None
+        )
+        self.changes = self.noisy is not None or rig
+        self.pwm = _rows([loop.pwm_step is not None for loop in loops])
+        self.pwm_step = np.array([[loop.pwm_step] for loop in loops if loop.pwm_step is not None])
+
+    def measure(self, k: int, theta: NDArray, omega: NDArray) -> tuple[NDArray, NDArray]:
+        """Every run's measured θ, θ̇ (n, 3) at sample k from its plant's (not changed)."""
+        if not self.changes:
+            return theta, omega
+        theta, omega = theta.copy(), omega.copy()
+        noisy = self.noisy
+        if noisy is not None:
+            theta[noisy] += self.noise_theta[:, k]
+            omega[noisy] += self.noise_omega[:, k]
+        if self.measured is None:
+            return theta, omega
+        coded, difference = self.coded, self.difference
+        if coded is not None:
+            step = self.angle_step
+            theta[coded] = np.round(theta[coded] / step) * step
+        measured_theta, measured_omega = self.measured
+        if difference is not None:
+            # Backward difference of what the encoder gave; the rig starts at rest.
+            previous = measured_theta[difference, k - 1] if k else theta[difference]
+            omega[difference] = (theta[difference] - previous) / self.control_period
+        measured_theta[:, k] = theta
+        measured_omega[:, k] = omega
+        delayed = self.delayed
+        if delayed is not None:
+            then = np.maximum(k - self.delay, 0)
+            theta[delayed] = measured_theta[delayed, then]
+            omega[delayed] = measured_omega[delayed, then]
+        return theta, omega
+
+    def levels(self, volts: NDArray) -> NDArray:
+        """The voltages (n, 3) as the amplifiers apply them: PWM levels where set."""
+        pwm = self.pwm
+        if pwm is None:
+            return volts
+        out = volts.copy()
+        out[pwm] = np.round(volts[pwm] / self.pwm_step) * self.pwm_step
+        return out
+
+
+class _RowDisturbances:
+    """The runs' disturbances as operations on the batch's rows: per period, the motor
+    load torques and platform forces of every disturbed run written into its bound
+    `qfrc_applied`/`xfrc_applied` row, and a payload step into its own MjModel
+    (`MujocoPlant.load_payload`): the values `MujocoPlant._disturb` sets, in the periods
+    it sets them (while a force acts, and the period after, which writes its zeros)."""
+
+    def __init__(self, plants: list[MujocoPlant], samples: int, bound: dict[str, NDArray]):
+        disturbed = [i for i, p in enumerate(plants) if p.disturbances is not None]
+        self.any = bool(disturbed)
+        if not self.any:
+            return
+        self.plants = plants
+        self.rows = np.array(disturbed, dtype=np.intp)
+        schedules = [plants[i].disturbances for i in disturbed]
+        self.torque = _padded([d.motor_torque for d in schedules], samples)
+        self.force = _padded([d.platform_force for d in schedules], samples)
+        active = (self.torque != 0).any(axis=2) | (self.force != 0).any(axis=2)
+        writes = active.copy()
+        writes[:, 1:] |= active[:, :-1]
+        self.writes = writes.T.copy()  # (sample, disturbed run): a period's column at once
+        self.payloads: dict[int, list[int]] = {}
+        for i, d in zip(disturbed, schedules, strict=True):
+            for k in d.payload:
+                self.payloads.setdefault(k, []).append(i)
+        first = plants[disturbed[0]]
+        self.dofs, self.platform = first._omega, first._platform  # one layout for all
+        self.qfrc, self.xfrc = bound["qfrc_applied"], bound["xfrc_applied"]
+
+    def apply(self, k: int) -> None:
+        """Set the disturbances of period k in every disturbed run's row and model."""
+        if not self.any:
+            return
+        for i in self.payloads.get(k, ()):
+            self.plants[i].load_payload(k)
+        writes = self.writes[k]
+        if writes.any():
+            rows = self.rows[writes]
+            at = rows[:, None] if isinstance(self.dofs, np.ndarray) else rows
+            self.qfrc[at, self.dofs] = self.torque[writes, k]
+            self.xfrc[rows, self.platform, :3] = self.force[writes, k]
 
 
 class _PhysicsBatch:
@@ -526,7 +611,13 @@ class _Lockstep:
     def run(self) -> list[SimulationResult | Exception]:
         if self.members:
             with self._batch() as batch:
-                self._loop(batch)
+                controllers = _Controllers(self.members)
+                # Where simulate's plant re-measures the residual at the state reached
+                # (RK4, as resolved from the settings: the default physics included), so
+                # does the batch; it is the plant's decision, shared by every run.
+                first = self.members[0].loop
+                _Vectorised(self, batch, controllers).run(first.n_sub, first.plant.remeasure)
+                controllers.finish()
         for m in self.members:
             self.outcomes[m.index] = m.outcome
         return self.outcomes
@@ -541,53 +632,6 @@ class _Lockstep:
                 yield physics.batch
         finally:
             physics.close()
-
-    def _loop(self, batch: Batch) -> None:
-        controllers = _Controllers(self.members)
-        going = list(self.members)
-        n_sub = going[0].loop.n_sub
-        # Where simulate's plant re-measures the residual at the state reached (RK4, as
-        # resolved from the settings: the default physics included), so does the batch;
-        # it is the plant's decision, shared by every run.
-        remeasure = going[0].loop.plant.remeasure
-        if _Vectorised.applies(self.members, controllers):
-            _Vectorised(self, batch, controllers).run(n_sub, remeasure)
-            controllers.finish()
-            return
-        while going:
-            obs = {id(m): m.loop.observe() for m in going}
-            volts = controllers.update({id(m) for m in going}, obs)
-            stepping = []
-            for m in going:
-                volt = volts[id(m)]
-                try:
-                    if isinstance(volt, Exception):
-                        raise volt
-                    m.loop.apply(volt, m.who)
-                except Exception as exc:
-                    self._fail(m, exc)
-                    continue
-                if m.loop.finished:
-                    m.outcome = m.loop.result(m.controller)
-                else:
-                    stepping.append(m)
-            if stepping:
-                self._step(stepping, n_sub, remeasure)
-            going = [m for m in stepping if m.outcome is None]
-        controllers.finish()
-
-    def _step(self, stepping: list[_Member], n_sub: int, remeasure: bool) -> None:
-        """One control period of physics for `stepping`, then their divergence checks
-        (`remeasure`: the residuals at the state reached, not one substep behind)."""
-        rows = np.array([m.loop.plant.row for m in stepping], dtype=np.int32)
-        failed = self.physics.step(rows, n_sub, remeasure, stepping)
-        self._fail_raised(stepping, failed)
-        for m in stepping:
-            if m.outcome is None:
-                try:
-                    m.loop.plant.stepped(m.loop.k - 1)
-                except Exception as exc:
-                    self._fail(m, exc)
 
     def _fail_raised(self, members: list[_Member], failed: set[int]) -> None:
         """The members whose rows MuJoCo raised for stop with its error, as their own
@@ -608,15 +652,17 @@ class _Lockstep:
 class _Vectorised:
     """The lockstep loop with its per-run Python work done for the whole batch at once.
 
-    For batches whose every run has ideal sensors (no noise, encoder, speed difference,
-    delay or PWM), no disturbances, as many samples as the others, and a controller
-    updated in a batch (`Controller.batch`): the tuning's runs, say. What `ClosedLoop`
-    does per run and period — log the state (`record`), show the controller its
-    sample (`_ControllerView.observe`), check, clip and hold the voltage (`apply`) — is
-    here one NumPy operation over the runs, on logs that are rows of batch-wide arrays;
-    the values are the same, element by element, so each run is still `simulate`'s
-    bit for bit. A voltage that is not finite or beyond ±V_max, and the last sample,
-    go through the run's own `ClosedLoop.apply` (its checks and errors, word for word).
+    What `ClosedLoop` does per run and period — log the state (`record`), show the
+    controller its sample (`_ControllerView.observe`: references, noise, encoder, speed
+    by difference, delay), check, clip, level (PWM) and hold the voltage (`apply`), set
+    the disturbances (`MujocoPlant.drive`) — is here one NumPy operation over the runs
+    (`_RowSensors`, `_RowDisturbances`), on logs that are rows of batch-wide arrays; the
+    values are the same, element by element, so each run is still `simulate`'s bit for
+    bit. Controllers are updated in batches (`Controller.batch`), or alone by their own
+    `update` where their class declares none. A voltage that is not three finite values
+    within ±V_max, and a run's last sample, go through the run's own `ClosedLoop.apply`
+    (its checks and errors, word for word). Runs may have different lengths: one that
+    has had its last sample stops, the others go on.
     """
 
     def __init__(self, lockstep: _Lockstep, batch: Batch, controllers: _Controllers) -> None:
@@ -624,36 +670,47 @@ class _Vectorised:
         self.members = lockstep.members
         loops = [m.loop for m in self.members]
         plants = [loop.plant for loop in loops]
-        n, samples, model = len(loops), loops[0].t.size, plants[0].model
-        # Each run's logs become its row of one array, so that one assignment logs all.
-        self.qpos = np.empty((n, samples, model.nq))
-        self.qvel = np.empty((n, samples, model.nv))
-        self.current = np.empty((n, samples, 3))
-        self.residual = np.empty((n, samples, plants[0].nres))
-        self.voltage = np.empty((n, samples, 3))
+        longest = max(loops, key=lambda loop: loop.t.size)
+        n, samples, model = len(loops), longest.t.size, plants[0].model
+        # Each run's logs become (the start of) its row of one array, so that one
+        # assignment logs all; zeros past a run's end, where a stopped run's row is read
+        # (and never shown to anyone).
+        self.qpos = np.zeros((n, samples, model.nq))
+        self.qvel = np.zeros((n, samples, model.nv))
+        self.current = np.zeros((n, samples, 3))
+        self.residual = np.zeros((n, samples, plants[0].nres))
+        self.voltage = np.zeros((n, samples, 3))
         for i, (loop, plant) in enumerate(zip(loops, plants, strict=True)):
-            plant.qpos_log, plant.qvel_log = self.qpos[i], self.qvel[i]
-            plant.current, plant.residual = self.current[i], self.residual[i]
-            loop.voltage = self.voltage[i]
-        # What `_ControllerView` shows, stacked over the runs: (n, samples, 3) each.
+            length = loop.t.size
+            plant.qpos_log, plant.qvel_log = self.qpos[i, :length], self.qvel[i, :length]
+            plant.current, plant.residual = self.current[i, :length], self.residual[i, :length]
+            loop.voltage = self.voltage[i, :length]
+        # What `_ControllerView` shows of the references, stacked over the runs.
         self.shown = {
-            name: np.stack([np.asarray(getattr(loop.view, view)) for loop in loops])
+            name: _padded([getattr(loop.view, view) for loop in loops], samples)
             for name, view in _SHOWN.items()
         }
-        self.t = loops[0].view.t  # lockstep: every run has the same instants
+        self.t = longest.view.t  # lockstep: every run has the same instants, t_k = k·Tc
+        self.last = [loop.last for loop in loops]
+        self.ends = set(self.last)
         # Slices where evenly spaced, as the plant's own (a view of the log, not a copy).
         self.theta_cols, self.omega_cols = plants[0]._theta, plants[0]._omega
         self.v_max = np.array([[loop.v_max] for loop in loops])
+        self.sensors = _RowSensors(loops, samples)
         self.state = {name: batch.bind(name) for name in ("qpos", "qvel", "act", "ctrl")}
+        self.disturbances = _RowDisturbances(plants, samples, lockstep.physics.rows)
         # The batch row of member i is i (`_Lockstep._batch`).
         self.position = {id(m): i for i, m in enumerate(self.members)}
         self.residuals = lockstep.physics.residual
+        # A controller updated alone is shown its own Observation (reused, as simulate's).
+        self.own_obs = {id(m): Observation() for m in controllers.alone}
         self._plan(self.members)
 
     def _plan(self, going: list[_Member]) -> None:
         """Each controller batch's members still going and where their rows are: a slice
         of every row while all members of the batch go on in row order (views, no
-        copies), else their row numbers. Called when a run stops, not every period."""
+        copies), else their row numbers; and the controllers updated alone that go on.
+        Called when a run stops, not every period."""
         ids = {id(m) for m in going}
         plan = []
         for number, (update, chosen) in enumerate(self.controllers.batches):
@@ -668,16 +725,11 @@ class _Vectorised:
             everyone = len(chosen) == len(self.members) and (at == np.arange(at.size)).all()
             plan.append((update, slice(None) if everyone else at, Observation()))
         self.plan = plan
-
-    @staticmethod
-    def applies(members: list[_Member], controllers: _Controllers) -> bool:
-        samples = members[0].loop.t.size
-        return not controllers.alone and all(
-            m.loop.t.size == samples and _ideal(m.loop.settings) for m in members
-        )
+        self.alone = [m for m in self.controllers.alone if id(m) in ids]
 
     def run(self, n_sub: int, remeasure: bool) -> None:
-        """Period by period: log, update, check the voltages, step, check for divergence.
+        """Period by period: log, measure, update, check the voltages, disturb, step,
+        check for divergence.
 
         While every run goes on, each of these is one NumPy operation on whole arrays
         (slices, no row lists) and one physics call on every row; a member's own loop
@@ -685,35 +737,25 @@ class _Vectorised:
         """
         lockstep, physics = self.lockstep, self.lockstep.physics
         going, rows = list(self.members), None  # rows None: every member, in row order
-        done: list[_Member] = []
-        last = going[0].loop.last
-        k = going[0].loop.k
+        k = 0
         while going:
             at = slice(None) if rows is None else rows
             self._record(k, at)
-            volts = self._update(k)
-            if k == last:  # the run's own apply: its last check, and its result
-                done = [m for m in going if self._apply_alone(m, k, volts[self.position[id(m)]])]
-                break
+            theta, omega = self._measure(k)
+            volts, raw = self._update(k, theta, omega)
             u = volts[at]
             fine = (np.abs(u) <= self.v_max[at]).all(axis=1)  # NaN is not fine
-            stepping = going
-            if fine.all():
-                self.voltage[at, k] = u
-                self.state["ctrl"][at] = u
+            applied = self.sensors.levels(volts)
+            if fine.all() and not raw and k not in self.ends:
+                self.voltage[at, k] = applied[at]
+                self.state["ctrl"][at] = applied[at]
             else:
-                stepping = []
-                for m, ok in zip(going, fine.tolist(), strict=True):
-                    i = self.position[id(m)]
-                    if ok:
-                        self.voltage[i, k] = self.state["ctrl"][i] = volts[i]
-                        stepping.append(m)
-                    elif self._apply_alone(m, k, volts[i]):
-                        stepping.append(m)
+                stepping = self._apply_rows(k, going, fine, volts, applied, raw, theta, omega)
                 if len(stepping) < len(going):
                     going, rows = self._regroup(stepping)
                     if not going:
                         break
+            self.disturbances.apply(k)
             failed = physics.step(rows, n_sub, remeasure, going)
             lockstep._fail_raised(going, failed)
             stopped = bool(failed)  # whether a run stopped this period: regroup then only
@@ -728,12 +770,32 @@ class _Vectorised:
             k += 1
             if stopped:
                 going, rows = self._regroup([m for m in going if m.outcome is None])
-        for m in done:  # results of their own, not views of the batch's arrays
-            plant = m.loop.plant
-            plant.qpos_log, plant.qvel_log = plant.qpos_log.copy(), plant.qvel_log.copy()
-            plant.current, plant.residual = plant.current.copy(), plant.residual.copy()
-            m.loop.voltage = m.loop.voltage.copy()
-            m.outcome = m.loop.result(m.controller)
+
+    def _apply_rows(self, k, going, fine, volts, applied, raw, theta, omega) -> list[_Member]:
+        """Period k's voltages run by run: held where fine, else through the run's own
+        `apply`; a run at its last sample finishes. Returns the members to step."""
+        stepping = []
+        for m, ok in zip(going, fine.tolist(), strict=True):
+            i = self.position[id(m)]
+            last = self.last[i] == k
+            if ok and not last and i not in raw:
+                self.voltage[i, k] = self.state["ctrl"][i] = applied[i]
+                stepping.append(m)
+            elif self._apply_alone(m, k, raw.get(i, volts[i]), theta[i], omega[i]):
+                if last:
+                    self._finish(m)
+                else:
+                    stepping.append(m)
+        return stepping
+
+    def _finish(self, member: _Member) -> None:
+        """The member's result, on logs of its own (not views of the batch's arrays)."""
+        loop = member.loop
+        plant = loop.plant
+        plant.qpos_log, plant.qvel_log = plant.qpos_log.copy(), plant.qvel_log.copy()
+        plant.current, plant.residual = plant.current.copy(), plant.residual.copy()
+        loop.voltage = loop.voltage.copy()
+        member.outcome = loop.result(member.controller)
 
     def _regroup(self, going: list[_Member]) -> tuple[list[_Member], NDArray | None]:
         """The members going on and their rows (None while that is every member)."""
@@ -750,37 +812,66 @@ class _Vectorised:
         self.current[at, k] = state["act"][at]
         self.residual[at, k] = self.residuals[at]
 
-    def _update(self, k: int) -> NDArray:
-        """Every batch's voltages of sample k, as rows of one (n, 3) array by member row
-        (rows of members that have stopped hold nothing of meaning)."""
+    def _measure(self, k: int) -> tuple[NDArray, NDArray]:
+        """What every run's sensors give at sample k, (n, 3) each (a stopped run's rows
+        hold nothing of meaning)."""
+        theta = self.qpos[:, k][:, self.theta_cols]
+        omega = self.qvel[:, k][:, self.omega_cols]
+        return self.sensors.measure(k, theta, omega)
+
+    def _update(self, k: int, theta: NDArray, omega: NDArray) -> tuple[NDArray, dict]:
+        """Every controller's voltages of sample k, as rows of one (n, 3) array by member
+        row (rows of members that have stopped hold nothing of meaning), and by row what
+        a controller updated alone gave that is not three floats, or raised: that goes
+        through its run's own `apply`."""
         plan = self.plan
-        if len(plan) == 1 and isinstance(plan[0][1], slice):  # one batch of every member
-            return self._batch_update(k, *plan[0])
+        raw: dict[int, Any] = {}
+        if not self.alone and len(plan) == 1 and isinstance(plan[0][1], slice):
+            return self._batch_update(k, *plan[0], theta, omega), raw  # one batch of all
         volts = np.zeros((len(self.members), 3))
         for update, at, obs in plan:
-            volts[at] = self._batch_update(k, update, at, obs)
-        return volts
+            volts[at] = self._batch_update(k, update, at, obs, theta, omega)
+        for m in self.alone:
+            i = self.position[id(m)]
+            try:
+                volt = m.controller.update(self._fill(self.own_obs[id(m)], k, i, theta, omega))
+            except Exception as exc:  # the run's controller failed: that run stops
+                raw[i] = exc
+                continue
+            if isinstance(volt, np.ndarray) and volt.shape == (3,) and volt.dtype == np.float64:
+                volts[i] = volt
+            else:
+                raw[i] = volt
+        return volts, raw
 
-    def _batch_update(self, k: int, update: BatchUpdate, at, obs: Observation) -> NDArray:
-        """One controller batch's voltages of sample k, its observation filled first."""
+    def _fill(self, obs: Observation, k: int, at, theta: NDArray, omega: NDArray) -> Observation:
+        """`obs` filled with sample k of the rows `at` (one row: a run's own Observation)."""
         obs.t = self.t[k]
-        obs.theta = self.qpos[at, k][:, self.theta_cols]
-        obs.omega = self.qvel[at, k][:, self.omega_cols]
+        obs.theta = theta[at]
+        obs.omega = omega[at]
         shown = self.shown
         obs.theta_des = shown["theta_des"][at, k]
         obs.omega_des = shown["omega_des"][at, k]
         obs.alpha_des = shown["alpha_des"][at, k]
         obs.torque_des = shown["torque_des"][at, k]
         obs.voltage_ff = shown["voltage_ff"][at, k]
-        return update.update(obs)
+        return obs
 
-    def _apply_alone(self, member: _Member, k: int, volt: NDArray) -> bool:
-        """The run's own `ClosedLoop.apply` of sample k (its observation filled first, as
-        `clip_voltage` reads it); False when the run failed there."""
+    def _batch_update(self, k: int, update: BatchUpdate, at, obs, theta, omega) -> NDArray:
+        """One controller batch's voltages of sample k, its observation filled first."""
+        return update.update(self._fill(obs, k, at, theta, omega))
+
+    def _apply_alone(self, member: _Member, k: int, volt, theta: NDArray, omega: NDArray) -> bool:
+        """The run's own `ClosedLoop.apply` of sample k (its observation's measured θ, θ̇
+        and time set first, as `clip_voltage` reads them); False when the run failed
+        there (or its controller raised: `volt` is the exception)."""
+        if isinstance(volt, Exception):
+            self.lockstep._fail(member, volt)
+            return False
         loop, i = member.loop, self.position[id(member)]
         loop.k = k  # the shared sample: a member's own counter is set only when used
-        loop.theta = self.qpos[i, k][loop.plant._theta]
-        loop.view.observe(loop.obs, k, loop.theta, self.qvel[i, k][loop.plant._omega])
+        loop.theta = self.qpos[i, k][self.theta_cols]
+        loop.obs.t, loop.obs.theta, loop.obs.omega = self.t[k], theta, omega
         try:
             loop.apply(volt, member.who)
         except Exception as exc:

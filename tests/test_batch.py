@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from maryland_mj import Params, SimulationDiverged, simulate
-from maryland_mj import batch as batch_module
 from maryland_mj.batch import simulate_batch
 from maryland_mj.bench.metrics import compute_metrics
 from maryland_mj.bench.registry import BUILTIN, build_controller
@@ -185,16 +184,9 @@ def test_a_failing_run_fails_alone_and_the_others_go_on(physics):
     [{}, {"integrator": "implicitfast", "dt": 0.0005}],
     ids=["default", "implicitfast"],
 )
-def test_a_batch_logged_and_shown_at_once_is_simulate_run_by_run(physics, monkeypatch):
-    """Built-in controllers, ideal sensors, one length: the vectorised loop, with runs
-    that saturate, diverge early or late, and differ in trajectory and parameters."""
-    taken, applies = [], batch_module._Vectorised.applies
-
-    def spy(members, controllers):
-        taken.append(applies(members, controllers))
-        return taken[-1]
-
-    monkeypatch.setattr(batch_module._Vectorised, "applies", staticmethod(spy))
+def test_a_batch_logged_and_shown_at_once_is_simulate_run_by_run(physics):
+    """Built-in controllers, ideal sensors, one length, with runs that saturate, diverge
+    early or late, and differ in trajectory and parameters."""
     wild = Params().replace(motor={"v_max": 1e6})
 
     def make():
@@ -216,23 +208,14 @@ def test_a_batch_logged_and_shown_at_once_is_simulate_run_by_run(physics, monkey
         {},
     ]
     results = check(make, runs, trajectory="paper", duration=0.3, threads=2, **physics)
-    assert taken == [True]
     kinds = [type(r).__name__ for r in results]
     assert kinds == ["SimulationResult"] * 2 + ["SimulationDiverged"] * 2 + ["SimulationResult"] * 2
-    taken.clear()
-    check(lambda: [paper_pid(), UserPD()], duration=0.02)  # a user's controller: run by run
-    assert taken == [False]
+    check(lambda: [paper_pid(), UserPD()], duration=0.02)  # a user's controller: its update
 
 
-def test_a_batch_of_one_class_goes_on_as_its_members_stop(monkeypatch):
+def test_a_batch_of_one_class_goes_on_as_its_members_stop():
     """One controller batch (a tuning's poll): members diverging early and late leave it,
     the others go on in the rows that remain, each still `simulate`'s run."""
-    taken, applies = [], batch_module._Vectorised.applies
-    monkeypatch.setattr(
-        batch_module._Vectorised,
-        "applies",
-        staticmethod(lambda m, c: taken.append(applies(m, c)) or taken[-1]),
-    )
     wild = Params().replace(motor={"v_max": 1e6})
 
     def make():
@@ -247,7 +230,6 @@ def test_a_batch_of_one_class_goes_on_as_its_members_stop(monkeypatch):
     runs = [{"params": wild, "trajectory": "hold"}, {}, {"params": wild, "trajectory": "hold"}]
     runs += [{}, {"trajectory": "minjerk"}]
     results = check(make, runs, trajectory="paper", duration=0.3)
-    assert taken == [True]
     kinds = [type(r).__name__ for r in results]
     assert kinds == ["SimulationDiverged", "SimulationResult"] * 2 + ["SimulationResult"]
     # Both stopped well before the end (MuJoCo 4.0.1 dates them apart, 4.1.0 at the same
@@ -273,6 +255,60 @@ def test_runs_differ_in_disturbances_sensors_noise_and_parameters():
         {"disturbances": push[1:], "sensors": {"encoder_counts": 4096}},
     ]
     check(make, runs, trajectory="paper", duration=0.1, motor="python")
+
+
+RIG = {"encoder_counts": 2048, "velocity": "difference", "delay": 0.003, "pwm_bits": 10}
+"""A real rig's sensors and amplifier: encoder, speed by difference, delay, PWM levels."""
+
+
+@pytest.mark.parametrize(
+    ("motor", "integrator", "dt"),
+    [("python", None, None), ("native", "implicitfast", 0.0005)],
+    ids=["default", "native"],
+)
+def test_a_batch_of_mixed_conditions_is_simulate_of_each_run_alone(motor, integrator, dt):
+    """Every condition a run can have, each in rows of its own beside runs without it,
+    with batched and alone controllers, runs that end early, saturate or diverge: each
+    result (every array, the failures' exceptions) is `simulate` of that run alone."""
+    wild = Params().replace(motor={"v_max": 1e6})
+    load = {"kind": "motor_torque", "shape": "step", "time": 0.03, "value": [0.05, 0.0, -0.02]}
+    push = {"kind": "platform_force", "shape": "impulse", "time": 0.05, "value": [0.05, 0, 0]}
+    payload = {"kind": "payload", "shape": "step", "time": 0.04, "value": 0.2}
+    noise = {"kind": "motor_torque", "shape": "noise", "time": 0.0, "value": [0.01] * 3}
+    noise |= {"band": 50.0, "seed": 4}
+
+    def make():
+        return [
+            paper_pid(),
+            paper_pid(),
+            PID(4000.0, 100.0, 2.0, error="position"),  # saturates: clipped alone
+            paper_fopid(),
+            FOPID(0.3, 0.8, 0.05, 0.5, 0.5, method="gl", memory=50),
+            UserPD(),
+            UserPD(kp=60.0),
+            PID(1e3, 0.0, -10.0),  # diverges
+            paper_pid(),
+            Broken(),
+        ]
+
+    runs = [
+        {"sensors": RIG, "noise": {"theta": 1e-4, "omega": 1e-3, "seed": 3}},
+        {"disturbances": [load, push, payload], "duration": 0.07},
+        {"sensors": {"pwm_bits": 6}, "trajectory": "minjerk"},
+        {"params": Params(m_p=1.5 * Params().m_p), "nominal_params": Params(), "sensors": RIG},
+        {"disturbances": [noise, payload], "noise": {"theta": 2e-4, "seed": 1}},
+        {"sensors": {"encoder_counts": 4096}, "disturbances": [push], "duration": 0.06},
+        {"sensors": {"delay": 0.002}, "params": Params(m_p=2 * Params().m_p)},
+        {"params": wild, "trajectory": "hold", "sensors": RIG},
+        {},
+        {"noise": {"omega": 1e-3, "seed": 9}},
+    ]
+    physics = {"motor": motor, "integrator": integrator, "dt": dt}
+    results = check(make, runs, trajectory="paper", duration=0.12, threads=2, **physics)
+    kinds = [type(r).__name__ for r in results]
+    assert kinds[:8] == ["SimulationResult"] * 7 + ["SimulationDiverged"]
+    assert kinds[8:] == ["SimulationResult", "ZeroDivisionError"]
+    assert [r.t.size for r in results[:2]] == [121, 71]
 
 
 def test_decoupled_plant_runs_one_after_the_other_with_the_same_results():

@@ -87,7 +87,7 @@ def test_execute_many_gives_every_config_the_record_of_execute(monkeypatch):
     ]
     sizes = _batch_sizes(monkeypatch)
     got = execute_many(configs)
-    assert sizes == [5]  # the ideal MuJoCo runs of one length; the others alone
+    assert sizes == [9]  # every MuJoCo run (and a twin), whatever its conditions; not the decoupled
     assert [r.status for r in got] == ["ok"] * 4 + ["failed"] + ["ok"] * 4
     assert "diverged" in got[4].reason
     for record, config in zip(got, configs, strict=True):
@@ -103,7 +103,8 @@ def test_the_plan_batches_runs_that_share_a_lockstep_key_and_keeps_the_others_al
         RunConfig("pid", "paper", short.replace(sensors={"encoder_counts": 1024})),
         RunConfig("no_such_controller", "paper", short),  # fails alone, in its run
     ]
-    assert batch_plan(configs, workers=1) == [[0, 1, 2, 3, 4], [5, 6], [7], [8]]
+    # The encoder's run shares the batch of its physics; the unknown spec runs alone.
+    assert batch_plan(configs, workers=1) == [[0, 1, 2, 3, 4, 7], [5, 6], [8]]
     # Several workers: one run per task, which the pool balances (executors.batched_map).
     assert batch_plan(configs, workers=2) == [[i] for i in range(len(configs))]
     many = [RunConfig(f"pid(kp={kp})", "paper", short) for kp in range(1, 71)]

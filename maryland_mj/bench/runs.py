@@ -197,7 +197,7 @@ def execute(config: RunConfig, controller: Controller | None = None) -> RunRecor
     policy's) is scored (`score.score_controller`).
     """
     start = time.perf_counter()
-    twin = config.deviation_from == "undisturbed" and bool(config.settings.disturbances)
+    twin = _has_twin(config)
     undisturbed = None
     try:
         result = _simulate(config, controller=controller)
@@ -251,10 +251,10 @@ def lockstep_key(config: RunConfig) -> tuple | None:
     `execute_many`; None for a run that runs alone (or whose spec does not build: it
     fails alone, in `execute`)."""
     try:
-        cls = type(build_controller(config.controller))
+        build_controller(config.controller)
     except Exception:
         return None
-    return batch_key(cls, config.trajectory, config.settings)
+    return batch_key(config.settings)
 
 
 def execute_many(configs: Sequence[RunConfig]) -> list[RunRecord]:
@@ -286,7 +286,8 @@ execute.many = execute_many  # what `run_all` sends a worker for a batch of conf
 
 
 def _execute_lockstep(configs: list[RunConfig]) -> list[RunRecord]:
-    """Configs of one `lockstep_key` as one `simulate_batch` (one thread)."""
+    """Configs of one `lockstep_key` as one `simulate_batch` (one thread), the
+    undisturbed twin runs that `execute` adds (`deviation_from`) in it too."""
     start = time.perf_counter()
     shared = configs[0].settings
     runs = [
@@ -294,18 +295,44 @@ def _execute_lockstep(configs: list[RunConfig]) -> list[RunRecord]:
         | {name: getattr(c.settings, name) for name in PER_RUN[1:] if _differs(c, shared, name)}
         for c in configs
     ]
+    twins = [i for i, c in enumerate(configs) if _has_twin(c)]
+    runs += [runs[i] | {"disturbances": ()} for i in twins]
     try:
         controllers = [build_controller(c.controller) for c in configs]
+        controllers += [build_controller(configs[i].controller) for i in twins]
         results = simulate_batch(controllers, settings=shared, runs=runs)
     except STOP:
         raise
     except BaseException:  # not one run's failure: each on its own finds the guilty one
         return [execute(c) for c in configs]
+    undisturbed: list[SimulationResult | BaseException | None] = [None] * len(configs)
+    for i, twin in zip(twins, results[len(configs) :], strict=True):
+        undisturbed[i] = twin
     share = (time.perf_counter() - start) / len(configs)
     return [
-        _failed(c, r, share) if isinstance(r, BaseException) else _finished(c, r, None, share)
-        for c, r in zip(configs, results, strict=True)
+        _batched_record(c, r, u, share)
+        for c, r, u in zip(configs, results[: len(configs)], undisturbed, strict=True)
     ]
+
+
+def _has_twin(config: RunConfig) -> bool:
+    """Whether `execute` runs the config again without its disturbances (its metrics
+    are deviations from that run)."""
+    return config.deviation_from == "undisturbed" and bool(config.settings.disturbances)
+
+
+def _batched_record(config: RunConfig, result, undisturbed, share: float) -> RunRecord:
+    """`execute`'s record of a run and its undisturbed twin (None: it has none) from a
+    batch: the run's failure first, then the twin's."""
+    if isinstance(result, BaseException):
+        return _failed(config, result, share)
+    if isinstance(undisturbed, SimulationDiverged):
+        reason = f"the undisturbed twin run: {undisturbed.reason}"
+        failure = SimulationDiverged(undisturbed.time, reason, undisturbed.messages)
+        return _failed(config, failure, share)
+    if isinstance(undisturbed, BaseException):
+        return _failed(config, undisturbed, share)
+    return _finished(config, result, undisturbed, share)
 
 
 def _differs(config: RunConfig, shared: RunSettings, name: str) -> bool:

@@ -225,19 +225,23 @@ class MujocoPlant:
 
     def _disturb(self, k: int) -> None:
         """Set the disturbances of period k: motor load torques, platform force, payload."""
-        d, model = self.disturbances, self.model
-        added = d.payload.get(k)
-        if added is not None:
-            # Mass and inertia are read by every step (MuJoCo's composite inertia), so a
-            # change acts from this period on; the disk's inertia scales with its mass.
-            mass = self._mass0 + added
-            model.body_mass[self._platform] = mass
-            model.body_inertia[self._platform] = self._inertia0 * (mass / self._mass0)
+        d = self.disturbances
+        if k in d.payload:
+            self.load_payload(k)
         torque, force = d.motor_torque[k], d.platform_force[k]
         if self._pushed or torque.any() or force.any():
             self._qfrc[self._omega] = torque
             self._xfrc[self._platform, :3] = force
             self._pushed = bool(torque.any() or force.any())
+
+    def load_payload(self, k: int) -> None:
+        """Put the payload that starts in period k on the platform (this run's MjModel)."""
+        # Mass and inertia are read by every step (MuJoCo's composite inertia), so a
+        # change acts from this period on; the disk's inertia scales with its mass.
+        model = self.model
+        mass = self._mass0 + self.disturbances.payload[k]
+        model.body_mass[self._platform] = mass
+        model.body_inertia[self._platform] = self._inertia0 * (mass / self._mass0)
 
     def check(self, k: int) -> None:
         """Raise SimulationDiverged at the first bad sample up to k (earlier ones passed)."""
