@@ -222,7 +222,8 @@ class Terminate(Controller):
 
 def test_sigterm_in_a_sequential_sweep_stores_no_failed_case(tmp_path, capsys):
     """SIGTERM in an in-process case stops the sweep (143): the case is not stored as
-    failed, so the next resume runs it; the cases finished before it are kept."""
+    failed, so the next resume runs it; nor is the PID case, which shares its batch (the
+    same physics) and so had not finished either."""
     (tmp_path / "term.py").write_text(TERMINATOR)
     path = tmp_path / "s.toml"
     path.write_text(
@@ -232,9 +233,8 @@ def test_sigterm_in_a_sequential_sweep_stores_no_failed_case(tmp_path, capsys):
     argv = ["sweep", str(path), "--out", str(out), "--executor", "sequential", "--quiet"]
     assert cli.main(argv) == 143
     assert capsys.readouterr().err.strip().splitlines()[-1] == "maryland-bench: terminated"
-    entries = [json.loads(line) for line in (out / "t" / "cases.jsonl").read_text().splitlines()]
-    assert [(e["name"], e["status"]) for e in entries] == [("t_pid", "ok")]
-    assert sorted(p.name for p in (out / "t").iterdir()) == ["cases.jsonl"]
+    stored = out / "t" / "cases.jsonl"
+    assert not stored.exists() or not stored.read_text().strip()
 
 
 class _Future:
