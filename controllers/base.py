@@ -23,7 +23,7 @@ Writing your own::
 
 and run it with ``maryland-bench compare --controllers pid,mymodule:MyPD``.
 
-Batches. A runner of many runs in lockstep (`maryland_mj.batch.simulate_batch`) asks
+Batches. A runner of many runs in lockstep (`maryland_mj.simulation.simulate_batch`) asks
 each controller class, through the class method `Controller.batch`, which of its
 instances it can update together; it gives those one `Observation` whose arrays have
 shape (n, 3), a row per run, and takes back (n, 3) voltages from the `BatchUpdate`.

@@ -46,6 +46,7 @@ _LAZY = {
     "SimulationResult": "simulation",
     "RunSettings": "simulation",
     "simulate": "simulation",
+    "simulate_batch": "simulation",
     "score_controller": "bench.score",
 }
 
@@ -62,6 +63,7 @@ __all__ = [
     "model_params",
     "score_controller",
     "simulate",
+    "simulate_batch",
     "state_from_platform",
     "trajectories",
 ]

@@ -23,9 +23,16 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from gymnasium.vector.utils import concatenate, iterate
 
-from .batch import _BATCHED_MOTORS, _BatchedLoop, _PhysicsBatch
 from .env import MarylandTrackingEnv
-from .simulation import ClosedLoop, RunSettings, SimulationDiverged, mujoco_messages
+from .simulation import (
+    BATCHED_MOTORS,
+    BatchedLoop,
+    ClosedLoop,
+    PhysicsBatch,
+    RunSettings,
+    SimulationDiverged,
+    mujoco_messages,
+)
 
 __all__ = ["MarylandTrackingVectorEnv"]
 
@@ -74,9 +81,9 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
         member = MarylandTrackingEnv(trajectory, settings, **kwargs)  # checks them once
-        if not member.settings.mujoco or member.settings.motor not in _BATCHED_MOTORS:
+        if not member.settings.mujoco or member.settings.motor not in BATCHED_MOTORS:
             raise ValueError(
-                f"a batch steps the MuJoCo plant with the {' or '.join(_BATCHED_MOTORS)} "
+                f"a batch steps the MuJoCo plant with the {' or '.join(BATCHED_MOTORS)} "
                 f"motor, not plant {member.settings.plant!r} with motor "
                 f"{member.settings.motor!r}: use gymnasium.make_vec(..., "
                 "vectorization_mode='sync')"
@@ -88,10 +95,10 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
 
         super().__init__([make] * num_envs, copy=copy, autoreset_mode=autoreset_mode)
         self.threads = 1 if threads is None else threads
-        self._physics: _PhysicsBatch | None = None
+        self._physics: PhysicsBatch | None = None
         self._plants: list = [None] * num_envs
         for i, env in enumerate(self.envs):
-            env._loop_class = _BatchedLoop
+            env._loop_class = BatchedLoop
             env._seat = lambda loop, i=i: self._seat(i, loop)
 
     # ------------------------------------------------------------------ the batch
@@ -102,13 +109,13 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
         if self._physics is not None:
             self._physics.seat(i, loop.plant)
 
-    def _open(self) -> _PhysicsBatch:
+    def _open(self) -> PhysicsBatch:
         """The batch of the members' plants (their episodes' initial states)."""
         if self._physics is None:
             if any(p is None for p in self._plants):
                 raise RuntimeError("call reset() before step()")
             motor = self.envs[0].settings.motor
-            self._physics = _PhysicsBatch(self._plants, self.threads, motor)
+            self._physics = PhysicsBatch(self._plants, self.threads, motor)
         return self._physics
 
     def _step_physics(self, going: list[int]) -> None:

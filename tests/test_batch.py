@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from maryland_mj import Params, SimulationDiverged, simulate
-from maryland_mj.batch import simulate_batch
 from maryland_mj.bench.metrics import compute_metrics
 from maryland_mj.bench.registry import BUILTIN, build_controller
 from maryland_mj.controllers import FOPID, PID, Controller, JointController, paper_fopid, paper_pid
 from maryland_mj.physics.model import default_physics
+from maryland_mj.simulation import simulate_batch
 
 SERIES = (
     "t",

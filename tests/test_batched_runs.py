@@ -6,8 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from maryland_mj import Params
-from maryland_mj import batch as batch_module
+from maryland_mj import Params, simulation
 from maryland_mj.bench import runs as runs_module
 from maryland_mj.bench.runs import RunConfig, batch_plan, execute, execute_many, run_all
 from maryland_mj.simulation import RunSettings
@@ -47,7 +46,7 @@ def _same(got, want) -> None:
 
 
 def _batch_sizes(monkeypatch) -> list[int]:
-    sizes, real = [], batch_module.simulate_batch
+    sizes, real = [], simulation.simulate_batch
 
     def spy(controllers, *args, **kwargs):
         sizes.append(len(controllers))

@@ -28,6 +28,7 @@ PUBLIC_MODULES = [
     "maryland_mj.simulation.plants",
     "maryland_mj.simulation.references",
     "maryland_mj.simulation.loop",
+    "maryland_mj.simulation.lockstep",
     "maryland_mj.simulation.result",
     "maryland_mj.env",
     "maryland_mj.vector_env",
@@ -96,7 +97,7 @@ NUMPYDOC = [
     "maryland_mj.physics.trajectories.random_minimum_jerk",
     "maryland_mj.simulation.ClosedLoop",
     "maryland_mj.simulation.simulate",
-    "maryland_mj.batch.simulate_batch",
+    "maryland_mj.simulation.simulate_batch",
 ]
 
 

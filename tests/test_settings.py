@@ -16,13 +16,12 @@ import numpy as np
 import pytest
 
 from maryland_mj import cli, simulate
-from maryland_mj.batch import simulate_batch
 from maryland_mj.bench.runs import RunConfig, execute
 from maryland_mj.controllers import PID
 from maryland_mj.experiments import sweep_file
 from maryland_mj.experiments.tuning import Protocol
 from maryland_mj.physics.params import Params
-from maryland_mj.simulation import ClosedLoop, RunSettings
+from maryland_mj.simulation import ClosedLoop, RunSettings, simulate_batch
 
 HEAVY = Params().replace(m_p=1.25 * Params().m_p)
 

@@ -17,17 +17,18 @@ import numpy as np
 
 from maryland_mj.controllers.base import Controller
 
-from ..batch import PER_RUN, simulate_batch
-from ..batch import lockstep_key as batch_key
 from ..physics.trajectories import get_trajectory
 from ..signals import STOP
 from ..simulation import (
+    PER_RUN,
     RunSettings,
     SimulationDiverged,
     SimulationResult,
     reachable_run_times,
     simulate,
+    simulate_batch,
 )
+from ..simulation import lockstep_key as batch_key
 from ..simulation.settings import read_tables, split_settings
 from .executors import WorkerDied, chunks, default_jobs, run_isolated_batches
 from .metrics import DEVIATION_REFERENCES, compute_metrics

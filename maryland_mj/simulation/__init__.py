@@ -13,8 +13,13 @@ By concept:
   MuJoCo's ``<dcmotor>`` ("native"); "decoupled", the paper's independent-joint model,
   each motor alone with the oracle's load along the *desired* motion, exact ZOH;
 - `references` — the desired motion and what it asks of the motors;
-- `loop` — `ClosedLoop` (one run, one period at a time: the code path of `simulate`, a
-  batch's runs and the Gymnasium environment), the controller's view, `simulate`;
+- `loop` — `ClosedLoop` (one run, one period at a time: the code path of `simulate` and
+  the Gymnasium environment), the controller's view, `simulate`;
+- `lockstep` — the loop over many runs, `simulate_batch`: each run a row of one
+  `mujoco.batch.Batch` (`PhysicsBatch`, which the vector environment steps too), every
+  condition of a run (noise, sensors, PWM, disturbances, parameters, length) an
+  operation on its rows, each run still `simulate`'s bit for bit; `lockstep_key`, what
+  runs share to go in one batch;
 - `result` — `SimulationResult` and `SimulationDiverged`.
 
 A real rig's imperfections are settings, all off by default: disturbances (load torques,
@@ -22,6 +27,15 @@ pushes on the platform, payload steps; `physics.disturbances`) and sensors (enco
 measurement delay, PWM levels; `physics.sensors`). Coulomb friction comes with `Params`.
 """
 
+from .lockstep import (
+    BATCHED_MOTORS,
+    PER_RUN,
+    SHARED,
+    BatchedLoop,
+    PhysicsBatch,
+    lockstep_key,
+    simulate_batch,
+)
 from .loop import ClosedLoop, check_controller, clip_voltage, reachable_run_times, simulate
 from .plants import CLOSURE_LIMIT_M, DecoupledPlant, MujocoPlant, Plant, mujoco_messages
 from .result import SimulationDiverged, SimulationResult
@@ -44,16 +58,21 @@ from .settings import (
 )
 
 __all__ = [
+    "BATCHED_MOTORS",
     "CLOSURE_LIMIT_M",
     "DEFAULT_CONTROL_PERIOD",
     "EXACT",
     "INTEGRATORS",
     "MOTORS",
     "NOISE_KEYS",
+    "PER_RUN",
     "PLANTS",
+    "SHARED",
+    "BatchedLoop",
     "ClosedLoop",
     "DecoupledPlant",
     "MujocoPlant",
+    "PhysicsBatch",
     "Plant",
     "RunSettings",
     "SimulationDiverged",
@@ -64,11 +83,13 @@ __all__ = [
     "check_noise",
     "check_plant_params",
     "clip_voltage",
+    "lockstep_key",
     "mujoco_messages",
     "physics_times",
     "reachable_run_times",
     "resolve_physics",
     "sample_times",
     "simulate",
+    "simulate_batch",
     "steps_per_period",
 ]

@@ -12,11 +12,10 @@ from typing import Any
 import numpy as np
 
 from ... import signals
-from ...batch import simulate_batch
 from ...bench.executors import batched_map
 from ...bench.metrics import compute_metrics
 from ...bench.registry import build_controller, format_spec
-from ...simulation import RunSettings, SimulationDiverged, simulate
+from ...simulation import RunSettings, SimulationDiverged, simulate, simulate_batch
 from ..optimizers import OPTIMIZERS, SearchResult
 from .objective import SuiteCost
 from .protocol import COSTS, Protocol

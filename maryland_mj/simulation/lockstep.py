@@ -1,4 +1,4 @@
-"""Many closed-loop runs in lockstep: `simulate_batch` (one result per controller).
+"""The closed loop over many runs in lockstep: `simulate_batch` (one result per controller).
 
 Each run is the `ClosedLoop` that `simulate` steps (its references, sensors, noise,
 disturbances, clipping, logs and result), so a run of a batch is `simulate` of its
@@ -38,21 +38,21 @@ from numpy.typing import NDArray
 
 from maryland_mj.controllers.base import BatchUpdate, Controller, Observation
 
-from .physics.actuator import batch_motor_callbacks
-from .simulation import (
-    ClosedLoop,
-    MujocoPlant,
-    RunSettings,
-    SimulationDiverged,
-    SimulationResult,
-    check_controller,
-    mujoco_messages,
-    simulate,
-)
-from .simulation.plants import CHECK_EVERY
-from .simulation.settings import option_names
+from ..physics.actuator import batch_motor_callbacks
+from .loop import ClosedLoop, check_controller, simulate
+from .plants import CHECK_EVERY, MujocoPlant, mujoco_messages
+from .result import SimulationDiverged, SimulationResult
+from .settings import RunSettings, option_names
 
-__all__ = ["PER_RUN", "SHARED", "lockstep_key", "simulate_batch"]
+__all__ = [
+    "BATCHED_MOTORS",
+    "PER_RUN",
+    "SHARED",
+    "BatchedLoop",
+    "PhysicsBatch",
+    "lockstep_key",
+    "simulate_batch",
+]
 
 SHARED = ("plant", "motor", "variant", "dt", "control_period", "integrator", "solver")
 """`RunSettings` fields every run of a batch shares (one model layout, one step count)."""
@@ -61,7 +61,8 @@ PER_RUN = ("trajectory", *(name for name in option_names() if name not in SHARED
 """What a run of a batch may set for itself (`simulate_batch(runs=...)`): its trajectory
 and every other `RunSettings` field."""
 
-_BATCHED_MOTORS = ("python", "native")
+BATCHED_MOTORS = ("python", "native")
+"""The motors whose MuJoCo plant a batch steps (their callback runs in its threads)."""
 
 
 def simulate_batch(
@@ -130,7 +131,7 @@ def simulate_batch(
         raise ValueError(f"threads must be a whole number >= 1, got {threads!r}")
     base = RunSettings() if settings is None else settings
     plant, motor = overrides.get("plant", base.plant), overrides.get("motor", base.motor)
-    if plant != "mujoco" or motor not in _BATCHED_MOTORS:
+    if plant != "mujoco" or motor not in BATCHED_MOTORS:
         return [
             _simulate_alone(c, settings, kw) for c, kw in zip(controllers, per_run, strict=True)
         ]
@@ -156,7 +157,7 @@ def lockstep_key(settings: RunSettings) -> tuple | None:
     tuple or None
         Hashable; equal for runs that can share a batch.
     """
-    if not settings.mujoco or settings.motor not in _BATCHED_MOTORS:
+    if not settings.mujoco or settings.motor not in BATCHED_MOTORS:
         return None
     return tuple(getattr(settings, name) for name in SHARED)
 
@@ -198,17 +199,19 @@ def _shared_models(plants: list[MujocoPlant]) -> list[mujoco.MjModel]:
     Runs of a batch share the model layout and physics options; those with equal
     `Params` were compiled to equal models, so they step on one of them (the same
     numbers, and one model in the cache instead of one per run: measured ~12 % less
-    physics per step at 128 runs). A run with disturbances keeps its own, since a
+    physics per step at 128 runs). A run with a payload step keeps its own, since the
     payload edits its model's masses mid-run.
     """
     by_params: dict[Any, mujoco.MjModel] = {}
     return [
-        p.model if p.disturbances is not None else by_params.setdefault(p.params, p.model)
+        p.model
+        if p.disturbances is not None and p.disturbances.payload
+        else by_params.setdefault(p.params, p.model)
         for p in plants
     ]
 
 
-class _BatchedPlant(MujocoPlant):
+class BatchedPlant(MujocoPlant):
     """A run's MuJoCo plant whose state lives in a row of a `Batch`, stepped by it.
 
     Built as `MujocoPlant` (model, initial state, logs), then `attach`ed: its views
@@ -217,6 +220,7 @@ class _BatchedPlant(MujocoPlant):
     """
 
     def attach(self, rows: dict[str, NDArray], row: int) -> None:
+        """Read and write the state of `row` of the batch's bound arrays `rows`."""
         self.row = row
         self._residuals = rows["residual"]
         self._qpos, self._qvel, self._act = rows["qpos"][row], rows["qvel"][row], rows["act"][row]
@@ -244,8 +248,11 @@ class _BatchedPlant(MujocoPlant):
         return float(self._times[self.row])
 
 
-class _BatchedLoop(ClosedLoop):
-    mujoco_plant = _BatchedPlant
+class BatchedLoop(ClosedLoop):
+    """A `ClosedLoop` whose MuJoCo plant is a row of a `PhysicsBatch` (`BatchedPlant`):
+    its `apply` sets the period's inputs, the batch steps it (`PhysicsBatch.step`)."""
+
+    mujoco_plant = BatchedPlant
 
 
 class _Member:
@@ -420,7 +427,7 @@ class _RowDisturbances:
             self.xfrc[rows, self.platform, :3] = self.force[writes, k]
 
 
-class _PhysicsBatch:
+class PhysicsBatch:
     """The MuJoCo plants of several runs as the rows of one `mujoco.batch.Batch`.
 
     Each plant's state moves into its row (its whole integration state, warm start
@@ -431,7 +438,7 @@ class _PhysicsBatch:
     that steps them; `messages` collects MuJoCo's warnings while it is entered.
     """
 
-    def __init__(self, plants: list[_BatchedPlant], threads: int, motor: str) -> None:
+    def __init__(self, plants: list[BatchedPlant], threads: int, motor: str) -> None:
         self.plants = list(plants)
         self.models = _shared_models(self.plants)
         self.motor = motor
@@ -470,7 +477,7 @@ class _PhysicsBatch:
             self._hook = batch_motor_callbacks(*zip(*distinct.values(), strict=True))
         return self._hook
 
-    def seat(self, row: int, plant: _BatchedPlant) -> None:
+    def seat(self, row: int, plant: BatchedPlant) -> None:
         """Put `plant` (at its initial state) into `row`, in place of the row's plant; its
         sites computed there, as `simulate`'s plant ran mj_forward at its start."""
         self.plants[row].detach()
@@ -600,7 +607,7 @@ class _Lockstep:
             try:
                 check_controller(controller)
                 own = dict(own)
-                loop = _BatchedLoop(own.pop("trajectory"), settings, **own)
+                loop = BatchedLoop(own.pop("trajectory"), settings, **own)
                 controller.reset(loop.control_period, loop.v_max)
             except Exception as exc:  # as simulate raises it, before anything is stepped
                 self.outcomes[index] = exc
@@ -625,7 +632,7 @@ class _Lockstep:
     @contextlib.contextmanager
     def _batch(self):
         """The Batch of the members' plants at their initial states, hooks installed."""
-        physics = _PhysicsBatch([m.loop.plant for m in self.members], self.threads, self.motor)
+        physics = PhysicsBatch([m.loop.plant for m in self.members], self.threads, self.motor)
         self.physics = physics
         try:
             with mujoco_messages(physics.messages), physics.hook():
