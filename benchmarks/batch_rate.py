@@ -105,23 +105,25 @@ def batched(n: int, threads: int, motor: str, duration: float, mixed: bool = Fal
     return sum(r.physics_steps for r in results) / seconds
 
 
-def raw_replay(n: int, motor: str, duration: float, mixed: bool) -> tuple[float, int]:
+def raw_replay(n: int, motor: str, duration: float, mixed: bool) -> tuple[float, int, float]:
     """Physics steps per second of raw mj_step of each run's own model and physics (its
     MjModel, motor callback installed, its disturbances' model edits left out), its
-    voltages replayed (the states the run went through), and the steps taken."""
-    runs, seconds, steps = _runs(n, mixed), 0.0, 0
+    voltages replayed (the states the run went through); the steps taken, and the CPU
+    seconds of this process while stepping."""
+    runs, seconds, steps, cpu = _runs(n, mixed), 0.0, 0, 0.0
     for controller, own in zip(pids(n), runs, strict=True):
         volts = simulate(controller, "paper", motor=motor, duration=duration, **own).voltage
         plant = ClosedLoop("paper", motor=motor, duration=duration, **own).plant
         model, data, n_sub = plant.model, plant.data, plant.n_sub
         with plant.running():
-            start = time.perf_counter()
+            start, cpu_start = time.perf_counter(), time.process_time()
             for volt in volts[:-1]:
                 data.ctrl[:] = volt
                 mujoco.mj_step(model, data, n_sub)
             seconds += time.perf_counter() - start
+            cpu += time.process_time() - cpu_start
         steps += (len(volts) - 1) * n_sub
-    return steps / seconds, steps
+    return steps / seconds, steps, cpu
 
 
 def check_identical(n: int, motor: str, duration: float, mixed: bool = False) -> None:
@@ -152,11 +154,14 @@ def main() -> None:
     best: dict[str, float] = {}
     least_cpu: dict[str, float] = {}  # CPU s of this process per physics step
     raw_steps: dict[str, int] = {"raw mj_step": STEPS_RAW}
+    raw_cpu: dict[str, float] = {}
     for _ in range(args.repeats):
         if mixed:  # each run's own model and physics, its voltages replayed
             cases = {}
             for n in args.batch:
-                cases[f"raw mj_step x{n}, own models"] = lambda n=n: _raw_mixed(n, args, raw_steps)
+                cases[f"raw mj_step x{n}, own models"] = lambda n=n: _raw_mixed(
+                    n, args, raw_steps, raw_cpu
+                )
         else:
             cases = {"raw mj_step": lambda: raw_step_rate(model, STEPS_RAW, repeats=1)}
         for n in args.batch:
@@ -170,7 +175,7 @@ def main() -> None:
         for name, case in cases.items():
             cpu = time.process_time()
             rate = case()
-            cpu = time.process_time() - cpu
+            cpu = raw_cpu.pop(name, time.process_time() - cpu)  # a replay's: its stepping only
             best[name] = max(best.get(name, 0.0), rate)
             steps = raw_steps[name] if name.startswith("raw") else _steps(name, args.duration)
             least_cpu[name] = min(least_cpu.get(name, math.inf), cpu / steps)
@@ -207,8 +212,9 @@ def main() -> None:
         )
 
 
-def _raw_mixed(n: int, args, steps: dict[str, int]) -> float:
-    rate, steps[f"raw mj_step x{n}, own models"] = raw_replay(n, args.motor, args.duration, True)
+def _raw_mixed(n: int, args, steps: dict[str, int], cpu: dict[str, float]) -> float:
+    name = f"raw mj_step x{n}, own models"
+    rate, steps[name], cpu[name] = raw_replay(n, args.motor, args.duration, True)
     return rate
 
 

@@ -643,6 +643,8 @@ class _Lockstep:
     def _fail_raised(self, members: list[_Member], failed: set[int]) -> None:
         """The members whose rows MuJoCo raised for stop with its error, as their own
         mj_step would have raised it."""
+        if not failed:
+            return
         for m in members:
             if m.loop.plant.row in failed:
                 self._fail(m, mujoco.FatalError(self.physics.batch.error(m.loop.plant.row)))
@@ -698,8 +700,8 @@ class _Vectorised:
             for name, view in _SHOWN.items()
         }
         self.t = longest.view.t  # lockstep: every run has the same instants, t_k = k·Tc
-        self.last = [loop.last for loop in loops]
-        self.ends = set(self.last)
+        self.last = np.array([loop.last for loop in loops])
+        self.ends = set(self.last.tolist())
         # Slices where evenly spaced, as the plant's own (a view of the log, not a copy).
         self.theta_cols, self.omega_cols = plants[0]._theta, plants[0]._omega
         self.v_max = np.array([[loop.v_max] for loop in loops])
@@ -750,14 +752,13 @@ class _Vectorised:
             self._record(k, at)
             theta, omega = self._measure(k)
             volts, raw = self._update(k, theta, omega)
-            u = volts[at]
-            fine = (np.abs(u) <= self.v_max[at]).all(axis=1)  # NaN is not fine
-            applied = self.sensors.levels(volts)
-            if fine.all() and not raw and k not in self.ends:
+            fine = (np.abs(volts[at]) <= self.v_max[at]).all()  # NaN is not fine
+            if fine and not raw and k not in self.ends:
+                applied = self.sensors.levels(volts)
                 self.voltage[at, k] = applied[at]
                 self.state["ctrl"][at] = applied[at]
             else:
-                stepping = self._apply_rows(k, going, fine, volts, applied, raw, theta, omega)
+                stepping = self._apply_rows(k, going, at, volts, raw, theta, omega)
                 if len(stepping) < len(going):
                     going, rows = self._regroup(stepping)
                     if not going:
@@ -778,18 +779,26 @@ class _Vectorised:
             if stopped:
                 going, rows = self._regroup([m for m in going if m.outcome is None])
 
-    def _apply_rows(self, k, going, fine, volts, applied, raw, theta, omega) -> list[_Member]:
-        """Period k's voltages run by run: held where fine, else through the run's own
-        `apply`; a run at its last sample finishes. Returns the members to step."""
+    def _apply_rows(self, k, going, at, volts, raw, theta, omega) -> list[_Member]:
+        """Period k's voltages where some are beyond ±V_max, not finite or a run's last:
+        clipped (`clip_voltage`'s arithmetic) and held for the whole batch at once, and
+        through the run's own `apply` where not finite, raised, not three floats or at
+        its last sample (its checks, errors and end). Returns the members to step."""
+        v_max = self.v_max
+        applied = self.sensors.levels(np.minimum(np.maximum(volts, -v_max), v_max))
+        self.voltage[at, k] = applied[at]
+        self.state["ctrl"][at] = applied[at]
+        alone = ~np.isfinite(volts).all(axis=1) | (self.last == k)
+        alone[list(raw)] = True
+        if not alone[at].any():
+            return going
         stepping = []
-        for m, ok in zip(going, fine.tolist(), strict=True):
+        for m in going:
             i = self.position[id(m)]
-            last = self.last[i] == k
-            if ok and not last and i not in raw:
-                self.voltage[i, k] = self.state["ctrl"][i] = applied[i]
+            if not alone[i]:
                 stepping.append(m)
             elif self._apply_alone(m, k, raw.get(i, volts[i]), theta[i], omega[i]):
-                if last:
+                if self.last[i] == k:
                     self._finish(m)
                 else:
                     stepping.append(m)
