@@ -104,9 +104,8 @@ def test_the_plan_batches_runs_that_share_a_lockstep_key_and_keeps_the_others_al
     ]
     # The encoder's run shares the batch of its physics; the unknown spec runs alone.
     assert batch_plan(configs, workers=1) == [[0, 1, 2, 3, 4, 7], [5, 6], [8]]
-    # Several workers: a key's runs dealt into a batch per worker, of equal cost.
-    assert batch_plan(configs, workers=2) == [[0, 2, 4], [1, 3, 7], [5], [6], [8]]
-    assert batch_plan(configs[:3], workers=8) == [[0], [1], [2]]
+    # Several workers: one run per task, which the pool balances (executors.batched_map).
+    assert batch_plan(configs, workers=2) == [[i] for i in range(len(configs))]
     many = [RunConfig(f"pid(kp={kp})", "paper", short) for kp in range(1, 71)]
     assert [len(t) for t in batch_plan(many, workers=1)] == [24, 23, 23]  # BATCH_MAX 32
 

@@ -431,11 +431,14 @@ def batch_plan(configs: Sequence[RunConfig], workers: int) -> list[list[int]]:
     """The tasks `run_all` gives its workers, as lists of config positions, in the order
     of their first configs (a sequential sweep computes its cases in order).
 
-    The configs of each `lockstep_key` make batches of at most `BATCH_MAX`, the others
-    one per task. With one worker a key's batches are consecutive runs; with several,
-    at least one batch per worker, its runs dealt so that the batches' control periods
-    (`run_cost`) are about equal: every worker busy to the end, on one batch at a time.
+    With one worker, the configs of each `lockstep_key` make batches of at most
+    `BATCH_MAX` (consecutive runs), the others one per task. With several, every config
+    is a task of its own: a pool balances runs of unequal cost one by one, and batches
+    per worker measured slower than that on this project's 2-core machine, for the
+    tuning (`executors.batched_map`) and for a suite's score (docs/batching.md).
     """
+    if workers > 1:
+        return [[i] for i in range(len(configs))]
     groups: dict[tuple, list[int]] = {}
     tasks: list[list[int]] = []
     for i, config in enumerate(configs):
@@ -445,33 +448,8 @@ def batch_plan(configs: Sequence[RunConfig], workers: int) -> list[list[int]]:
         else:
             groups.setdefault(key, []).append(i)
     for members in groups.values():
-        count = -(-len(members) // BATCH_MAX)
-        if workers == 1:
-            tasks += chunks(members, count)
-        else:
-            tasks += _balanced(members, [run_cost(configs[i]) for i in members], workers, count)
+        tasks += chunks(members, -(-len(members) // BATCH_MAX))
     return sorted(tasks, key=min)
-
-
-def _balanced(members: list[int], costs: list[int], workers: int, count: int) -> list[list[int]]:
-    """`members` in max(workers, count) batches of at most `BATCH_MAX` and about equal
-    cost: the costliest first, each to the cheapest batch with room (LPT scheduling)."""
-    bins: list[list[int]] = [[] for _ in range(min(len(members), max(workers, count)))]
-    loads = [0] * len(bins)
-    for cost, i in sorted(zip(costs, members, strict=True), key=lambda pair: -pair[0]):
-        open_bins = [b for b in range(len(bins)) if len(bins[b]) < BATCH_MAX]
-        b = min(open_bins, key=loads.__getitem__)
-        bins[b].append(i)
-        loads[b] += cost
-    return [sorted(b) for b in bins]
-
-
-def run_cost(config: RunConfig) -> int:
-    """The control periods a config's runs take (its undisturbed twin included), a
-    batch's cost for planning."""
-    settings = config.settings.for_duration(get_trajectory(config.trajectory).duration)
-    periods = round(settings.duration / settings.control_period)
-    return periods * (2 if _has_twin(config) else 1)
 
 
 BATCH_MAX = 32

@@ -520,10 +520,9 @@ class PhysicsBatch:
         at = slice(None) if rows is None else rows
         before = batch.warning[at].copy()
         seen = len(self.messages)
-        batch.forward(rows, stage=int(mujoco.mjtStage.mjSTAGE_POS))
-        if len(self.messages) > seen or not np.array_equal(batch.warning[at], before):
-            batch.warning[at] = before
-            del self.messages[seen:]
+        batch.forward(rows, stage=_POSITION)
+        batch.warning[at] = before  # put back whether or not they moved: one call, no test
+        del self.messages[seen:]
 
     def _closures(self, model: mujoco.MjModel, sites: NDArray) -> None:
         """Where the loop-closure residuals of every run come from: the sites."""
@@ -895,6 +894,9 @@ class _Vectorised:
             return False
         return True
 
+
+_POSITION = int(mujoco.mjtStage.mjSTAGE_POS)
+"""The position stage, as `Batch.forward` takes it."""
 
 _SHOWN = {
     "theta_des": "theta",
