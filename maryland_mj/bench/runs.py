@@ -248,7 +248,7 @@ def _finished(
 
 
 def lockstep_key(config: RunConfig) -> tuple | None:
-    """`batch.lockstep_key` of the config's run: runs with equal keys share a batch in
+    """`simulation.lockstep_key` of the config's run: runs with equal keys share a batch in
     `execute_many`; None for a run that runs alone (or whose spec does not build: it
     fails alone, in `execute`)."""
     try:
