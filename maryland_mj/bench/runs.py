@@ -17,17 +17,18 @@ import numpy as np
 
 from maryland_mj.controllers.base import Controller
 
-from ..batch import PER_RUN, simulate_batch
-from ..batch import lockstep_key as batch_key
 from ..physics.trajectories import get_trajectory
 from ..signals import STOP
 from ..simulation import (
+    PER_RUN,
     RunSettings,
     SimulationDiverged,
     SimulationResult,
     reachable_run_times,
     simulate,
+    simulate_batch,
 )
+from ..simulation import lockstep_key as batch_key
 from ..simulation.settings import read_tables, split_settings
 from .executors import WorkerDied, chunks, default_jobs, run_isolated_batches
 from .metrics import DEVIATION_REFERENCES, compute_metrics
@@ -197,7 +198,7 @@ def execute(config: RunConfig, controller: Controller | None = None) -> RunRecor
     policy's) is scored (`score.score_controller`).
     """
     start = time.perf_counter()
-    twin = config.deviation_from == "undisturbed" and bool(config.settings.disturbances)
+    twin = _has_twin(config)
     undisturbed = None
     try:
         result = _simulate(config, controller=controller)
@@ -247,14 +248,14 @@ def _finished(
 
 
 def lockstep_key(config: RunConfig) -> tuple | None:
-    """`batch.lockstep_key` of the config's run: runs with equal keys share a batch in
+    """`simulation.lockstep_key` of the config's run: runs with equal keys share a batch in
     `execute_many`; None for a run that runs alone (or whose spec does not build: it
     fails alone, in `execute`)."""
     try:
-        cls = type(build_controller(config.controller))
+        build_controller(config.controller)
     except Exception:
         return None
-    return batch_key(cls, config.trajectory, config.settings)
+    return batch_key(config.settings)
 
 
 def execute_many(configs: Sequence[RunConfig]) -> list[RunRecord]:
@@ -286,7 +287,8 @@ execute.many = execute_many  # what `run_all` sends a worker for a batch of conf
 
 
 def _execute_lockstep(configs: list[RunConfig]) -> list[RunRecord]:
-    """Configs of one `lockstep_key` as one `simulate_batch` (one thread)."""
+    """Configs of one `lockstep_key` as one `simulate_batch` (one thread), the
+    undisturbed twin runs that `execute` adds (`deviation_from`) in it too."""
     start = time.perf_counter()
     shared = configs[0].settings
     runs = [
@@ -294,18 +296,44 @@ def _execute_lockstep(configs: list[RunConfig]) -> list[RunRecord]:
         | {name: getattr(c.settings, name) for name in PER_RUN[1:] if _differs(c, shared, name)}
         for c in configs
     ]
+    twins = [i for i, c in enumerate(configs) if _has_twin(c)]
+    runs += [runs[i] | {"disturbances": ()} for i in twins]
     try:
         controllers = [build_controller(c.controller) for c in configs]
+        controllers += [build_controller(configs[i].controller) for i in twins]
         results = simulate_batch(controllers, settings=shared, runs=runs)
     except STOP:
         raise
     except BaseException:  # not one run's failure: each on its own finds the guilty one
         return [execute(c) for c in configs]
+    undisturbed: list[SimulationResult | BaseException | None] = [None] * len(configs)
+    for i, twin in zip(twins, results[len(configs) :], strict=True):
+        undisturbed[i] = twin
     share = (time.perf_counter() - start) / len(configs)
     return [
-        _failed(c, r, share) if isinstance(r, BaseException) else _finished(c, r, None, share)
-        for c, r in zip(configs, results, strict=True)
+        _batched_record(c, r, u, share)
+        for c, r, u in zip(configs, results[: len(configs)], undisturbed, strict=True)
     ]
+
+
+def _has_twin(config: RunConfig) -> bool:
+    """Whether `execute` runs the config again without its disturbances (its metrics
+    are deviations from that run)."""
+    return config.deviation_from == "undisturbed" and bool(config.settings.disturbances)
+
+
+def _batched_record(config: RunConfig, result, undisturbed, share: float) -> RunRecord:
+    """`execute`'s record of a run and its undisturbed twin (None: it has none) from a
+    batch: the run's failure first, then the twin's."""
+    if isinstance(result, BaseException):
+        return _failed(config, result, share)
+    if isinstance(undisturbed, SimulationDiverged):
+        reason = f"the undisturbed twin run: {undisturbed.reason}"
+        failure = SimulationDiverged(undisturbed.time, reason, undisturbed.messages)
+        return _failed(config, failure, share)
+    if isinstance(undisturbed, BaseException):
+        return _failed(config, undisturbed, share)
+    return _finished(config, result, undisturbed, share)
 
 
 def _differs(config: RunConfig, shared: RunSettings, name: str) -> bool:
@@ -404,9 +432,10 @@ def batch_plan(configs: Sequence[RunConfig], workers: int) -> list[list[int]]:
     of their first configs (a sequential sweep computes its cases in order).
 
     With one worker, the configs of each `lockstep_key` make batches of at most
-    `BATCH_MAX`, the others one per task. With several, every config is a task of its
-    own: a pool balances runs of unequal cost one by one, and one batch per worker
-    measured slower than that on this project's 2-core machine (`executors.batched_map`).
+    `BATCH_MAX` (consecutive runs), the others one per task. With several, every config
+    is a task of its own: a pool balances runs of unequal cost one by one, and batches
+    per worker measured slower than that on this project's 2-core machine, for the
+    tuning (`executors.batched_map`) and for a suite's score (docs/batching.md).
     """
     if workers > 1:
         return [[i] for i in range(len(configs))]
