@@ -84,7 +84,7 @@ def test_the_lock_pins_the_engine_that_made_the_committed_numbers():
     baseline = json.loads((REPO / "benchmarks" / "baseline.json").read_text())["versions"]
     assert baseline["mujoco"] == version
     files = sorted((REPO / "benchmarks" / "tuned").glob("*.json"))
-    files += sorted((REPO / "benchmarks" / "scores").glob("*.json"))
+    files += sorted((REPO / "benchmarks" / "scores").rglob("*.json"))  # every suite version
     for path in files:
         recorded = json.loads(path.read_text())["versions"]
         assert recorded.get("mujoco"), f"{path.name} does not name the engine that made it"

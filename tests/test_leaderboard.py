@@ -14,7 +14,7 @@ from maryland_mj.bench.leaderboard import (
     score_interval,
 )
 from maryland_mj.bench.score import SCHEMA, SCORE_FLOOR
-from maryland_mj.bench.suite import load_suite
+from maryland_mj.bench.suite import DEFAULT_SUITE, load_suite
 
 SUITE = load_suite(check_reachable=False)
 
@@ -126,10 +126,13 @@ def test_tuned_entries_show_their_cost_and_the_spread_over_seeds(tmp_path):
             "tuning_cost": {"evaluations": 400, "simulated_s": 3600.0},
             "cpu_time_s": 600.0,
         }
+        if seed == 2:  # its hand-set start taken from seed 0's tuning (tune --reuse)
+            entry["tuning_cost"] = {**entry["tuning_cost"], "reused_evaluations": 150}
         _write(tmp_path, f"s{seed}", _doc("PID", lambda k, t, v=value: v, entry=entry))
     text = leaderboard(read_scores(tmp_path), SUITE)
     assert text.count("1.200–1.500 (3 seeds)") == 3
-    assert "400 evaluations, 1.00 h simulated, 10 min CPU (whole tuning)" in text
+    assert "400 evaluations (150 reused from an earlier seed)" in text
+    assert "400 evaluations, 1.00 h simulated, 10 min CPU (whole tuning run)" in text
 
 
 def test_the_probability_of_improvement_counts_ties_as_half():
@@ -158,3 +161,21 @@ def test_the_leaderboard_command_refuses_a_training_split_and_unknown_versus(
     )
     assert cli.main(["leaderboard", "--scores", str(tmp_path), "--versus", "one,one"]) == 0
     assert "P(one scores higher than one on a task) = 0.500" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("suite_name", ["maryland-v1", "maryland-v2"])
+def test_the_committed_leaderboard_is_what_its_scores_give(suite_name):
+    """benchmarks/scores[/SUITE]/LEADERBOARD.md (README's table) is the leaderboard of
+    the committed score files beside it: a score added or re-derived without the board
+    regenerated fails here."""
+    from pathlib import Path
+
+    from maryland_mj.cli.score import committed_scores
+
+    folder = Path(__file__).resolve().parents[1] / committed_scores(suite_name)
+    suite = load_suite(suite_name, check_reachable=False)
+    committed = (folder / "LEADERBOARD.md").read_text()
+    assert committed.startswith(leaderboard(read_scores(folder), suite) + "\n")
+    if suite_name == DEFAULT_SUITE:  # README shows the default suite's board, tables and all
+        readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+        assert committed.split("\n", 1)[1].strip() in readme
