@@ -221,7 +221,10 @@ def test_a_later_seed_reuses_the_deterministic_start_and_ends_where_a_fresh_tuni
     tuning.save(nested, path)
     seed1 = Protocol(error="position", budget=12, starts=2, seed=1, **FAST)
     fresh = tune(["pid"], seed1, executor="sequential")["controllers"]["pid"]
-    reused = tune(["pid"], seed1, executor="sequential", reuse=path)["controllers"]["pid"]
+    (tmp_path / "other.json").write_text("{}")  # files are read in order: a bad one is refused
+    with pytest.raises(ValueError, match=r"other\.json"):
+        tune(["pid"], seed1, executor="sequential", reuse=[tmp_path / "other.json", path])
+    reused = tune(["pid"], seed1, executor="sequential", reuse=[path])["controllers"]["pid"]
     assert reused["gains"] == fresh["gains"] and reused["train_cost"] == fresh["train_cost"]
     given, own = reused["starts"]
     assert given["reused_from"] == "seed0.json" and "reused_from" not in own

@@ -353,11 +353,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--gains", default="results/tuned.json", help="where to save the tuning")
     p.add_argument(
         "--reuse",
+        action="append",
         default=None,
         metavar="TUNING.json",
-        help="an earlier tuning of the same protocol but another --seed: its deterministic "
-        "starts (the hand-set ones) are taken from it once they re-evaluate bit for bit; "
-        "same result, less time",
+        help="an earlier tuning of the same protocol but another --seed or --budget "
+        "(repeatable): its deterministic starts (the hand-set ones, and any that stopped "
+        "on its mesh within both budgets) are taken from it once they re-evaluate bit for "
+        "bit; same result, less time",
     )
     p.add_argument("--executor", default="process", choices=list(EXECUTORS))
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:port)")

@@ -90,7 +90,7 @@ def tune(
     jobs: int | None = None,
     address: str | None = None,
     progress: Callable[[str], None] | None = None,
-    reuse: str | Path | None = None,
+    reuse: str | Path | Sequence[str | Path] | None = None,
 ) -> dict[str, Any]:
     """Tune controllers under one protocol; then evaluate them on the held-out cases.
 
@@ -111,11 +111,12 @@ def tune(
         Scheduler address of the "dask" executor.
     progress : callable, optional
         Called with one line of text after every start.
-    reuse : str or Path, optional
-        An earlier tuning file of the same protocol but for the seed: the starts whose
-        deterministic searches this tuning would repeat (the hand-set ones) are taken
-        from it once they re-evaluate bit for bit (`search.reusable_starts`). The result
-        is the same as without it; only the time differs.
+    reuse : str or Path, or a sequence of them, optional
+        Earlier tuning files of the same protocol but for the seed or the budget: the
+        starts whose deterministic searches this tuning would repeat (the hand-set ones)
+        are taken from them once they re-evaluate bit for bit (`search.reusable_starts`;
+        the first file that has a start wins). The result is the same as without them;
+        only the time differs.
 
     Returns
     -------
@@ -138,9 +139,11 @@ def tune(
         raise ValueError(f"controllers to tune must be distinct, got {list(specs)}")
     ordered, special_of = order_nested(cands)
     check_budget(ordered, protocol)
-    reusable = {}
-    if reuse is not None:
-        reusable = reusable_starts(load(reuse), protocol, Path(reuse).name)
+    reusable: dict[str, list[dict]] = {}
+    files = [] if reuse is None else [reuse] if isinstance(reuse, str | Path) else list(reuse)
+    for path in files:
+        for label, starts in reusable_starts(load(path), protocol, Path(path).name).items():
+            reusable.setdefault(label, []).extend(starts)
     start, cpu = time.perf_counter(), _cpu_seconds()
     entries: dict[str, dict] = {}
     doing = "starting the executor"
