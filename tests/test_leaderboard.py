@@ -131,7 +131,7 @@ def test_tuned_entries_show_their_cost_and_the_spread_over_seeds(tmp_path):
         _write(tmp_path, f"s{seed}", _doc("PID", lambda k, t, v=value: v, entry=entry))
     text = leaderboard(read_scores(tmp_path), SUITE)
     assert text.count("1.200–1.500 (3 seeds)") == 3
-    assert "400 evaluations (150 reused from an earlier seed)" in text
+    assert "400 evaluations (150 reused from an earlier tuning)" in text
     assert "400 evaluations, 1.00 h simulated, 10 min CPU (whole tuning run)" in text
 
 

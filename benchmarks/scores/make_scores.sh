@@ -22,12 +22,13 @@ entries=(
   # the paper track: tuned by the paper's torque criterion (benchmarks/tuned/tuned_*.json)
   tuned_pid_position=tuned_pid_position tuned_fopid_position=tuned_fopid_position
   tuned_ctc=tuned_ctc tuned_adrc=tuned_adrc tuned_lqr=tuned_lqr
-  # the benchmark track: tuned by the score on the training split (PID/FOPID per seed;
-  # the FOPID of seeds 1 and 2 did not converge within the budget: not scored)
+  # the benchmark track: tuned by the score on the training split (PID/FOPID per seed)
   bench_pid_seed0="$tuned/benchmark_seed0.json:stiff_pid"
   bench_fopid_seed0="$tuned/benchmark_seed0.json:fopid"
   bench_pid_seed1="$tuned/benchmark_seed1.json:stiff_pid"
   bench_pid_seed2="$tuned/benchmark_seed2.json:stiff_pid"
+  bench_fopid_seed1="$tuned/benchmark_seed1.json:fopid"
+  bench_fopid_seed2="$tuned/benchmark_seed2.json:fopid"
   bench_adrc="$tuned/benchmark_baselines.json:adrc"
   bench_lqr="$tuned/benchmark_baselines.json:lqr"
   bench_ctc="$tuned/benchmark_baselines.json:ctc"
@@ -51,9 +52,9 @@ done
 for entry in "${chosen[@]}"; do
   maryland-bench score --check "$out/${entry%%=*}.json"
 done
-# the paper's question: the converged FOPID against each PID seed, task by task
+# the paper's question: the FOPID against the PID of the same tuning seed, task by task
 versus=()
 for seed in 0 1 2; do
-  [ -f "$out/bench_pid_seed$seed.json" ] && versus+=(--versus "bench_fopid_seed0,bench_pid_seed$seed")
+  [ -f "$out/bench_fopid_seed$seed.json" ] && versus+=(--versus "bench_fopid_seed$seed,bench_pid_seed$seed")
 done
 maryland-bench leaderboard --scores "$out" --suite "$suite" "${versus[@]}" > "$out/LEADERBOARD.md"

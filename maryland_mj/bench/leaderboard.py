@@ -250,7 +250,7 @@ def _cost_text(entry: dict[str, Any]) -> str:
     parts = [f"{cost['evaluations']} evaluations"]
     if cost.get("reused_evaluations"):
         # counted as made (the method's cost); this run's CPU time does not include them
-        parts[0] += f" ({cost['reused_evaluations']} reused from an earlier seed)"
+        parts[0] += f" ({cost['reused_evaluations']} reused from an earlier tuning)"
     if cost.get("simulated_s"):
         parts.append(f"{cost['simulated_s'] / 3600:.2f} h simulated")
     if entry.get("cpu_time_s"):
