@@ -30,6 +30,7 @@ __all__ = [
     "SENSOR_KEYS",
     "VELOCITY_SOURCES",
     "check_sensors",
+    "pwm_levels",
     "quantise_angle",
     "quantises",
     "voltage_step",
@@ -137,8 +138,11 @@ def check_sensors(
     return out
 
 
-def quantise_angle(theta: NDArray[np.float64], counts: int) -> NDArray[np.float64]:
-    """θ rounded to the nearest multiple of 2π/counts (rad)."""
+def quantise_angle(
+    theta: NDArray[np.float64], counts: int | NDArray[np.int_]
+) -> NDArray[np.float64]:
+    """θ rounded to the nearest multiple of 2π/counts (rad); `counts` may be a column of
+    one count per row of θ (runs of a batch)."""
     step = 2.0 * math.pi / counts
     return np.round(theta / step) * step
 
@@ -146,3 +150,9 @@ def quantise_angle(theta: NDArray[np.float64], counts: int) -> NDArray[np.float6
 def voltage_step(v_max: float, bits: int) -> float:
     """The PWM amplifier's voltage resolution V_max/2^(bits−1) (V)."""
     return v_max / 2.0 ** (bits - 1)
+
+
+def pwm_levels(volt: NDArray[np.float64], step: float | NDArray[np.float64]) -> NDArray:
+    """The voltage the PWM amplifier applies: `volt` (V) at its nearest level, a whole
+    number of `step`s (`voltage_step`; a column of one step per row of a batch)."""
+    return np.round(volt / step) * step

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -39,6 +38,7 @@ from numpy.typing import NDArray
 from maryland_mj.controllers.base import BatchUpdate, Controller, Observation
 
 from ..physics.actuator import batch_motor_callbacks
+from ..physics.sensors import pwm_levels, quantise_angle
 from .loop import ClosedLoop, check_controller, simulate
 from .plants import CHECK_EVERY, MujocoPlant, mujoco_messages
 from .result import SimulationDiverged, SimulationResult
@@ -327,8 +327,7 @@ class _RowSensors:
             self.noise_theta = _padded([v.noise_theta for v in noises], samples)
             self.noise_omega = _padded([v.noise_omega for v in noises], samples)
         self.coded = _rows([bool(v.counts) for v in views])
-        # quantise_angle's step, per coded run.
-        self.angle_step = np.array([[2.0 * math.pi / v.counts] for v in views if v.counts])
+        self.counts = np.array([[v.counts] for v in views if v.counts])  # per coded run
         self.difference = _rows([v.difference for v in views])
         delayed = np.flatnonzero([v.delay > 0 for v in views])
         self.delayed = delayed if delayed.size else None
@@ -358,8 +357,7 @@ class _RowSensors:
             return theta, omega
         coded, difference = self.coded, self.difference
         if coded is not None:
-            step = self.angle_step
-            theta[coded] = np.round(theta[coded] / step) * step
+            theta[coded] = quantise_angle(theta[coded], self.counts)
         measured_theta, measured_omega = self.measured
         if difference is not None:
             # Backward difference of what the encoder gave; the rig starts at rest.
@@ -380,7 +378,7 @@ class _RowSensors:
         if pwm is None:
             return volts
         out = volts.copy()
-        out[pwm] = np.round(volts[pwm] / self.pwm_step) * self.pwm_step
+        out[pwm] = pwm_levels(volts[pwm], self.pwm_step)
         return out
 
 

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from maryland_mj.controllers.base import Controller, Observation
 
 from ..physics.disturbances import schedule
-from ..physics.sensors import quantise_angle, voltage_step
+from ..physics.sensors import pwm_levels, quantise_angle, voltage_step
 from ..physics.trajectories import Trajectory, check_reachable, get_trajectory
 from .plants import DecoupledPlant, MujocoPlant, mujoco_messages
 from .references import Reference, reference
@@ -256,7 +256,7 @@ class ClosedLoop:
             self.plant.check(self.k)  # names the cause when the plant can
             raise
         if self.pwm_step is not None:  # the amplifier's levels; ±V_max is one of them
-            volt = np.round(volt / self.pwm_step) * self.pwm_step
+            volt = pwm_levels(volt, self.pwm_step)
         k = self.k
         self.voltage[k] = volt
         if k == self.last:
