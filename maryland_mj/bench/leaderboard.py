@@ -279,10 +279,9 @@ def leaderboard(scores: Sequence[tuple[Path, dict[str, Any]]], suite: Suite) -> 
     for path, doc in ranked:
         entry = entry_of(doc)
         score, low, high = score_interval(doc, suite)
-        rows.append((path, doc, entry, score, low, high))
-    failures = {id(doc): _failed(doc) for _, doc in ranked}
+        rows.append((path, doc, entry, score, low, high, _failed(doc)))
     families: dict[tuple, list[float]] = {}
-    for _, _, entry, score, _, _ in rows:
+    for _, _, entry, score, _, _, _ in rows:
         if _family(entry) is not None:
             families.setdefault(_family(entry), []).append(score)
     conditions = list(suite.conditions)
@@ -297,7 +296,7 @@ def leaderboard(scores: Sequence[tuple[Path, dict[str, Any]]], suite: Suite) -> 
     for track, description in TRACKS.items():
         mine = sorted(
             (r for r in rows if r[2].get("track", "benchmark") == track),
-            key=lambda r: (failures[id(r[1])], -r[3], r[0].name),
+            key=lambda r: (r[6], -r[3], r[0].name),  # failed tasks first, then score
         )
         if not mine:
             continue
@@ -310,7 +309,7 @@ def leaderboard(scores: Sequence[tuple[Path, dict[str, Any]]], suite: Suite) -> 
             + " | failed | energy (J/task) | at V_max | tuning cost |",
             "|---|---|---|---|" + "---|" * len(conditions) + "---|---|---|---|",
         ]
-        for rank, (_, doc, entry, score, low, high) in enumerate(mine, 1):
+        for rank, (_, doc, entry, score, low, high, failed) in enumerate(mine, 1):
             by = {c: math.exp(float(np.mean(v))) for c, v in _task_logs(doc, suite).items()}
             family = families.get(_family(entry), []) if _family(entry) else []
             seeds = (
@@ -318,7 +317,6 @@ def leaderboard(scores: Sequence[tuple[Path, dict[str, Any]]], suite: Suite) -> 
                 if len(family) > 1
                 else "-"
             )
-            failed = failures[id(doc)]
             energy, saturated = _effort(doc)
             lines.append(
                 f"| {rank} | {_cell(entry['label'])} | **{_number(score)}** "

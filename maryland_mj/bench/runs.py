@@ -206,9 +206,7 @@ def execute(config: RunConfig, controller: Controller | None = None) -> RunRecor
             try:
                 undisturbed = _simulate(config, disturbed=False, controller=controller)
             except SimulationDiverged as exc:
-                raise SimulationDiverged(
-                    exc.time, f"the undisturbed twin run: {exc.reason}", exc.messages
-                ) from None
+                raise _twin_diverged(exc) from None
     except STOP:  # Ctrl-C or SIGTERM stops the command, it is no failed run
         raise
     except BaseException as exc:  # a user's controller may raise anything, SystemExit too
@@ -322,15 +320,18 @@ def _has_twin(config: RunConfig) -> bool:
     return config.deviation_from == "undisturbed" and bool(config.settings.disturbances)
 
 
+def _twin_diverged(exc: SimulationDiverged) -> SimulationDiverged:
+    """A divergence of a run's undisturbed twin, as the run's own failure says it."""
+    return SimulationDiverged(exc.time, f"the undisturbed twin run: {exc.reason}", exc.messages)
+
+
 def _batched_record(config: RunConfig, result, undisturbed, share: float) -> RunRecord:
     """`execute`'s record of a run and its undisturbed twin (None: it has none) from a
     batch: the run's failure first, then the twin's."""
     if isinstance(result, BaseException):
         return _failed(config, result, share)
     if isinstance(undisturbed, SimulationDiverged):
-        reason = f"the undisturbed twin run: {undisturbed.reason}"
-        failure = SimulationDiverged(undisturbed.time, reason, undisturbed.messages)
-        return _failed(config, failure, share)
+        return _failed(config, _twin_diverged(undisturbed), share)
     if isinstance(undisturbed, BaseException):
         return _failed(config, undisturbed, share)
     return _finished(config, result, undisturbed, share)

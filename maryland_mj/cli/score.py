@@ -19,9 +19,6 @@ def committed_scores(suite_name: str) -> Path:
     return DEFAULT_SCORES if suite_name == "maryland-v1" else DEFAULT_SCORES / suite_name
 
 
-"""The committed baselines' scores (`benchmarks/scores/*.json`), drawn next to a new one."""
-
-
 def _entry_label(doc: dict) -> str:
     """What a score file's controller is: its entry's label, else its spec."""
     entry = doc.get("entry")

@@ -140,8 +140,9 @@ def tune(
     ordered, special_of = order_nested(cands)
     check_budget(ordered, protocol)
     reusable: dict[str, list[dict]] = {}
-    files = [] if reuse is None else [reuse] if isinstance(reuse, str | Path) else list(reuse)
-    for path in files:
+    if isinstance(reuse, str | Path):
+        reuse = [reuse]
+    for path in reuse or ():
         for label, starts in reusable_starts(load(path), protocol, Path(path).name).items():
             reusable.setdefault(label, []).extend(starts)
     start, cpu = time.perf_counter(), _cpu_seconds()

@@ -172,7 +172,7 @@ def _replay(
     label: str,
     x0: np.ndarray,
     cand: Candidate,
-    reusable: list[dict],
+    reusable: Sequence[dict],
     per_start: int,
 ) -> tuple[SearchResult, dict[str, Any]] | None:
     """A reusable start of the same label, point and bounds, made under this budget per
@@ -210,7 +210,7 @@ def search_candidate(
     pool_map: Callable,
     nested: dict[str, float] | None,
     progress: Callable[[str], None] | None,
-    reusable: list[dict[str, Any]] = (),
+    reusable: Sequence[dict[str, Any]] = (),
 ) -> tuple[SearchResult, list[dict[str, Any]]]:
     """Every start's search; the best result and the per-start records.
 
@@ -225,7 +225,7 @@ def search_candidate(
     results, records = [], []
     starts = start_points(cand, protocol, nested)
     for i, (label, x0) in enumerate(starts):
-        replayed = _replay(fun, label, x0, cand, list(reusable), protocol.per_start)
+        replayed = _replay(fun, label, x0, cand, reusable, protocol.per_start)
         if replayed is not None:
             res, record = replayed
         else:
