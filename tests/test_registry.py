@@ -132,3 +132,27 @@ def test_user_code_that_exits_or_raises_is_bad_input_not_exit_0(
         ["score", f"{mine}:Mine", "--out", str(out)],
     ):
         bad_input(capsys, argv, message, out)
+
+
+@pytest.mark.parametrize("where", ["module", "constructor"])
+def test_user_code_that_ends_its_process_is_bad_input_not_its_exit_status(
+    tmp_path, capsys, bad_input, where
+):
+    """os._exit(0) in a controller's module or constructor ended compare and score with
+    status 0 and no output (no handler sees it): the build is probed in a child first."""
+    mine = tmp_path / "mine.py"
+    module, init = ("import os; os._exit(0)", "pass") if where == "module" else ("", "os._exit(0)")
+    mine.write_text(
+        "import os\nfrom maryland_mj.controllers import PID\n"
+        f"{module}\n"
+        "class Mine(PID):\n"
+        "    def __init__(self, **kw):\n"
+        f"        {init}\n"
+        "        super().__init__(**kw)\n"
+    )
+    out = tmp_path / "out"
+    for argv in (
+        ["compare", "--controllers", f"{mine}:Mine", "--duration", "0.1", "--out", str(out)],
+        ["score", f"{mine}:Mine", "--out", str(out)],
+    ):
+        bad_input(capsys, argv, "ended its process (exit status 0)", out)

@@ -208,27 +208,23 @@ def test_disturbance_and_sensor_studies_run_and_summarise():
         assert row["iae_angle"] == pytest.approx(sum(entry["metrics"]["iae_angle"]))
 
 
-TERMINATOR = """
-import os, signal
-import numpy as np
-from maryland_mj.controllers import Controller
-
-class Terminate(Controller):
-    def update(self, obs):
-        os.kill(os.getpid(), signal.SIGTERM)
-        return np.zeros(3)
-"""
-
-
-def test_sigterm_in_a_sequential_sweep_stores_no_failed_case(tmp_path, capsys):
+def test_sigterm_in_a_sequential_sweep_stores_no_failed_case(tmp_path, capsys, monkeypatch):
     """SIGTERM in an in-process case stops the sweep (143): the case is not stored as
-    failed, so the next resume runs it; nor is the PID case, which shares its batch (the
-    same physics) and so had not finished either."""
-    (tmp_path / "term.py").write_text(TERMINATOR)
+    failed, so the next resume runs it; nor is the other case, which shares its batch
+    (the same physics) and so had not finished either. (Built-in controllers run in this
+    process when sequential; a user's file runs in a worker.)"""
+    import os
+    import signal
+
+    run_cases = sweep.run_cases
+
+    def terminated(configs):  # the signal arrives while the batch runs here
+        os.kill(os.getpid(), signal.SIGTERM)
+        return run_cases(configs)
+
+    monkeypatch.setattr(sweep, "run_cases", terminated)
     path = tmp_path / "s.toml"
-    path.write_text(
-        f'name = "t"\nduration = 0.05\ncontrollers = ["pid", "{tmp_path / "term.py"}:Terminate"]\n'
-    )
+    path.write_text('name = "t"\nduration = 0.05\ncontrollers = ["pid", "fopid"]\n')
     out = tmp_path / "o"
     argv = ["sweep", str(path), "--out", str(out), "--executor", "sequential", "--quiet"]
     assert cli.main(argv) == 143
@@ -690,3 +686,15 @@ def test_a_stored_case_with_a_nan_is_rerun_not_reused(tmp_path):
     path.write_text('{"key": "a", "metrics": {"sse_torque": [NaN, 1, 2]}}\n{"key": "b"}\n')
     store = CaseStore(path)
     assert list(store.load()) == ["b"] and store.malformed == 1
+
+
+def test_a_sequential_sweep_of_a_controller_that_ends_its_process_reports_it(tmp_path):
+    """In this process, the controller's os._exit(3) ended the sweep with status 3 and no
+    word; a sweep of user code runs it in a worker even when sequential."""
+    module = tmp_path / "killers.py"
+    module.write_text(KILLER)
+    always = RunConfig.of(controller=f"{module}:KillAlways", trajectory="hold", duration=0.05)
+    fine = RunConfig.of(controller="stiff_pid", trajectory="hold", duration=0.05)
+    out = run_sweep([Case(always, {}), Case(fine, {})], tmp_path / "c.jsonl", executor="sequential")
+    assert out[0]["status"] == "failed" and "worker process died" in out[0]["reason"]
+    assert out[1]["status"] == "ok"

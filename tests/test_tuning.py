@@ -259,9 +259,10 @@ def test_a_start_is_reused_under_another_budget_only_where_neither_budget_bound_
         }
 
     def replayed(rec, per_start):
-        return _replay(
-            lambda x: costs[np.asarray(x).tobytes()], "given", x0, cand, [rec], per_start
-        )
+        def fun(x):
+            return costs[np.asarray(x).tobytes()]
+
+        return _replay(fun, "given", x0, cand, [rec], per_start, lambda f, xs: [f(x) for x in xs])
 
     stopped = record(150, True, 600)
     assert replayed(stopped, 600) and replayed(stopped, 800) and replayed(stopped, 150)
@@ -365,6 +366,10 @@ def test_user_controller_with_declared_space_is_tuned_from_the_cli(tmp_path, cap
         ("sequential", "Buggy", ":Buggy(error='position', kp="),
         ("process", "Buggy", "raised KeyError: 'no such key'"),
         ("process", "DiesAway", "a worker process died (BrokenProcessPool: "),
+        # One job, even in this process's turn: user code is evaluated in a worker, so
+        # a controller that ends its process is reported (it ended `tune` with its own
+        # status and no word).
+        ("sequential", "DiesAway", "a worker process died (BrokenProcessPool: "),
     ],
 )
 def test_a_controller_that_raises_or_kills_its_worker_stops_the_tuning(

@@ -328,7 +328,7 @@ class _PoolMap:
 
 @contextlib.contextmanager
 def open_map(
-    executor: str, *, jobs: int | None = None, address: str | None = None
+    executor: str, *, jobs: int | None = None, address: str | None = None, isolate: bool = False
 ) -> Iterator[Map]:
     """An order-preserving ``map(fun, items) -> list`` on the chosen executor.
 
@@ -337,9 +337,14 @@ def open_map(
     executor : str
         One of `EXECUTORS`.
     jobs : int, optional
-        Processes of the "process" executor (default: all cores); 1 runs in this process.
+        Processes of the "process" executor (default: all cores); 1 runs in this process
+        unless `isolate` ("sequential" is one job).
     address : str, optional
         Scheduler address of the "dask" executor.
+    isolate : bool
+        Run one job ("sequential", or "process" with one job) in one worker process
+        instead of this one (user code: a controller that ends its process then takes
+        down the worker, which is reported, not the command).
 
     Yields
     ------
@@ -348,10 +353,11 @@ def open_map(
         ``workers`` attribute is how many items it runs at once (for `batched_map`).
     """
     check_executor(executor, address)
-    if executor == "sequential" or (executor == "process" and default_jobs(jobs) == 1):
+    one_job = executor == "sequential" or (executor == "process" and default_jobs(jobs) == 1)
+    if one_job and not isolate:
         yield _PoolMap(lambda fun, items: list(map(fun, items)), lambda: 1)
-    elif executor == "process":
-        workers = default_jobs(jobs)
+    elif executor in ("sequential", "process"):
+        workers = 1 if executor == "sequential" else default_jobs(jobs)
         with process_pool(workers) as pool:
             yield _PoolMap(lambda fun, items: list(pool.map(fun, items)), lambda: workers)
     else:

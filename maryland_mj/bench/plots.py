@@ -308,7 +308,7 @@ def plot_convergence_study(rows: list[dict[str, Any]], title: str, path: Path) -
         ("rel_sse_torque", "torque SSE"),
         ("rel_sse_angle", "angle SSE"),
         ("rel_max_overshoot_deg", "max overshoot"),
-        ("rel_platform_rms_mm", "platform RMS error"),
+        ("rel_platform_rms_error_mm", "platform RMS error"),
     ]
     steps = sorted({r["dt_ms"] for r in rows})
     integrators = list(dict.fromkeys(r["integrator"] for r in rows))

@@ -534,6 +534,71 @@ def _load_module(target: str) -> types.ModuleType:
     return module
 
 
+_PROBED: dict[tuple[str, str], str | None] = {}
+"""User specs (with the folder they were read in) built in a child process already, and
+why that child ended itself (None: it did not)."""
+
+PROBE_TIMEOUT_S = 120.0
+"""How long a probe waits for a user's module and constructor (a slow one is let be)."""
+
+
+def _probe_user_build(spec: str) -> None:
+    """Load and build a user's controller first in a forked child process, once per spec.
+
+    A user's module or constructor may end the process (``os._exit(0)``), which no
+    handler sees: in this process it would end the command with the user's status, 0
+    with no output included, and pass a CI gate. The child says when it has built the
+    controller (or failed to: the error is this process's to report, in one line); a
+    child that ends without saying so ended itself, which is reported here as bad input.
+    Where the platform has no fork, nothing is probed.
+
+    Raises
+    ------
+    ValueError
+        The module or the constructor ended its process.
+    """
+    key = (spec, os.getcwd())
+    if key not in _PROBED and hasattr(os, "fork"):
+        _PROBED[key] = _probe_in_child(spec)
+    if _PROBED.get(key) is not None:
+        raise ValueError(_PROBED[key])
+
+
+def _probe_in_child(spec: str) -> str | None:
+    """`_probe_user_build`'s child: why it ended itself, or None."""
+    import select
+
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: build, say so, and leave without running the parent's code
+        try:
+            os.close(read)
+            try:
+                factory = _load_class(_parse_call(spec)[0])
+                factory(**typed_kwargs(spec, target_class(factory)))
+            except BaseException:
+                pass  # reported by the parent, which builds it again
+            os.write(write, b"1")
+        finally:
+            os._exit(0)
+    os.close(write)
+    try:
+        ready, _, _ = select.select([read], [], [], PROBE_TIMEOUT_S)
+        said = os.read(read, 1) if ready else b"?"
+    finally:
+        os.close(read)
+    if said == b"?":  # still building: let it be, the build here will tell
+        os.kill(pid, 9)
+    _, status = os.waitpid(pid, 0)
+    if said:
+        return None
+    return (
+        f"building controller {spec!r} ended its process (exit status "
+        f"{os.waitstatus_to_exitcode(status)}): a controller's module and constructor "
+        "must not exit"
+    )
+
+
 def _reraise_signal(exc: BaseException) -> None:
     """Re-raise `exc` if it is a signal's (Ctrl-C, SIGTERM): the command stops. The same
     exception raised by user code (a SystemExit(0), a KeyboardInterrupt with no signal)
@@ -572,6 +637,7 @@ def build_controller(spec: str) -> Controller:
                 f"unknown controller {name!r}; built-in: {sorted(BUILTIN)}, "
                 f"or give module:Class / file.py:Class{damaged}"
             )
+        _probe_user_build(spec)
         factory = _load_class(name)
     kwargs = typed_kwargs(spec, target_class(factory))
     try:

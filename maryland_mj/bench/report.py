@@ -143,7 +143,7 @@ def summary_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "mse_torque": sum(m["mse_torque"]) if ok else None,
                 "mse_angle": sum(m["mse_angle"]) if ok else None,
                 "max_overshoot_deg": math.degrees(max(over)) if over else (0.0 if ok else None),
-                "platform_rms_mm": None if rms is None else rms * 1e3,
+                "platform_rms_error_mm": None if rms is None else rms * 1e3,
                 "saturation": max(m["saturation_fraction"]) if ok else None,
                 "iae_angle": sum(m["iae_angle"]) if ok and "iae_angle" in m else None,
                 "itae_angle": sum(m["itae_angle"]) if ok and "itae_angle" in m else None,
@@ -169,7 +169,7 @@ TABLE_COLUMNS = (
     "sse_angle",
     "mse_angle",
     "max_overshoot_deg",
-    "platform_rms_mm",
+    "platform_rms_error_mm",
     "saturation",
 )
 """The summary columns a study's table shows unless it names its own (`Study.columns`)."""

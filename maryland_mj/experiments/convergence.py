@@ -140,66 +140,19 @@ class ConvergenceStudy(Study):
         them, and whether the default is among them."""
         ref = (self.reference[0], self.reference[1] * 1e3)
         check = (REFERENCE_CHECK[0], REFERENCE_CHECK[1] * 1e3)
-        settings: dict[str, dict[str, Any]] = {}
-        for setting in dict.fromkeys(_setting(r) for r in rows):
-            if setting in (ref, check):
-                continue
-            mine = [r for r in rows if _setting(r) == setting]
-            held = [r for r in mine if r["converged_reference"]]
-            failing = [r for r in held if not r["meets"]]
-            costs = [r["cost_vs_default"] for r in mine if r["cost_vs_default"] is not None]
-            closures = [r["max_closure_m"] for r in held if r["max_closure_m"] is not None]
-            settings[f"{setting[0]} {setting[1]:g} ms"] = {
-                "integrator": setting[0],
-                "dt_s": setting[1] / 1e3,
-                "runs": len(mine),
-                "held": len(held),
-                "meeting": len(held) - len(failing),
-                "meets": bool(held) and not failing,
-                "failing": [
-                    f"{r['controller']} on {r['trajectory']}: {'; '.join(r['problems'])}"
-                    for r in failing
-                ],
-                "max_closure_m": max(closures) if closures else None,
-                "cost_vs_default": float(np.median(costs)) if costs else None,
-            }
+        settings = {
+            f"{setting[0]} {setting[1]:g} ms": _setting_summary(
+                setting, [r for r in rows if _setting(r) == setting]
+            )
+            for setting in dict.fromkeys(_setting(r) for r in rows)
+            if setting not in (ref, check)
+        }
         meeting = {k: v for k, v in settings.items() if v["meets"]}
         cheapest = min(meeting, key=lambda k: meeting[k]["cost_vs_default"] or np.inf, default=None)
         default = f"{self.default[0]} {self.default[1] * 1e3:g} ms"
         chaotic = sorted(
             {(r["controller"], r["trajectory"]) for r in rows if not r["converged_reference"]}
         )
-        lines = [
-            f"criterion, against {ref[0]} at {ref[1]:g} ms, on every case whose reference is "
-            f"converged ({check[0]} at {check[1]:g} ms within {accuracy.REFERENCE_CHECK_RTOL:g} "
-            f"of it): each of {', '.join(accuracy.CRITERION_METRICS)} within "
-            f"{accuracy.RTOL:g} relative, the saturated share within "
-            f"{100 * accuracy.SATURATION_ATOL:g} percentage points, the loop closure <= "
-            f"{accuracy.CLOSURE_LIMIT_M:g} m (or the converged run's own, where larger)"
-        ]
-        for name, s in settings.items():
-            cost = (
-                f"{s['cost_vs_default']:.2f}x the default's wall time"
-                if s["cost_vs_default"]
-                else ""
-            )
-            closure = (
-                f"closure <= {s['max_closure_m']:.2g} m" if s["max_closure_m"] is not None else ""
-            )
-            verdict = "MEETS" if s["meets"] else f"fails on {len(s['failing'])} case(s)"
-            runs = f"{s['meeting']}/{s['held']} cases"
-            lines.append(f"  {name}: {verdict} ({runs}; {closure}; {cost})")
-            lines += [f"      {f}" for f in s["failing"][:3]]
-        if chaotic:
-            lines.append(
-                "outside the criterion (reference not converged: chaotic runs): "
-                + ", ".join(f"{c} on {t}" for c, t in chaotic)
-            )
-        if cheapest is None:
-            lines.append("no setting meets the criterion")
-        else:
-            is_default = "it is the default" if cheapest == default else f"the default is {default}"
-            lines.append(f"cheapest setting that meets the criterion: {cheapest} ({is_default})")
         return {
             "criterion": {
                 "reference": {"integrator": ref[0], "dt_s": ref[1] / 1e3},
@@ -215,7 +168,7 @@ class ConvergenceStudy(Study):
             "cheapest": cheapest,
             "default": default,
             "default_meets": settings.get(default, {}).get("meets"),
-            "lines": lines,
+            "lines": _finding_lines(ref, check, settings, chaotic, cheapest, default),
         }
 
     def plot(self, rows: list[dict[str, Any]], path: Path) -> Path:
@@ -285,3 +238,62 @@ def convergence_study(
         cases,
         "dt_ms",
     )
+
+
+def _setting_summary(setting: tuple[str, float], mine: list[dict[str, Any]]) -> dict[str, Any]:
+    """One integrator setting's rows summarised (`ConvergenceStudy.findings`)."""
+    held = [r for r in mine if r["converged_reference"]]
+    failing = [r for r in held if not r["meets"]]
+    costs = [r["cost_vs_default"] for r in mine if r["cost_vs_default"] is not None]
+    closures = [r["max_closure_m"] for r in held if r["max_closure_m"] is not None]
+    return {
+        "integrator": setting[0],
+        "dt_s": setting[1] / 1e3,
+        "runs": len(mine),
+        "held": len(held),
+        "meeting": len(held) - len(failing),
+        "meets": bool(held) and not failing,
+        "failing": [
+            f"{r['controller']} on {r['trajectory']}: {'; '.join(r['problems'])}" for r in failing
+        ],
+        "max_closure_m": max(closures) if closures else None,
+        "cost_vs_default": float(np.median(costs)) if costs else None,
+    }
+
+
+def _finding_lines(
+    ref: tuple[str, float],
+    check: tuple[str, float],
+    settings: dict[str, dict[str, Any]],
+    chaotic: list[tuple[str, str]],
+    cheapest: str | None,
+    default: str,
+) -> list[str]:
+    """The findings in words: the criterion, each setting's verdict, the cheapest."""
+    lines = [
+        f"criterion, against {ref[0]} at {ref[1]:g} ms, on every case whose reference is "
+        f"converged ({check[0]} at {check[1]:g} ms within {accuracy.REFERENCE_CHECK_RTOL:g} "
+        f"of it): each of {', '.join(accuracy.CRITERION_METRICS)} within "
+        f"{accuracy.RTOL:g} relative, the saturated share within "
+        f"{100 * accuracy.SATURATION_ATOL:g} percentage points, the loop closure <= "
+        f"{accuracy.CLOSURE_LIMIT_M:g} m (or the converged run's own, where larger)"
+    ]
+    for name, s in settings.items():
+        cost = (
+            f"{s['cost_vs_default']:.2f}x the default's wall time" if s["cost_vs_default"] else ""
+        )
+        closure = f"closure <= {s['max_closure_m']:.2g} m" if s["max_closure_m"] is not None else ""
+        verdict = "MEETS" if s["meets"] else f"fails on {len(s['failing'])} case(s)"
+        lines.append(f"  {name}: {verdict} ({s['meeting']}/{s['held']} cases; {closure}; {cost})")
+        lines += [f"      {f}" for f in s["failing"][:3]]
+    if chaotic:
+        lines.append(
+            "outside the criterion (reference not converged: chaotic runs): "
+            + ", ".join(f"{c} on {t}" for c, t in chaotic)
+        )
+    if cheapest is None:
+        lines.append("no setting meets the criterion")
+    else:
+        is_default = "it is the default" if cheapest == default else f"the default is {default}"
+        lines.append(f"cheapest setting that meets the criterion: {cheapest} ({is_default})")
+    return lines

@@ -102,7 +102,9 @@ class _Evaluations:
         todo = [i for i, k in enumerate(keys) if k not in self.cache]
         todo = todo[: max(0, self.budget - len(self.history))]
         xs = [self.to_x(points[i]) for i in todo]
-        values = list(self.map(self.fun, xs)) if len(xs) > 1 else [self.fun(x) for x in xs]
+        # Through the map even for one point: the map decides where user code runs
+        # (a worker process, when the tuning isolates it).
+        values = list(self.map(self.fun, xs)) if xs else []
         for i, x, v in zip(todo, xs, values, strict=True):
             self.cache[keys[i]] = _finite(v)
             self.history.append((x, self.cache[keys[i]]))

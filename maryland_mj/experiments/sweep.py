@@ -3,7 +3,9 @@
 A sweep is a list of `Case`s (a `RunConfig` plus the factor values that label it). The
 executor is one of
 
-- "sequential": in this process;
+- "sequential": in this process, one case after the other (a sweep of a user's
+  controller file in one worker process instead: a controller that ends its process
+  then fails its case, reported, instead of ending the sweep without a word);
 - "process": a local process pool (default: all cores);
 - "dask": a `dask.distributed` cluster, given its scheduler address (no home-made
   scheduler).
@@ -437,8 +439,11 @@ def _resume(cases, store, executor, jobs, client, progress, retry_failed, notice
             progress(len(results), total, entry)
 
     if todo:
-        if executor == "sequential":
+        user_code = any(":" in case.config.controller for _, case in todo)
+        if executor == "sequential" and not user_code:
             _run_here(todo, emit)
+        elif executor == "sequential":
+            _run_local(todo, 1, emit)
         elif executor == "process":
             _run_local(todo, default_jobs(jobs), emit)
         else:

@@ -149,7 +149,10 @@ def tune(
     entries: dict[str, dict] = {}
     doing = "starting the executor"
     try:
-        with open_map(executor, jobs=jobs, address=address) as pool_map:
+        # A user's controller is evaluated out of this process even on one job: one that
+        # ends its process takes a worker down, which is reported (`_worker_lost`).
+        user_code = any(":" in c.name for c in cands)
+        with open_map(executor, jobs=jobs, address=address, isolate=user_code) as pool_map:
             for cand in ordered:
                 doing = f"tuning {cand.label!r}"
                 special = special_of.get(cand.label)

@@ -174,6 +174,7 @@ def _replay(
     cand: Candidate,
     reusable: Sequence[dict],
     per_start: int,
+    pool_map: Callable,
 ) -> tuple[SearchResult, dict[str, Any]] | None:
     """A reusable start of the same label, point and bounds, made under this budget per
     start or bound by neither, whose first and best costs re-evaluate bit for bit, as
@@ -189,7 +190,7 @@ def _replay(
         if record["per_start"] != per_start and not unbound:
             continue
         best = cand.space.encode(record["best"])
-        if fun(x0) != record["start_cost"] or fun(best) != record["best_cost"]:
+        if pool_map(fun, [x0, best]) != [record["start_cost"], record["best_cost"]]:
             continue  # the objective changed since: search again
         result = SearchResult(
             best,
@@ -225,7 +226,7 @@ def search_candidate(
     results, records = [], []
     starts = start_points(cand, protocol, nested)
     for i, (label, x0) in enumerate(starts):
-        replayed = _replay(fun, label, x0, cand, reusable, protocol.per_start)
+        replayed = _replay(fun, label, x0, cand, reusable, protocol.per_start, pool_map)
         if replayed is not None:
             res, record = replayed
         else:
@@ -244,7 +245,7 @@ def search_candidate(
         records.append(record)
         validation = ""
         if protocol.on_splits:
-            records[-1]["validation_cost"] = _validation_cost(fun, res.x, protocol)
+            records[-1]["validation_cost"] = _validation_cost(fun, res.x, protocol, pool_map)
             validation = f", validation cost {records[-1]['validation_cost']:.6g}"
         if progress is not None:
             reused = f", reused from {record['reused_from']}" if "reused_from" in record else ""
@@ -270,8 +271,11 @@ def cost_function(cand: Candidate, protocol: Protocol) -> TuningCost | SuiteCost
     )
 
 
-def _validation_cost(fun: SuiteCost, x: np.ndarray, protocol: Protocol) -> float:
-    return SuiteCost(fun.name, fun.fixed, fun.space, protocol.validation)(x)
+def _validation_cost(
+    fun: SuiteCost, x: np.ndarray, protocol: Protocol, pool_map: Callable
+) -> float:
+    (cost,) = pool_map(SuiteCost(fun.name, fun.fixed, fun.space, protocol.validation), [x])
+    return cost
 
 
 def _choose(results: list[SearchResult], records: list[dict], protocol: Protocol) -> int:
