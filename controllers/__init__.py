@@ -11,6 +11,7 @@ from .fopid import FOPID
 from .pid import PID
 from .policy import PolicyController
 from .presets import paper_fopid, paper_pid
+from .residual import ResidualPolicy
 
 __all__ = [
     "ERROR_SIGNALS",
@@ -20,6 +21,7 @@ __all__ = [
     "JointController",
     "Observation",
     "PolicyController",
+    "ResidualPolicy",
     "fractional",
     "paper_fopid",
     "paper_pid",

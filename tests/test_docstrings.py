@@ -53,6 +53,8 @@ PUBLIC_MODULES = [
     "maryland_mj.controllers.presets",
     "maryland_mj.controllers.policy",
     "maryland_mj.controllers.lqr",
+    "maryland_mj.controllers.residual",
+    "maryland_mj.bench.policies",
 ]
 
 NUMPYDOC = [
@@ -92,6 +94,11 @@ NUMPYDOC = [
     "maryland_mj.controllers.lqr.LQR",
     "maryland_mj.controllers.lqr.lqr_gain",
     "maryland_mj.controllers.policy.observation_vector",
+    "maryland_mj.controllers.ResidualPolicy",
+    "maryland_mj.controllers.residual.Network",
+    "maryland_mj.controllers.residual.residual_observation",
+    "maryland_mj.bench.policies.read_policy",
+    "maryland_mj.bench.policies.policy_entry",
     "maryland_mj.env.MarylandTrackingEnv",
     "maryland_mj.vector_env.MarylandTrackingVectorEnv",
     "maryland_mj.physics.trajectories.random_minimum_jerk",

@@ -135,6 +135,27 @@ def test_tuned_entries_show_their_cost_and_the_spread_over_seeds(tmp_path):
     assert "400 evaluations, 1.00 h simulated, 10 min CPU (whole tuning run)" in text
 
 
+def test_learned_entries_show_their_training_cost_and_their_seeds(tmp_path):
+    for seed, value in enumerate((2.0, 2.5)):
+        entry = {
+            "label": f"residual PPO (seed {seed})",
+            "track": "benchmark",
+            "controller": "residual_ppo",
+            "objective": "score",
+            "split": "maryland-train-v1",
+            "budget": "30 min CPU",
+            "starts": None,
+            "seed": seed,
+            "tuning_cost": {"decisions": 9000, "simulated_s": 7200.0, "validation_evaluations": 7},
+            "cpu_time_s": 1800.0,
+        }
+        _write(tmp_path, f"r{seed}", _doc("residual", lambda k, t, v=value: v, entry=entry))
+    text = leaderboard(read_scores(tmp_path), SUITE)
+    assert text.count("2.000–2.500 (2 seeds)") == 2
+    cost = "2.00 h simulated (9000 decisions), 7 validation evaluations, 30 min CPU"
+    assert text.count(cost) == 2
+
+
 def test_the_probability_of_improvement_counts_ties_as_half():
     a = _doc("a", lambda k, t: 2.0 if t.condition == "ideal" else 1.0)
     b = _doc("b", lambda k, t: 1.0)

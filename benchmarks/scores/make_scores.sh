@@ -5,7 +5,8 @@
 # version in benchmarks/scores/SUITE (SUITE=maryland-v2 bash ...). Run from the repository root in the locked
 # environment (requirements/lock.txt). An entry is NAME=CONTROLLER: a spec (hand-set and
 # the paper track's presets) or a tuning file's TUNING.json:LABEL (the benchmark track,
-# labelled by how it was tuned). About 55 s of simulation per PID-like entry (63 runs of
+# labelled by how it was tuned), or a policy file (benchmarks/policies/*.npz, the learned
+# baseline, labelled by how it was trained). About 55 s of simulation per PID-like entry (63 runs of
 # 6-15 s and 18 twins), 1-1.5 min of wall time on this 2-core machine, 2-3x that for ctc.
 #
 #   bash benchmarks/scores/make_scores.sh                     # every entry
@@ -32,6 +33,10 @@ entries=(
   bench_adrc="$tuned/benchmark_baselines.json:adrc"
   bench_lqr="$tuned/benchmark_baselines.json:lqr"
   bench_ctc="$tuned/benchmark_baselines.json:ctc"
+  # the learned baseline: a residual PPO policy on bench_pid_seed0, per training seed
+  residual_seed0=benchmarks/policies/ppo_residual_seed0.npz
+  residual_seed1=benchmarks/policies/ppo_residual_seed1.npz
+  residual_seed2=benchmarks/policies/ppo_residual_seed2.npz
 )
 chosen=()
 for entry in "${entries[@]}"; do
@@ -56,5 +61,9 @@ done
 versus=()
 for seed in 0 1 2; do
   [ -f "$out/bench_fopid_seed$seed.json" ] && versus+=(--versus "bench_fopid_seed$seed,bench_pid_seed$seed")
+done
+# the learned baseline against the PID it is a residual on
+for seed in 0 1 2; do
+  [ -f "$out/residual_seed$seed.json" ] && versus+=(--versus "residual_seed$seed,bench_pid_seed0")
 done
 maryland-bench leaderboard --scores "$out" --suite "$suite" "${versus[@]}" > "$out/LEADERBOARD.md"

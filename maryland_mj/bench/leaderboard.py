@@ -245,6 +245,14 @@ def _effort(doc: dict[str, Any]) -> tuple[float | None, float | None]:
 
 def _cost_text(entry: dict[str, Any]) -> str:
     cost = entry.get("tuning_cost") or {}
+    if cost.get("decisions"):  # a learned policy (bench.policies.policy_entry)
+        parts = [
+            f"{cost.get('simulated_s', 0) / 3600:.2f} h simulated ({cost['decisions']} "
+            f"decisions), {cost.get('validation_evaluations')} validation evaluations"
+        ]
+        if entry.get("cpu_time_s"):
+            parts.append(f"{entry['cpu_time_s'] / 60:.0f} min CPU (whole training run)")
+        return ", ".join(parts)
     if not cost.get("evaluations"):
         return "-"
     parts = [f"{cost['evaluations']} evaluations"]

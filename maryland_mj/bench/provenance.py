@@ -195,12 +195,16 @@ def case_fingerprint(controller_spec: str) -> str:
     For `file.py:Class` and `package.module:Class` alike: the module's source file and
     those of the user modules it imports (helpers, constants; not the standard library,
     installed packages or this project, which `code_fingerprint` covers), as
-    `registry.controller_sources` finds them.
+    `registry.controller_sources` finds them; for a built-in, the data files its
+    keywords name (a residual policy's ``.npz``).
     """
-    from .registry import controller_sources
+    from .registry import BUILTIN, controller_sources, parse_spec
 
+    # A built-in's data file (a committed policy) is known by its name: the same file
+    # installed elsewhere is the same controller.
+    builtin = parse_spec(controller_spec)[0] in BUILTIN
     digest = hashlib.sha256(code_fingerprint().encode())
     for path in controller_sources(controller_spec):
-        digest.update(str(path).encode())
+        digest.update((path.name if builtin else str(path)).encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:16]

@@ -9,6 +9,8 @@ A controller spec is `NAME` or `NAME(key=value, ...)`:
 - model-based baselines: `ctc` (computed torque), `adrc` (linear ADRC), `lqr` (discrete
   LQR with integral action on the oracle's linearisation at home), and `tuned_ctc`,
   `tuned_adrc`, `tuned_lqr` (the same tuned by the fair protocol);
+- a learned baseline: `residual(policy=NAME_OR_FILE)`, a residual policy on a classical
+  controller (`bench.policies`; ``maryland-bench learn`` trains one);
 - classes: `PID`, `FOPID` (keywords are their constructor arguments);
 - a user's class: `package.module:Class` or `path/to/file.py:Class`, a subclass of
   `maryland_mj.controllers.Controller`, with its constructor's keywords.
@@ -44,6 +46,7 @@ from maryland_mj.controllers.adrc import ADRC
 from maryland_mj.controllers.base import ERROR_SIGNALS
 from maryland_mj.controllers.ctc import ComputedTorque
 from maryland_mj.controllers.lqr import LQR
+from maryland_mj.controllers.residual import ResidualPolicy
 
 from ..documents import read_document, shipped_file
 
@@ -117,6 +120,46 @@ def lqr(**overrides: Any) -> LQR:
     return controller
 
 
+class TrainedResidual(ResidualPolicy):
+    """A residual policy file (`bench.policies`) as a controller: its base controller
+    (a spec in the file, built here) plus its network.
+
+    Parameters
+    ----------
+    policy : str
+        A committed policy's name (``ppo_residual_seed0``, in ``benchmarks/policies/``)
+        or the path of a ``.npz`` written by ``maryland-bench learn`` (default: the
+        committed policy of training seed 0).
+    """
+
+    name = "residual"
+
+    def __init__(self, policy: str = "ppo_residual_seed0") -> None:
+        from .policies import policy_path, read_policy
+
+        path = policy_path(policy)
+        header, network = read_policy(path)
+        try:
+            base = build_controller(header["base"])
+        except ValueError as exc:
+            raise ValueError(f"policy file {path}: its base controller: {exc}") from None
+        super().__init__(base, network, scale=header["scale"], every=header["every"])
+        self.policy = policy
+
+    @staticmethod
+    def files(kwargs: dict[str, Any]) -> tuple[Path, ...]:
+        """The data files a spec's keywords name (its fingerprint covers them)."""
+        from .policies import policy_path
+
+        default = inspect.signature(TrainedResidual).parameters["policy"].default
+        return (policy_path(str(kwargs.get("policy", default))),)
+
+    def describe(self) -> dict:
+        # The policy names its file, and the file its base: the settings a spec rebuilds
+        # it from (the file's content enters the fingerprint, `files`).
+        return Controller.describe(self)
+
+
 def _named(factory: Callable[..., Controller], name: str, **preset: Any):
     def build(**overrides: Any) -> Controller:
         controller = factory(**{**preset, **overrides})
@@ -154,6 +197,8 @@ BUILTIN: dict[str, Callable[..., Controller]] = {
     "ADRC": ADRC,
     "adrc": _named(ADRC, "adrc"),
     "lqr": lqr,
+    # A learned residual on a classical controller, from a policy file (bench.policies).
+    "residual": TrainedResidual,
 }
 
 
@@ -468,9 +513,10 @@ def controller_sources(spec: str) -> tuple[Path, ...]:
         As `build_controller`, for a spec naming a class that cannot be loaded; a data
         file the class names that is not a file.
     """
-    name, _ = _parse_call(spec)
+    name, kwargs = parse_spec(spec)
     if name in BUILTIN or ":" not in name:
-        return ()
+        files = getattr(BUILTIN.get(name), "files", None)
+        return files(kwargs) if files else ()
     cls = _load_class(name)
     return _SOURCES[_source_key(name)] + _data_files(cls)
 

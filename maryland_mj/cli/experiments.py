@@ -292,8 +292,67 @@ def _add_sweep_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+LEARN_BASE = "benchmark_seed0.json:stiff_pid"
+"""`learn`'s default base controller: the score-tuned PID of tuning seed 0."""
+
+
+def _base_spec(text: str) -> str:
+    """A base controller's spec from `--base`: a spec, or TUNING.json:LABEL (a path, or a
+    committed tuning's name in benchmarks/tuned/)."""
+    if ".json" not in text.split("(")[0]:
+        from ..bench.registry import anchored_spec, build_controller
+
+        build_controller(text)
+        return anchored_spec(text)
+    from ..documents import shipped_file
+    from ..experiments.tuning import tuned_entry
+
+    stem, _, label = text.partition(".json")  # label: "" or ":LABEL"
+    file = stem + ".json"
+    if not Path(file).is_file() and "/" not in file:
+        try:
+            file = str(shipped_file("maryland_mj.tuned", "benchmarks/tuned", file))
+        except FileNotFoundError:
+            raise ValueError(f"--base: no tuning file {file} here nor committed") from None
+    spec, _ = tuned_entry(file + label)
+    return spec
+
+
+def cmd_learn(args: argparse.Namespace) -> int:
+    """Train the residual policy baseline (docs/controllers.md, "The learned baseline")."""
+    from ..bench.outputs import check_output_folder
+
+    for name in ("cpu_minutes", "validate_minutes"):
+        value = getattr(args, name)
+        if not (value > 0 and value < 1e5):
+            raise ValueError(f"--{name.replace('_', '-')} must be in (0, 1e5), got {value!r}")
+    if not 1 <= args.envs <= 1024:
+        raise ValueError(f"--envs must be 1..1024, got {args.envs}")
+    base = _base_spec(args.base)
+    out = check_output_folder(args.out)
+    try:
+        from ..experiments.learning import train_residual
+    except ImportError as exc:
+        raise ValueError(
+            f"learn needs the rl extra (pip install 'maryland-mj[rl]'): {exc}"
+        ) from None
+    timer = Timer()
+    path = train_residual(
+        base,
+        out,
+        seed=args.seed,
+        cpu_budget_s=60.0 * args.cpu_minutes,
+        validate_every_s=60.0 * args.validate_minutes,
+        num_envs=args.envs,
+        progress=None if args.quiet else print,
+    )
+    print(f"wrote {path} (score it: maryland-bench score {path})")
+    print(timer.summary())
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add tune, study and sweep to the subcommands."""
+    """Add tune, learn, study and sweep to the subcommands."""
     p = sub.add_parser(
         "tune",
         help="tune controllers fairly: one cost, budget, starts and training trajectory",
@@ -367,6 +426,34 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-figures", action="store_true", help="skip the convergence plot")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser(
+        "learn",
+        help="train the residual policy baseline (PPO, needs the rl extra) on the training split",
+        formatter_class=FORMATTER,
+    )
+    p.add_argument(
+        "--base",
+        default=LEARN_BASE,
+        help="the classical controller the residual is added to: a spec or TUNING.json:LABEL",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of PPO and of the episodes")
+    p.add_argument(
+        "--cpu-minutes",
+        type=float,
+        default=30.0,
+        help="CPU budget of the whole training, validations included",
+    )
+    p.add_argument(
+        "--validate-minutes",
+        type=float,
+        default=5.0,
+        help="CPU minutes between validations (checkpoint choice on the validation split)",
+    )
+    p.add_argument("--envs", type=int, default=16, help="episodes stepped in one batch")
+    p.add_argument("--out", default="results/learn", help="folder for policy.npz, checkpoints/")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_learn)
 
     p = sub.add_parser(
         "study",

@@ -139,6 +139,10 @@ def cmd_score(args: argparse.Namespace) -> int:
         from ..experiments.tuning import tuned_entry
 
         controller, entry = tuned_entry(controller)
+    elif controller.split("(")[0].endswith(".npz"):  # a policy file (maryland-bench learn)
+        from ..bench.policies import policy_entry
+
+        controller, entry = policy_entry(controller)
     elif "," in controller.split("(")[0]:
         raise ValueError("score takes one controller; run it once per controller")
     else:
@@ -246,7 +250,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="score one controller on a frozen task suite (scorecard, score.json)",
         formatter_class=FORMATTER,
         description=f"CONTROLLER: {CONTROLLER_HELP} (one only), or a tuning file "
-        "TUNING.json[:LABEL] written by `tune` (its entry, labelled by how it was tuned). "
+        "TUNING.json[:LABEL] written by `tune` (its entry, labelled by how it was tuned), "
+        "or a policy file POLICY.npz written by `learn` (its entry: what was trained, at "
+        "what cost). "
         "The score is defined in docs/metrics.md (Scores).",
     )
     p.add_argument("controller", nargs="?", default=None, metavar="CONTROLLER")
