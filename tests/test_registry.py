@@ -110,13 +110,16 @@ def test_a_damaged_committed_tuning_does_not_take_the_registry_down(tmp_path, mo
         ("raise KeyboardInterrupt", "pass", "KeyboardInterrupt"),
         ("", "raise SystemExit(0)", "raised SystemExit: 0"),
         ("", "raise RuntimeError('no rig attached')", "raised RuntimeError: no rig attached"),
+        # os._exit, which no handler sees: the build is probed in a forked child first
+        ("import os; os._exit(0)", "pass", "ended its process (exit status 0)"),
+        ("import os", "os._exit(0)", "ended its process (exit status 0)"),
     ],
 )
 def test_user_code_that_exits_or_raises_is_bad_input_not_exit_0(
     tmp_path, capsys, bad_input, module_code, init_code, message
 ):
-    """A controller file that raised SystemExit(0) made compare, score and the others
-    exit 0 with no output: a CI gate passed by the file it checks."""
+    """A controller file that raised SystemExit(0) or called os._exit(0) made compare,
+    score and the others exit 0 with no output: a CI gate passed by the file it checks."""
     mine = tmp_path / "mine.py"
     mine.write_text(
         "from maryland_mj.controllers import PID\n"
@@ -132,27 +135,3 @@ def test_user_code_that_exits_or_raises_is_bad_input_not_exit_0(
         ["score", f"{mine}:Mine", "--out", str(out)],
     ):
         bad_input(capsys, argv, message, out)
-
-
-@pytest.mark.parametrize("where", ["module", "constructor"])
-def test_user_code_that_ends_its_process_is_bad_input_not_its_exit_status(
-    tmp_path, capsys, bad_input, where
-):
-    """os._exit(0) in a controller's module or constructor ended compare and score with
-    status 0 and no output (no handler sees it): the build is probed in a child first."""
-    mine = tmp_path / "mine.py"
-    module, init = ("import os; os._exit(0)", "pass") if where == "module" else ("", "os._exit(0)")
-    mine.write_text(
-        "import os\nfrom maryland_mj.controllers import PID\n"
-        f"{module}\n"
-        "class Mine(PID):\n"
-        "    def __init__(self, **kw):\n"
-        f"        {init}\n"
-        "        super().__init__(**kw)\n"
-    )
-    out = tmp_path / "out"
-    for argv in (
-        ["compare", "--controllers", f"{mine}:Mine", "--duration", "0.1", "--out", str(out)],
-        ["score", f"{mine}:Mine", "--out", str(out)],
-    ):
-        bad_input(capsys, argv, "ended its process (exit status 0)", out)
