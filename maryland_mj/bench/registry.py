@@ -581,21 +581,23 @@ def _load_module(target: str) -> types.ModuleType:
 
 
 _PROBED: dict[tuple[str, str], str | None] = {}
-"""User specs (with the folder they were read in) built in a child process already, and
-why that child ended itself (None: it did not)."""
+"""User classes (``file.py:Class``, with the folder they were read in) built in a child
+process already, and why that child ended itself (None: it did not)."""
 
 PROBE_TIMEOUT_S = 120.0
 """How long a probe waits for a user's module and constructor (a slow one is let be)."""
 
 
 def _probe_user_build(spec: str) -> None:
-    """Load and build a user's controller first in a forked child process, once per spec.
+    """Load and build a user's controller first in a forked child process, once per class.
 
     A user's module or constructor may end the process (``os._exit(0)``), which no
     handler sees: in this process it would end the command with the user's status, 0
     with no output included, and pass a CI gate. The child says when it has built the
     controller (or failed to: the error is this process's to report, in one line); a
     child that ends without saying so ended itself, which is reported here as bad input.
+    Once per class and folder, with the first spec's keywords: a fork costs ~15 ms, and
+    a tuning builds its class at every point (in a worker, which `tune` gives user code).
     Where the platform has no fork, nothing is probed.
 
     Raises
@@ -603,7 +605,7 @@ def _probe_user_build(spec: str) -> None:
     ValueError
         The module or the constructor ended its process.
     """
-    key = (spec, os.getcwd())
+    key = (_parse_call(spec)[0], os.getcwd())
     if key not in _PROBED and hasattr(os, "fork"):
         _PROBED[key] = _probe_in_child(spec)
     if _PROBED.get(key) is not None:
