@@ -1,5 +1,10 @@
 """Train a small policy with Stable-Baselines3 PPO, then score it like any controller.
 
+The plumbing only: the benchmark's learned baseline (a residual policy on the
+score-tuned PID, trained on the training split and chosen on the validation split,
+scored with NumPy alone) is ``maryland-bench learn`` (docs/controllers.md, "The learned
+baseline").
+
 Not run in CI (it trains for minutes). Needs the `rl` extra (torch's CPU build is enough)::
 
     pip install -e ".[rl]"
