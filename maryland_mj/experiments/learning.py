@@ -49,6 +49,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from maryland_mj.controllers.policy import FEEDFORWARD_BLOCKS, OBSERVATION_BLOCKS
 from maryland_mj.controllers.residual import (
     OBSERVATION_CLIP,
     RESIDUAL_BLOCKS,
@@ -132,7 +133,7 @@ class ResidualVecEnv(VecEnv):
             num_envs,
             trajectory="random",
             duration=EPISODE_S,
-            feedforward=True,  # the flat observation's V_ff (a terminal observation's)
+            feedforward=True,  # the flat observations carry V_ff, which the policy reads
             autoreset_mode="SameStep",
             threads=threads,
         )
@@ -160,12 +161,12 @@ class ResidualVecEnv(VecEnv):
 
     def reset(self) -> np.ndarray:
         seed = self._seeds[0]
-        self.venv.reset(seed=seed)
+        flat, _ = self.venv.reset(seed=seed)
         for base in self.bases:
             base.reset(self.control_period, self.v_max)
         self._reset_seeds()
         self._returns[:], self._lengths[:] = 0.0, 0
-        return self._observations()
+        return _observation(flat).astype(np.float32)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.clip(np.asarray(actions, dtype=float), -1.0, 1.0)
@@ -185,7 +186,7 @@ class ResidualVecEnv(VecEnv):
                 if not fresh[i]:
                     volts[i] += residual[i]
                 weights[i] = self.reference_mm[env.condition] ** -2
-            _, reward, terminated, truncated, info = self.venv.step(volts)
+            flat, reward, terminated, truncated, info = self.venv.step(volts)
             self.periods += n
             ended = terminated | truncated
             # The env's reward is −|p − p_d|² in mm² (0 for the step that ends an episode,
@@ -212,7 +213,8 @@ class ResidualVecEnv(VecEnv):
             infos[i]["episode"] = {"r": float(self._returns[i]), "l": int(self._lengths[i])}
             self._returns[i], self._lengths[i] = 0.0, 0
             self.episodes += 1
-        return self._observations(), rewards.astype(np.float32), dones, infos
+        # the last period's observations (a member that ended: its new episode's first)
+        return _observation(flat).astype(np.float32), rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:
         self.venv.close()
@@ -233,22 +235,17 @@ class ResidualVecEnv(VecEnv):
     def env_is_wrapped(self, wrapper_class: type, indices=None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]
 
-    # ------------------------------------------------------------------ helpers
 
-    def _observations(self) -> np.ndarray:
-        obs = np.empty((self.num_envs, 3 * len(RESIDUAL_BLOCKS)))
-        for i, env in enumerate(self.venv.envs):
-            o = env.observation
-            obs[i] = residual_observation(
-                o.theta, o.omega, o.theta_des, o.omega_des, o.alpha_des, o.voltage_ff
-            )
-        return obs.astype(np.float32)
+_FLAT_BLOCKS = [name for name, _ in (*OBSERVATION_BLOCKS, *FEEDFORWARD_BLOCKS)]
+"""The blocks of the environment's flat observation with the feed-forward, in order."""
 
 
 def _observation(flat: np.ndarray) -> np.ndarray:
-    """The policy's observation from the environment's flat one (θ, θ̇, θ_d, θ̇_d, θ̈_d,
-    Tm_des, V_ff: `controllers.policy`'s layout, in raw units)."""
-    return residual_observation(*(flat[i : i + 3] for i in (0, 3, 6, 9, 12, 18)))
+    """The policy's observation from the environment's flat ones (shape (..., 21), raw
+    units, `controllers.policy`'s layout): the fields `residual_observation` reads."""
+    fields = ("theta", "omega", "theta_des", "omega_des", "alpha_des", "voltage_ff")
+    starts = [3 * _FLAT_BLOCKS.index(name) for name in fields]
+    return residual_observation(*(flat[..., i : i + 3] for i in starts))
 
 
 def export_network(model: PPO) -> Network:
