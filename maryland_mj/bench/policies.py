@@ -14,7 +14,6 @@ The committed policies live in ``benchmarks/policies/`` (installed as
 from __future__ import annotations
 
 import json
-import math
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ import numpy as np
 from maryland_mj.controllers.residual import Network
 
 from ..documents import shipped_file
+from .outputs import atomic_save, json_safe
 
 __all__ = ["POLICY_FORMAT", "policy_entry", "policy_path", "read_policy", "write_policy"]
 
@@ -108,27 +108,18 @@ def read_policy(path: str | Path) -> tuple[dict[str, Any], Network]:
 
 
 def write_policy(path: str | Path, network: Network, header: dict[str, Any]) -> Path:
-    """Write `network` and `header` (JSON-able; `_HEADER_KEYS` required) to `path`."""
+    """Write `network` and `header` (`_HEADER_KEYS` required; a non-finite number as its
+    name, `outputs.json_safe`) to `path`, atomically."""
     missing = [k for k in _HEADER_KEYS if k not in header]
     if missing:
         raise ValueError(f"a policy header needs {missing}")
 
-    def finite(value: Any) -> Any:  # JSON has no inf/NaN
-        if isinstance(value, float) and not math.isfinite(value):
-            return None
-        if isinstance(value, dict):
-            return {k: finite(v) for k, v in value.items()}
-        if isinstance(value, list | tuple):
-            return [finite(v) for v in value]
-        return value
-
     arrays = {f"weight_{i}": w for i, w in enumerate(network.weights)}
     arrays |= {f"bias_{i}": b for i, b in enumerate(network.biases)}
+    text = np.array(json.dumps(json_safe(header), sort_keys=True))  # JSON has no inf/NaN
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, header=np.array(json.dumps(finite(header), sort_keys=True)), **arrays)
-    tmp.replace(path)
+    atomic_save(path, lambda tmp: np.savez(tmp, header=text, **arrays))
     return path
 
 
