@@ -36,7 +36,7 @@ import typing
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -134,7 +134,10 @@ class TrainedResidual(ResidualPolicy):
 
     name = "residual"
 
-    def __init__(self, policy: str = "ppo_residual_seed0") -> None:
+    DEFAULT_POLICY: ClassVar[str] = "ppo_residual_seed0"
+    """What ``residual`` alone runs: the committed policy of training seed 0."""
+
+    def __init__(self, policy: str = DEFAULT_POLICY) -> None:
         from .policies import policy_path, read_policy
 
         path = policy_path(policy)
@@ -151,8 +154,7 @@ class TrainedResidual(ResidualPolicy):
         """The data files a spec's keywords name (its fingerprint covers them)."""
         from .policies import policy_path
 
-        default = inspect.signature(TrainedResidual).parameters["policy"].default
-        return (policy_path(str(kwargs.get("policy", default))),)
+        return (policy_path(str(kwargs.get("policy", TrainedResidual.DEFAULT_POLICY))),)
 
     def describe(self) -> dict:
         # The policy names its file, and the file its base: the settings a spec rebuilds
@@ -607,12 +609,12 @@ def _probe_user_build(spec: str) -> None:
     """
     key = (_parse_call(spec)[0], os.getcwd())
     if key not in _PROBED and hasattr(os, "fork"):
-        _PROBED[key] = _probe_in_child(spec)
+        _PROBED[key] = _probe_in_child(spec, key)
     if _PROBED.get(key) is not None:
         raise ValueError(_PROBED[key])
 
 
-def _probe_in_child(spec: str) -> str | None:
+def _probe_in_child(spec: str, key: tuple[str, str]) -> str | None:
     """`_probe_user_build`'s child: why it ended itself, or None."""
     import select
 
@@ -621,9 +623,9 @@ def _probe_in_child(spec: str) -> str | None:
     if pid == 0:  # the child: build, say so, and leave without running the parent's code
         try:
             os.close(read)
+            _PROBED[key] = None  # the child is the probe: it builds without forking again
             try:
-                factory = _load_class(_parse_call(spec)[0])
-                factory(**typed_kwargs(spec, target_class(factory)))
+                build_controller(spec)
             except BaseException:
                 pass  # reported by the parent, which builds it again
             os.write(write, b"1")
