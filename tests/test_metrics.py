@@ -65,6 +65,28 @@ def test_sse_mse_by_hand():
     assert m["samples"] == n
 
 
+def test_peak_torque_error_is_taken_after_the_start_up():
+    # The motor starts at 0 A: e_τ(0) = Tm_des(0) whatever the controller, then a take-up
+    # transient; the peak after STARTUP_S is the tracking's, the start-up's its own number.
+    from maryland_mj.bench.metrics import STARTUP_S
+
+    r = synthetic()
+    e = np.tile([0.1, 0.2, 0.3], (r.t.size, 1))
+    e[0] = 5.0  # the initial condition: excluded from both
+    e[1:3] = [0.7, 0.8, 0.9]  # the take-up, inside the start-up window
+    k = round(STARTUP_S / r.control_period)
+    e[k] = [0.4, 0.1, 0.3]  # the first sample after it counts
+    e[k - 1, 2] = 0.95  # the start-up window's last sample
+    r.torque[:] = r.torque_des - e
+    m = compute_metrics(r)
+    np.testing.assert_allclose(m["max_abs_torque_error"], [0.4, 0.2, 0.3])
+    np.testing.assert_allclose(m["startup_max_abs_torque_error"], [0.7, 0.8, 0.95])
+    # A run that ends inside the start-up has no tracking peak (None, not the start-up's).
+    short = compute_metrics(synthetic(n=k))
+    assert short["max_abs_torque_error"] is None
+    np.testing.assert_allclose(short["startup_max_abs_torque_error"], [0.1, 0.2, 0.3])
+
+
 def test_overshoot_after_switch():
     r = synthetic()
     rad, pct = overshoot(r.t, r.theta, r.theta_des, r.switch_times)

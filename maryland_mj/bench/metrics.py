@@ -7,7 +7,13 @@ lists of three numbers in limb order.
 - Torque error e_τ = Tm_des − Tm (N·m), Tm = Kt·i, Tm_des = τ_oracle + Jm θ̈_d + Bm θ̇_d;
   angle error e_θ = θ_d − θ (rad).
 - sse_* = Σ_k e_k² and mse_* = sse_*/N (N samples): Table II's SSE and MSE.
-- max_abs_*: the largest |e_k|.
+- max_abs_torque_error: the largest |e_τ,k| after the start-up, t ≥ `STARTUP_S` (None in a
+  shorter run): at t = 0 the motor carries no current whatever the controller, so
+  |e_τ(0)| = |Tm_des(0)| is the task's initial condition, and the take-up of the load from
+  rest that follows would otherwise be the peak of every controller that tracks;
+  startup_max_abs_torque_error: the largest |e_τ,k| over 0 < t < `STARTUP_S`, that take-up
+  (t = 0 excluded), its own number. max_abs_angle_error: the largest |e_θ,k| over the run
+  (a run starts on its reference, e_θ(0) = 0).
 - overshoot after each trajectory switch s (the desired pose jumps): with the step
   Δ = θ_d(s⁺) − θ(s) per joint, the overshoot is the largest excursion of θ beyond θ_d
   in the direction of Δ, max(0, max_t sign(Δ)(θ − θ_d)), over the window from s to
@@ -49,6 +55,7 @@ __all__ = [
     "METRIC_UNITS",
     "RECOVERY_FLOOR_RAD",
     "RECOVERY_FRACTION",
+    "STARTUP_S",
     "compute_metrics",
     "disturbance_response",
     "overshoot",
@@ -66,12 +73,18 @@ RECOVERY_FLOOR_RAD = 5e-4
 """...or within this many radians, whichever is larger (encoder-level deviations count as
 recovered)."""
 
+STARTUP_S = 0.5
+"""End of the start-up (s): the peak torque error is taken from here on. The load is taken
+up from rest well before it: on the circle task the error of the tuned PID, CTC and ADRC
+has fallen from 0.51 N·m at t = 0 to 0.002 N·m or less at 0.5 s (docs/metrics.md)."""
+
 METRIC_UNITS = {
     "sse_torque": "N²·m²",
     "mse_torque": "N²·m²",
     "sse_angle": "rad²",
     "mse_angle": "rad²",
     "max_abs_torque_error": "N·m",
+    "startup_max_abs_torque_error": "N·m",
     "max_abs_angle_error": "rad",
     "overshoot_rad": "rad",
     "overshoot_pct": "%",
@@ -98,6 +111,7 @@ CSV_METRICS = (
     "sse_angle",
     "mse_angle",
     "max_abs_torque_error",
+    "startup_max_abs_torque_error",
     "max_abs_angle_error",
     "saturation_fraction",
     "electrical_energy_j",
@@ -186,6 +200,19 @@ def disturbance_response(
     return peaks, recovery, iae
 
 
+def _peaks_of_torque_error(
+    abs_e_tau: NDArray, control_period: float
+) -> tuple[list[float] | None, list[float] | None]:
+    """Per joint, the largest |e_τ| after the start-up and within it (t = 0 excluded), or
+    None for a window with no samples (module docstring)."""
+    first = round(STARTUP_S / control_period)
+    after, during = abs_e_tau[first:], abs_e_tau[1:first]
+    return (
+        _per_joint(after.max(axis=0)) if after.size else None,
+        _per_joint(during.max(axis=0)) if during.size else None,
+    )
+
+
 def compute_metrics(
     result: SimulationResult, undisturbed: SimulationResult | None = None
 ) -> dict[str, Any]:
@@ -217,6 +244,7 @@ def compute_metrics(
     power = r.voltage * r.current
     over_rad, over_pct = overshoot(r.t, r.theta, r.theta_des, r.switch_times)
     abs_theta = np.abs(e_theta)
+    peak_tau, startup_tau = _peaks_of_torque_error(np.abs(e_tau), r.control_period)
     if undisturbed is not None and undisturbed.t.shape != r.t.shape:
         raise ValueError("the undisturbed run must have the same samples as the run")
     reference = None if undisturbed is None else undisturbed.theta_des - undisturbed.theta
@@ -228,7 +256,8 @@ def compute_metrics(
         "mse_torque": _per_joint(sse_tau / n),
         "sse_angle": _per_joint(sse_theta),
         "mse_angle": _per_joint(sse_theta / n),
-        "max_abs_torque_error": _per_joint(np.abs(e_tau).max(axis=0)),
+        "max_abs_torque_error": peak_tau,
+        "startup_max_abs_torque_error": startup_tau,
         "max_abs_angle_error": _per_joint(np.abs(e_theta).max(axis=0)),
         "overshoot_rad": over_rad,
         "overshoot_pct": over_pct,

@@ -96,6 +96,12 @@ def csv_text(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
     return buf.getvalue()
 
 
+def _cell(per_joint: list[float] | None, j: int) -> str:
+    """Joint j's value, or empty where the metric has no samples (a peak after the start-up
+    of a run shorter than it)."""
+    return "" if per_joint is None else repr(per_joint[j])
+
+
 def metrics_csv(records: Iterable) -> str:
     """One row per run and motor; failed runs have a row with empty metrics."""
     rows = []
@@ -106,7 +112,7 @@ def metrics_csv(records: Iterable) -> str:
             rows.append([*base, "", *([""] * len(CSV_METRICS))])
             continue
         for j in range(3):
-            rows.append([*base, j + 1, *(repr(r.metrics[m][j]) for m in CSV_METRICS)])
+            rows.append([*base, j + 1, *(_cell(r.metrics[m], j) for m in CSV_METRICS)])
     header = ["run", "controller", "trajectory", "plant", "status", "motor", *CSV_METRICS]
     return csv_text(header, rows)
 

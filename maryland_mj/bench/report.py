@@ -98,11 +98,13 @@ def runs_table(records: Sequence[RunRecord]) -> str:
         m = r.metrics
         rms = m.get("platform_rms_error_m")
         platform = "-" if rms is None else f"{1e3 * rms:.4g}"
+        peak_tau = m["max_abs_torque_error"] or [None] * 3  # None: shorter than the start-up
         for j in range(3):
+            tau = "-" if peak_tau[j] is None else f"{peak_tau[j]:.3f}"
             lines.append(
                 f"{r.config.name if j == 0 else '':<34} {j + 1:>5} {_fmt(m['sse_torque'][j]):>11}"
                 f" {_fmt(m['mse_torque'][j]):>11} {_fmt(m['sse_angle'][j]):>11}"
-                f" {_fmt(m['mse_angle'][j]):>11} {m['max_abs_torque_error'][j]:>9.3f}"
+                f" {_fmt(m['mse_angle'][j]):>11} {tau:>9}"
                 f" {np.degrees(m['max_abs_angle_error'][j]):>9.2f}"
                 f" {m['saturation_fraction'][j]:>6.1%}" + (f" {platform:>12}" if j == 0 else "")
             )
