@@ -7,7 +7,7 @@ default physics, and prints the ratio of the training cost (Σ torque MSE) and o
 SSE as median, 5–95 % range and extremes. `tune` records the same for every new tuning;
 this script gives it for a tuning file made before (or at another physics):
 
-    python benchmarks/verdict_range.py --gains benchmarks/tuned/tuned_position.json
+    python benchmarks/verdict_range.py --gains maryland_mj/tuned/tuned_position.json
 """
 
 from __future__ import annotations

@@ -9,7 +9,6 @@ else reads it.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import stat
 import tomllib
@@ -34,29 +33,20 @@ MAX_DEPTH = 64
 go 8 deep); deeper ones would exhaust the recursion of the parsers and of their readers."""
 
 
-def shipped_file(package: str, checkout_folder: str, name: str) -> Path:
-    """A data file shipped in a data-only package, from a wheel or from a checkout.
-
-    Data folders of the repository are installed as namespace packages (``models/`` as
-    ``maryland_mj.models``, ``benchmarks/tuned/`` as ``maryland_mj.tuned``): their search
-    locations are real folders, in a wheel and in an editable install. An uninstalled
-    checkout is found relative to this file.
+def shipped_file(folder: str, name: str) -> Path:
+    """A data file shipped in one of the package's data folders (``models``, ``tuned``,
+    ``policies``), in a checkout, an editable install or a wheel alike: the data lives in
+    the package tree.
 
     Raises
     ------
     FileNotFoundError
-        No such file in any of the places searched.
+        No such file there.
     """
-    try:
-        spec = importlib.util.find_spec(package)
-    except ModuleNotFoundError:
-        spec = None
-    folders = [Path(p) for p in (spec.submodule_search_locations or [])] if spec else []
-    folders.append(Path(__file__).resolve().parents[1] / checkout_folder)
-    for folder in folders:
-        if (folder / name).is_file():
-            return folder / name
-    raise FileNotFoundError(f"data file {name!r} not found in {[str(f) for f in folders]}")
+    path = Path(__file__).resolve().parent / folder / name
+    if not path.is_file():
+        raise FileNotFoundError(f"data file {name!r} not found in {path.parent}")
+    return path
 
 
 def _depth_exceeds(value: Any, limit: int) -> bool:

@@ -23,7 +23,7 @@ TINY = {
     "tuning_rate.py": ["--evaluations", "2", "--repeats", "1", "--duration", "0.05"],
     "verdict_range.py": [
         "--gains",
-        str(ROOT / "benchmarks" / "tuned" / "tuned_position.json"),
+        str(ROOT / "maryland_mj" / "tuned" / "tuned_position.json"),
         "--cases",
         "1",
         "--jobs",

@@ -83,7 +83,7 @@ def test_the_lock_pins_the_engine_that_made_the_committed_numbers():
     assert pinned == {version}
     baseline = json.loads((REPO / "benchmarks" / "baseline.json").read_text())["versions"]
     assert baseline["mujoco"] == version
-    files = sorted((REPO / "benchmarks" / "tuned").glob("*.json"))
+    files = sorted((REPO / "maryland_mj" / "tuned").glob("*.json"))
     files += sorted((REPO / "benchmarks" / "scores").rglob("*.json"))  # every suite version
     for path in files:
         recorded = json.loads(path.read_text())["versions"]

@@ -242,13 +242,15 @@ def test_held_at_home_by_oracle_torques(model):
 
 
 def test_wheel_installs_and_finds_the_models(tmp_path):
-    root = model_file().parents[1]
+    root = model_file().parents[2]
     if not (root / "pyproject.toml").is_file():
         pytest.skip("not a source checkout")
     # Build from a clean copy: an in-tree build/ folder could carry stale modules.
     source = tmp_path / "source"
     shutil.copytree(
-        root, source, ignore=shutil.ignore_patterns(".git", "build", "results", "*.egg-info")
+        root,
+        source,
+        ignore=shutil.ignore_patterns(".git", ".venv", ".ci", "build", "results", "*.egg-info"),
     )
     wheels, target = tmp_path / "wheels", tmp_path / "site"
     pip = [sys.executable, "-m", "pip", "-q", "--disable-pip-version-check"]
@@ -262,12 +264,8 @@ def test_wheel_installs_and_finds_the_models(tmp_path):
     assert "maryland_mj/models/maryland.xml" in names
     assert "maryland_mj/models/scene.xml" in names
     modules = {str(f.relative_to(root)) for f in (root / "maryland_mj").rglob("*.py")}
-    modules |= {
-        f"maryland_mj/controllers/{f.relative_to(root / 'controllers')}"
-        for f in (root / "controllers").rglob("*.py")
-    }
-    top_level = [n for n in names if n.startswith("controllers/")]
-    assert not top_level, f"the wheel ships a top-level controllers package: {top_level}"
+    top_level = {n.split("/")[0] for n in names} - {"maryland_mj"}
+    assert all(n.endswith((".dist-info", ".data")) for n in top_level), top_level
     assert modules <= names, sorted(modules - names)
     subprocess.run(
         [*pip, "install", "--no-deps", "--target", str(target), str(wheel)],

@@ -20,7 +20,7 @@ from maryland_mj.controllers.residual import Network, residual_observation
 
 STIFF = {"kp": 300.0, "ki": 3000.0, "kd": 10.0, "error": "position"}
 BASE = "stiff_pid"
-COMMITTED = Path(__file__).resolve().parents[1] / "benchmarks" / "policies"
+COMMITTED = Path(__file__).resolve().parents[1] / "maryland_mj" / "policies"
 
 
 def header(**extra):

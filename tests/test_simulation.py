@@ -332,7 +332,7 @@ def _long_baseline(tmp_path, duration):
     "command",
     [
         lambda tmp, d: ["compare", "--controllers", "pid,fopid", "--duration", d, "--jobs", "1"],
-        lambda tmp, d: ["tuned", "--gains", "benchmarks/tuned/tuned_speed.json", "--duration", d],
+        lambda tmp, d: ["tuned", "--gains", "maryland_mj/tuned/tuned_speed.json", "--duration", d],
         lambda tmp, d: ["study", "friction", "--duration", d, "--executor", "sequential"],
         _long_sweep,
         _long_baseline,

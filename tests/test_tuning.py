@@ -754,7 +754,7 @@ def _scored_entries() -> set[tuple[str, str]]:
 
 
 BENCHMARK_TUNINGS = sorted(
-    (Path(__file__).resolve().parents[1] / "benchmarks" / "tuned").glob("benchmark_*.json")
+    (Path(__file__).resolve().parents[1] / "maryland_mj" / "tuned").glob("benchmark_*.json")
 )
 """The benchmark track's committed tunings (the score objective on the training split)."""
 

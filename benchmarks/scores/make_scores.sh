@@ -5,7 +5,7 @@
 # version in benchmarks/scores/SUITE (SUITE=maryland-v2 bash ...). Run from the repository root in the locked
 # environment (requirements/lock.txt). An entry is NAME=CONTROLLER: a spec (hand-set and
 # the paper track's presets) or a tuning file's TUNING.json:LABEL (the benchmark track,
-# labelled by how it was tuned), or a policy file (benchmarks/policies/*.npz, the learned
+# labelled by how it was tuned), or a policy file (maryland_mj/policies/*.npz, the learned
 # baseline, labelled by how it was trained). About 55 s of simulation per PID-like entry (63 runs of
 # 6-15 s and 18 twins), 1-1.5 min of wall time on this 2-core machine, 2-3x that for ctc.
 #
@@ -17,10 +17,10 @@ suite=${SUITE:-maryland-v1}
 out=benchmarks/scores
 [ "$suite" = maryland-v1 ] || out=benchmarks/scores/$suite
 mkdir -p "$out"
-tuned=benchmarks/tuned
+tuned=maryland_mj/tuned
 entries=(
   stiff_pid=stiff_pid model_based=model_based ctc=ctc adrc=adrc lqr=lqr
-  # the paper track: tuned by the paper's torque criterion (benchmarks/tuned/tuned_*.json)
+  # the paper track: tuned by the paper's torque criterion (maryland_mj/tuned/tuned_*.json)
   tuned_pid_position=tuned_pid_position tuned_fopid_position=tuned_fopid_position
   tuned_ctc=tuned_ctc tuned_adrc=tuned_adrc tuned_lqr=tuned_lqr
   # the benchmark track: tuned by the score on the training split (PID/FOPID per seed)
@@ -34,9 +34,9 @@ entries=(
   bench_lqr="$tuned/benchmark_baselines.json:lqr"
   bench_ctc="$tuned/benchmark_baselines.json:ctc"
   # the learned baseline: a residual PPO policy on bench_pid_seed0, per training seed
-  residual_seed0=benchmarks/policies/ppo_residual_seed0.npz
-  residual_seed1=benchmarks/policies/ppo_residual_seed1.npz
-  residual_seed2=benchmarks/policies/ppo_residual_seed2.npz
+  residual_seed0=maryland_mj/policies/ppo_residual_seed0.npz
+  residual_seed1=maryland_mj/policies/ppo_residual_seed1.npz
+  residual_seed2=maryland_mj/policies/ppo_residual_seed2.npz
 )
 chosen=()
 for entry in "${entries[@]}"; do

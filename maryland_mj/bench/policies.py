@@ -6,7 +6,7 @@ under ``header`` a JSON text with the base controller's spec, the residual's bou
 decision period, and how the policy was trained (algorithm, seed, budget, the validation
 history that chose it). `score` runs it with NumPy alone.
 
-The committed policies live in ``benchmarks/policies/`` (installed as
+The committed policies live in ``maryland_mj/policies/`` (installed as
 ``maryland_mj.policies``); a controller spec names one by its stem,
 ``residual(policy=ppo_residual_seed0)``, or any file by its path.
 """
@@ -38,7 +38,7 @@ _HEADER_KEYS = ("format", "base", "scale", "every")
 
 def policy_path(policy: str) -> Path:
     """The file a ``policy=`` argument names: a committed policy's stem (shipped in
-    ``benchmarks/policies/``) or a path to a ``.npz``.
+    ``maryland_mj/policies/``) or a path to a ``.npz``.
 
     Raises
     ------
@@ -47,7 +47,7 @@ def policy_path(policy: str) -> Path:
     """
     if not policy.endswith(".npz") and "/" not in policy:
         try:
-            return shipped_file("maryland_mj.policies", "benchmarks/policies", f"{policy}.npz")
+            return shipped_file("policies", f"{policy}.npz")
         except FileNotFoundError:
             raise ValueError(f"no committed policy named {policy!r} (nor a .npz file)") from None
     path = Path(policy)
@@ -127,7 +127,7 @@ def _base_label(spec: str) -> str:
     """A committed benchmark tuning's label for the base controller spec, else the spec."""
     from ..documents import read_document
 
-    folder = shipped_file("maryland_mj.tuned", "benchmarks/tuned", "benchmark_seed0.json").parent
+    folder = shipped_file("tuned", "benchmark_seed0.json").parent
     for path in sorted(folder.glob("benchmark_*.json")):
         doc = read_document(path, "committed tuning", fmt="json")
         protocol = doc.get("protocol", {})
@@ -171,7 +171,7 @@ def policy_entry(text: str) -> tuple[str, dict[str, Any]]:
     path = Path(text).resolve()
     header, _ = read_policy(path)
     try:
-        committed = shipped_file("maryland_mj.policies", "benchmarks/policies", path.name)
+        committed = shipped_file("policies", path.name)
     except FileNotFoundError:
         committed = None
     same = committed is not None and committed.read_bytes() == path.read_bytes()

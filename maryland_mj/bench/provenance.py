@@ -143,19 +143,12 @@ def engine_note(recorded: Mapping[str, str] | None, what: str) -> str | None:
 
 
 def _package_files() -> list[Path]:
-    from .. import controllers, physics
-    from ..documents import shipped_file
-
-    roots = [Path(controllers.__file__).parent, Path(physics.__file__).parents[1]]
-    files = [f for root in roots for f in root.rglob("*.py")]
-    model = shipped_file("maryland_mj.models", "models", "maryland.xml").parent
-    files += sorted(model.glob("*.xml"))
-    files += sorted((Path(physics.__file__).parents[1] / "suites").glob("*.toml"))
-    try:
-        tuned = shipped_file("maryland_mj.tuned", "benchmarks/tuned", "tuned_speed.json").parent
-        files += sorted(tuned.glob("*.json"))
-    except FileNotFoundError:
-        pass
+    """The package's code and the data it runs on: every ``.py`` under it (the control
+    laws included), the models, the suites and the committed tunings."""
+    root = Path(__file__).resolve().parents[1]
+    files = list(root.rglob("*.py"))
+    for folder, pattern in (("models", "*.xml"), ("suites", "*.toml"), ("tuned", "*.json")):
+        files += (root / folder).glob(pattern)
     return sorted(set(files))
 
 

@@ -82,7 +82,8 @@ Mixing with black or white scales every difference between the channels alike, s
 three shades keep the run's hue exactly: a run is one colour family."""
 
 CAMERA = "front"
-"""The named camera of `models/scene.xml` through which every 3D view sees the mechanism."""
+"""The named camera of `maryland_mj/models/scene.xml` through which every 3D view sees the
+mechanism."""
 
 
 def _rerun():

@@ -127,7 +127,7 @@ class TrainedResidual(ResidualPolicy):
     Parameters
     ----------
     policy : str
-        A committed policy's name (``ppo_residual_seed0``, in ``benchmarks/policies/``)
+        A committed policy's name (``ppo_residual_seed0``, in ``maryland_mj/policies/``)
         or the path of a ``.npz`` written by ``maryland-bench learn`` (default: the
         committed policy of training seed 0).
     """
@@ -205,15 +205,15 @@ BUILTIN: dict[str, Callable[..., Controller]] = {
 
 
 TUNINGS = {**{error: f"_{error}" for error in ERROR_SIGNALS}, "baselines": ""}
-"""The committed tunings (benchmarks/tuned/tuned_{name}.json) and the suffix of their
+"""The committed tunings (maryland_mj/tuned/tuned_{name}.json) and the suffix of their
 presets' names: one per error signal of the PID and FOPID, and the model-based baselines
 (which have no error signal) under the position protocol."""
 
 
 def tuned_file(name: str) -> Path:
-    """A committed tuning, benchmarks/tuned/tuned_{name}.json (shipped); `name` is one of
+    """A committed tuning, maryland_mj/tuned/tuned_{name}.json (shipped); `name` is one of
     `TUNINGS`: an error signal, or "baselines"."""
-    return shipped_file("maryland_mj.tuned", "benchmarks/tuned", f"tuned_{name}.json")
+    return shipped_file("tuned", f"tuned_{name}.json")
 
 
 def _tuned_presets() -> dict[str, Callable[..., Controller]]:

@@ -298,7 +298,7 @@ LEARN_BASE = "benchmark_seed0.json:stiff_pid"
 
 def _base_spec(text: str) -> str:
     """A base controller's spec from `--base`: a spec, or TUNING.json:LABEL (a path, or a
-    committed tuning's name in benchmarks/tuned/)."""
+    committed tuning's name in maryland_mj/tuned/)."""
     if ".json" not in text.split("(")[0]:
         from ..bench.registry import anchored_spec, build_controller
 
@@ -311,7 +311,7 @@ def _base_spec(text: str) -> str:
     file = stem + ".json"
     if not Path(file).is_file() and "/" not in file:
         try:
-            file = str(shipped_file("maryland_mj.tuned", "benchmarks/tuned", file))
+            file = str(shipped_file("tuned", file))
         except FileNotFoundError:
             raise ValueError(f"--base: no tuning file {file} here nor committed") from None
     spec, _ = tuned_entry(file + label)

@@ -219,7 +219,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--gains",
         default="results/tuned.json",
-        help="file written by `tune` (benchmarks/tuned/tuned_speed.json is the committed one)",
+        help="file written by `tune` (maryland_mj/tuned/tuned_speed.json is the committed one)",
     )
     p.add_argument("--trajectory", default="paper", choices=list(TRAJECTORIES))
     add_run_options(p)  # each defaults to the tuning's own (its rig, physics and plant)

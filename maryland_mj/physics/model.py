@@ -1,6 +1,6 @@
 """Load the MJCF model of the manipulator with every number taken from `Params`.
 
-`models/maryland.xml` is written at the default parameters for readability;
+`maryland_mj/models/maryland.xml` is written at the default parameters for readability;
 `load_model` rewrites lengths, masses, inertias, joint references, the `home` key and
 the motor constants from `Params` through `mujoco.MjSpec`, and stores the parameters
 in the model (a custom text element) so that `model_params(model)` gives back exactly
@@ -143,14 +143,14 @@ def integrator_option(name: str) -> mujoco.mjtIntegrator:
 
 
 def model_file(name: str = "maryland.xml") -> Path:
-    """Path of an MJCF file shipped in `models/` (works from a wheel or a checkout).
+    """Path of an MJCF file shipped in `maryland_mj/models/` (works from a wheel or a checkout).
 
     Raises
     ------
     FileNotFoundError
         No such file in any of the places searched.
     """
-    return shipped_file("maryland_mj.models", "models", name)
+    return shipped_file("models", name)
 
 
 def _axisangle(axis: tuple[float, float, float], angle: float) -> list[float]:
@@ -310,7 +310,7 @@ def load_model(
     variant : str
         Mass distribution, one of `VARIANTS`; "lumped" matches the oracle exactly.
     scene : bool
-        Include floor, light and camera (`models/scene.xml`).
+        Include floor, light and camera (`maryland_mj/models/scene.xml`).
     timestep : float, optional
         Physics step (s); default the motor's, `default_physics`.
     motor : str
