@@ -145,9 +145,9 @@ UPDATE = "controller update"
 def compile_costs() -> dict[str, float]:
     """Seconds a fresh process spends on the compiled motor: numba import, compile, load."""
     code = (
-        "import time, maryland_mj.simulation; from maryland_mj.physics import actuator\n"
+        "import time, maryland_mj.simulation; from maryland_mj.physics import motor_callbacks\n"
         "t0 = time.perf_counter(); import numba; t1 = time.perf_counter()\n"
-        "actuator._compiled_callback(); t2 = time.perf_counter()\n"
+        "motor_callbacks._compiled_callback(); t2 = time.perf_counter()\n"
         "print(t1 - t0, t2 - t1)"
     )
     with tempfile.TemporaryDirectory() as cache:

@@ -14,8 +14,8 @@ import argparse
 
 from maryland_mj import simulate
 from maryland_mj.bench.registry import build_controller
-from maryland_mj.physics.actuator import load_compiled_motor
 from maryland_mj.physics.model import DEFAULT_INTEGRATOR
+from maryland_mj.physics.motor_callbacks import load_compiled_motor
 from maryland_mj.simulation import INTEGRATORS
 
 

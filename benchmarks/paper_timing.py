@@ -20,8 +20,9 @@ import numpy as np
 
 from maryland_mj import cli, load_model
 from maryland_mj.bench.runs import paper_runs, run_all
-from maryland_mj.physics.actuator import CALLBACK_MOTORS, python_motor_callbacks
+from maryland_mj.physics.actuator import CALLBACK_MOTORS
 from maryland_mj.physics.layout import state_from_platform
+from maryland_mj.physics.motor_callbacks import python_motor_callbacks
 from maryland_mj.simulation import RunSettings
 
 

@@ -10,9 +10,9 @@ from maryland_mj.controllers import PID, Controller
 from maryland_mj.physics.actuator import (
     CALLBACK_MOTORS,
     motor_kind,
-    python_motor_callbacks,
     rotor_model,
 )
+from maryland_mj.physics.motor_callbacks import python_motor_callbacks
 
 MOTOR = MotorParams()
 

@@ -18,10 +18,11 @@ from maryland_mj.experiments.convergence import (
     CONVERGENCE_SETTINGS,
     REFERENCE_CHECK,
 )
-from maryland_mj.physics.actuator import python_motor_callbacks, rotor_model
+from maryland_mj.physics.actuator import rotor_model
 from maryland_mj.physics.dynamics import forward_dynamics, lagrangian
 from maryland_mj.physics.kinematics import limb_state
 from maryland_mj.physics.model import DEFAULT_INTEGRATOR, INTEGRATORS, integrator_option
+from maryland_mj.physics.motor_callbacks import python_motor_callbacks
 from maryland_mj.physics.trajectories import TRAJECTORIES, get_trajectory, joint_reference
 from maryland_mj.simulation import ClosedLoop
 

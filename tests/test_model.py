@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from maryland_mj import Params, load_model, model_params
-from maryland_mj.physics.actuator import python_motor_callbacks
 from maryland_mj.physics.dynamics import inverse_dynamics
 from maryland_mj.physics.layout import (
     body_name,
@@ -20,6 +19,7 @@ from maryland_mj.physics.layout import (
     state_from_platform,
 )
 from maryland_mj.physics.model import VARIANTS, model_file
+from maryland_mj.physics.motor_callbacks import python_motor_callbacks
 
 CUSTOM = Params(
     a=0.22,

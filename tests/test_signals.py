@@ -199,7 +199,7 @@ def test_exit_codes_follow_the_first_signal():
 
 def test_a_signal_while_numba_compiles_is_raised_once_it_is_done(monkeypatch):
     """Raised inside llvmlite's callbacks it would be swallowed with a traceback."""
-    from maryland_mj.physics import actuator
+    from maryland_mj.physics import motor_callbacks
 
     reached = []
 
@@ -208,11 +208,11 @@ def test_a_signal_while_numba_compiles_is_raised_once_it_is_done(monkeypatch):
         reached.append("after the signal")  # the handler did not raise in here
         return "compiled"
 
-    monkeypatch.setattr(actuator, "_build_compiled_callback", build)
-    actuator._compiled_callback.cache_clear()
+    monkeypatch.setattr(motor_callbacks, "_build_compiled_callback", build)
+    motor_callbacks._compiled_callback.cache_clear()
     try:
         with signals.handled(), pytest.raises(signals.Terminated):
-            actuator._compiled_callback()
+            motor_callbacks._compiled_callback()
     finally:
-        actuator._compiled_callback.cache_clear()
+        motor_callbacks._compiled_callback.cache_clear()
     assert reached == ["after the signal"]

@@ -101,7 +101,7 @@ def process_pool(jobs: int, start_method: str | None = None) -> cf.ProcessPoolEx
     """
     context = _context(start_method)
     if context.get_start_method() == "fork":
-        from ..physics.actuator import load_compiled_motor
+        from ..physics.motor_callbacks import load_compiled_motor
 
         load_compiled_motor()
     return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=worker_setup)

@@ -2,7 +2,8 @@
 
 Data flows one way through the package: `params` → `kinematics` (pure NumPy) →
 `layout` (names and addresses in a compiled model) → `dynamics` (the Lagrangian oracle
-and MuJoCo's inverse dynamics) → `actuator` (the PMDC motor) → `model` (the MJCF with
+and MuJoCo's inverse dynamics) → `actuator` (the PMDC motor as a MuJoCo actuator) →
+`motor_callbacks` (its current's slope run inside MuJoCo's step) → `model` (the MJCF with
 `Params` written in) → `linearize`. `trajectories` give the platform motions the
 benchmark tracks; `disturbances` and `sensors` describe a real rig's imperfections (pushes,
 loads, payload; encoder, delay, PWM). Nothing here knows about controllers or benchmarks.
@@ -15,6 +16,7 @@ from . import (
     kinematics,
     layout,
     model,
+    motor_callbacks,
     params,
     sensors,
     trajectories,
@@ -40,6 +42,7 @@ __all__ = [
     "model_file",
     "model_params",
     "model_variant",
+    "motor_callbacks",
     "params",
     "sensors",
     "state_from_platform",

@@ -21,11 +21,11 @@ import control
 import mujoco
 import numpy as np
 
-from .actuator import python_motor_callbacks
 from .dynamics import joint_space_voltage
 from .kinematics import inverse
 from .layout import joint_layout
 from .model import load_model
+from .motor_callbacks import python_motor_callbacks
 from .params import Params
 
 __all__ = [

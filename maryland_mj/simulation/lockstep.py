@@ -17,7 +17,7 @@ solver from another point than sequential stepping does, and the runs drift apar
 (warm start included) per run and is bit-identical to sequential mj_step.
 
 The Python motor runs in the batch's threads as the compiled callback of
-`physics.actuator.batch_motor_callbacks` (keyed by each run's MjModel, stateless per
+`physics.motor_callbacks.batch_motor_callbacks` (keyed by each run's MjModel, stateless per
 call). The interpreted motor cannot run there (MuJoCo's batch refuses Python
 callbacks) and the decoupled plant has no MuJoCo physics to batch: both run as a loop
 of `simulate`, one run after the other, with the same results.
@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 
 from maryland_mj.controllers.base import BatchUpdate, Controller, Observation
 
-from ..physics.actuator import batch_motor_callbacks
+from ..physics.motor_callbacks import batch_motor_callbacks
 from ..physics.sensors import pwm_levels, quantise_angle
 from .loop import ClosedLoop, check_controller, simulate
 from .plants import CHECK_EVERY, MujocoPlant, mujoco_messages

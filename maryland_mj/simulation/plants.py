@@ -18,12 +18,13 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from ..physics.actuator import CALLBACK_MOTORS, python_motor_callbacks
+from ..physics.actuator import CALLBACK_MOTORS
 from ..physics.disturbances import DisturbanceSchedule
 from ..physics.dynamics import inverse_dynamics
 from ..physics.kinematics import forward
 from ..physics.layout import joint_layout, state_from_platform
 from ..physics.model import load_model
+from ..physics.motor_callbacks import python_motor_callbacks
 from ..physics.params import Params
 from ..physics.trajectories import Trajectory
 from .references import Reference
