@@ -7,56 +7,55 @@ import glob
 import inspect
 import sys
 import time
+import typing
 from pathlib import Path
 
-from maryland_mj.controllers.base import ERROR_SIGNALS
-
 from ..bench.executors import EXECUTORS
-from ..experiments.optimizers import OPTIMIZERS
 from ..experiments.studies import STUDIES, Study
-from ..experiments.tuning import HELDOUT, OBJECTIVES, RANDOM_HELDOUT, TRAIN_SPLIT, VALIDATION_SPLIT
-from ..physics.trajectories import TRAJECTORIES
+from ..experiments.tuning import HELDOUT
 from .common import Failed, Timer, WritingFailed, print_random_heldout
 from .options import FORMATTER, add_jobs_option, add_run_options, run_settings
 
 
-def _protocol_defaults() -> dict:
-    from dataclasses import fields
-
+def _knob_type(name: str) -> type:
+    """The type a `Protocol` field's option reads: its annotation without None (a tuple:
+    a list of names)."""
     from ..experiments.tuning import Protocol
 
-    return {f.name: f.default for f in fields(Protocol)}
+    hint = typing.get_type_hints(Protocol)[name]
+    base = next((t for t in typing.get_args(hint) if t is not type(None)), hint)
+    return typing.get_origin(base) or base
 
 
-_PROTOCOL_DEFAULTS = _protocol_defaults()
-"""`Protocol`'s defaults: the one source of `tune`'s."""
+def add_protocol_options(p: argparse.ArgumentParser) -> None:
+    """One option per `Protocol` field (`Protocol.knobs`): its help, choices and default
+    come from the field, so that a new field is an option of `tune` with no code here.
+    A field whose default depends on the objective (None) is left to `Protocol`."""
+    from ..experiments.tuning import Protocol
+
+    for f in Protocol.knobs():
+        meta, kind = f.metadata, _knob_type(f.name)
+        flags = [meta["flag"] or "--" + f.name.replace("_", "-")]
+        if f.name == "cost":
+            flags.append("--cost")  # the option's older name
+        if kind is tuple:  # names, as one comma-separated text ('' for none)
+            p.add_argument(*flags, dest=f.name, default=None, metavar="NAMES", help=meta["help"])
+            continue
+        choices = list(meta["choices"]) if meta["choices"] is not None else None
+        p.add_argument(
+            *flags, dest=f.name, type=kind, default=f.default, choices=choices, help=meta["help"]
+        )
 
 
 def _protocol(args: argparse.Namespace):
+    """The `Protocol` of `tune`'s options (`add_protocol_options`) and run options."""
     from ..experiments.tuning import Protocol
 
-    splits = args.cost == "score"
-    heldout_text = (
-        args.heldout if args.heldout is not None else ("" if splits else ",".join(HELDOUT))
-    )
-    heldout = tuple(h.strip() for h in heldout_text.split(",") if h.strip())
-    random_heldout = args.random_heldout
-    if random_heldout is None:
-        random_heldout = 0 if splits else RANDOM_HELDOUT
-    return Protocol(
-        error=args.error,
-        trajectory=args.trajectory,
-        cost=args.cost,
-        budget=args.budget,
-        starts=args.starts,
-        optimizer=args.optimizer,
-        seed=args.seed,
-        heldout=heldout,
-        random_heldout=random_heldout,
-        split=args.split,
-        validation=args.validation,
-        settings=run_settings(args),
-    )
+    values = {f.name: getattr(args, f.name) for f in Protocol.knobs()}
+    for name, value in values.items():
+        if value is not None and _knob_type(name) is tuple:
+            values[name] = tuple(item.strip() for item in value.split(",") if item.strip())
+    return Protocol(**values, settings=run_settings(args))
 
 
 def _print_tuning(doc: dict) -> None:
@@ -363,51 +362,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="pid,fopid",
         help="controllers to tune; each class declares its search_space",
     )
-    p.add_argument("--error", default="speed", choices=list(ERROR_SIGNALS))
-    p.add_argument(
-        "--budget", type=int, default=400, help="cost evaluations per controller, over all starts"
-    )
-    p.add_argument("--starts", type=int, default=4, help="starts per controller")
-    p.add_argument("--optimizer", default="pattern", choices=list(OPTIMIZERS))
-    p.add_argument("--seed", type=int, default=0, help="seed of the quasi-random starts and of DE")
-    p.add_argument(
-        "--trajectory",
-        default="minjerk",
-        choices=list(TRAJECTORIES),
-        help="training trajectory (not the paper's)",
-    )
-    p.add_argument(
-        "--objective",
-        "--cost",
-        dest="cost",
-        default=_PROTOCOL_DEFAULTS["cost"],
-        choices=list(OBJECTIVES),
-        help="what to minimise: "
-        + "; ".join(f"{name}: {text}" for name, text in OBJECTIVES.items()),
-    )
-    p.add_argument(
-        "--split",
-        default=None,
-        help=f"the score objective's training split, a train suite (default {TRAIN_SPLIT})",
-    )
-    p.add_argument(
-        "--validation",
-        default=None,
-        help=f"the score objective's validation split (default {VALIDATION_SPLIT})",
-    )
-    p.add_argument(
-        "--heldout",
-        default=None,
-        help=f"the paper objectives' held-out cases, comma-separated (of {', '.join(HELDOUT)}; "
-        "default all); '' for none",
-    )
-    p.add_argument(
-        "--random-heldout",
-        type=int,
-        default=None,
-        help="the paper objectives' seeded random smooth trajectories (payload x0.5-1.5) "
-        f"also held out (default {RANDOM_HELDOUT}); 0 for none",
-    )
+    add_protocol_options(p)
     add_run_options(p)
     p.add_argument("--gains", default="results/tuned.json", help="where to save the tuning")
     p.add_argument(

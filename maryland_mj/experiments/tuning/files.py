@@ -71,7 +71,7 @@ def load(path: str | Path) -> dict[str, Any]:
     return doc
 
 
-_PROTOCOL_KEYS = ("error", "trajectory", "cost", "budget", "starts", "optimizer", "seed", "heldout")
+_PROTOCOL_KEYS = tuple(f.name for f in Protocol.knobs() if not f.metadata["older"])
 """What every tuning file's protocol holds (the rest has defaults for older files)."""
 
 

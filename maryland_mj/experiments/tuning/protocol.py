@@ -12,7 +12,7 @@ from maryland_mj.controllers.base import ERROR_SIGNALS
 from ...bench import accuracy
 from ...bench.runs import RunConfig
 from ...physics.params import Params
-from ...physics.trajectories import RANDOM_PREFIX, get_trajectory
+from ...physics.trajectories import RANDOM_PREFIX, TRAJECTORIES, get_trajectory
 from ...simulation import RunSettings
 from ...simulation.settings import split_settings
 from ..optimizers import OPTIMIZERS
@@ -94,29 +94,64 @@ def random_heldout(n: int) -> dict[str, dict[str, Any]]:
     return cases
 
 
+def _knob(default: Any, help: str, *, choices=None, flag: str | None = None, older=False):
+    """A `Protocol` field with its meaning: `help` (the `tune` option's help and the
+    field's entry in the class docstring), `choices` (the registry itself, never a copy),
+    `flag` (the option where it is not ``--field-name``), `older` (a tuning file written
+    before the field existed may lack it)."""
+    meta = {"help": help, "choices": choices, "flag": flag, "older": older}
+    return field(default=default, metadata=meta)
+
+
 @dataclass(frozen=True)
 class Protocol:
-    """What every tuned controller shares: cost, budget, starts, optimiser, training run."""
+    """What every tuned controller shares: cost, budget, starts, optimiser, training run.
 
-    error: str = "speed"
-    """The error signal of every controller that has one."""
-    trajectory: str = "minjerk"
-    """The training trajectory of the paper's costs (unused by the score objective)."""
-    cost: str = "score"
-    """The objective, one of `OBJECTIVES` (the benchmark's own unless told; the paper
-    study tunes by "torque")."""
-    budget: int = 400
-    """Cost evaluations per controller, split evenly over the starts."""
-    starts: int = 4
-    optimizer: str = "pattern"
-    seed: int = 0
-    heldout: tuple[str, ...] = tuple(HELDOUT)
-    random_heldout: int = RANDOM_HELDOUT
-    """Size of the seeded held-out set of random trajectories (`random_heldout`)."""
-    split: str | None = None
-    """The score objective's training split (a ``train`` suite; None: `TRAIN_SPLIT`)."""
-    validation: str | None = None
-    """The score objective's validation split (None: `VALIDATION_SPLIT`)."""
+    Its fields are declared once, with their meaning (`knobs`): they make `tune`'s
+    options, the protocol table of a tuning file (`to_dict`, `from_dict`) and the
+    attributes listed below.
+    """
+
+    error: str = _knob(
+        "speed", "the error signal of every controller that has one", choices=ERROR_SIGNALS
+    )
+    trajectory: str = _knob(
+        "minjerk",
+        "the training trajectory of the paper's costs (unused by the score objective)",
+        choices=TRAJECTORIES,
+    )
+    cost: str = _knob(
+        "score",
+        "the objective: " + "; ".join(f"{name}: {text}" for name, text in OBJECTIVES.items()),
+        choices=OBJECTIVES,
+        flag="--objective",
+    )
+    budget: int = _knob(400, "cost evaluations per controller, split evenly over the starts")
+    starts: int = _knob(4, "starts per controller (the hand-set gains first)")
+    optimizer: str = _knob("pattern", "the search of every start", choices=OPTIMIZERS)
+    seed: int = _knob(0, "seed of the quasi-random starts and of differential evolution")
+    heldout: tuple[str, ...] | None = _knob(
+        None,
+        f"the paper objectives' held-out cases, of {', '.join(HELDOUT)} (default: all of "
+        "them; none for the score objective, held out on its validation split)",
+        choices=HELDOUT,
+    )
+    random_heldout: int | None = _knob(
+        None,
+        "the paper objectives' seeded random smooth trajectories (payload x0.5-1.5) also "
+        f"held out (default {RANDOM_HELDOUT}; 0 for the score objective)",
+        older=True,
+    )
+    split: str | None = _knob(
+        None,
+        f"the score objective's training split, a train suite (default {TRAIN_SPLIT})",
+        older=True,
+    )
+    validation: str | None = _knob(
+        None,
+        f"the score objective's validation split (default {VALIDATION_SPLIT})",
+        older=True,
+    )
     settings: RunSettings = field(default_factory=RunSettings)
     """The plant, physics and rig of every run, training and held out (a held-out case's
     trajectory and payload over it); dt and integrator recorded as resolved, so that the
@@ -124,9 +159,25 @@ class Protocol:
     splits' tasks, each with its own settings."""
 
     def __post_init__(self) -> None:
-        if self.cost == "score":  # the splits are part of what the tuning minimised
-            object.__setattr__(self, "split", self.split or TRAIN_SPLIT)
-            object.__setattr__(self, "validation", self.validation or VALIDATION_SPLIT)
+        # The defaults that depend on the objective: the score objective's splits are part
+        # of what it minimised, and it is held out on its validation split alone.
+        splits = self.cost == "score"
+        defaults = {
+            "split": TRAIN_SPLIT if splits else None,
+            "validation": VALIDATION_SPLIT if splits else None,
+            "heldout": () if splits else tuple(HELDOUT),
+            "random_heldout": 0 if splits else RANDOM_HELDOUT,
+        }
+        for name, default in defaults.items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, default)
+        if isinstance(self.heldout, list):
+            object.__setattr__(self, "heldout", tuple(self.heldout))
+
+    @classmethod
+    def knobs(cls) -> tuple:
+        """The fields a tuning chooses (all but `settings`), with their metadata."""
+        return tuple(f for f in fields(cls) if f.name != "settings")
 
     @property
     def on_splits(self) -> bool:
@@ -155,7 +206,7 @@ class Protocol:
     def to_dict(self) -> dict[str, Any]:
         """The protocol as a tuning file holds it: its own fields, then the settings'
         (flat, as `RunSettings.to_dict`)."""
-        own = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "settings"}
+        own = {f.name: getattr(self, f.name) for f in self.knobs()}
         return {**own, "heldout": list(self.heldout), **self.settings.to_dict()}
 
     @classmethod
@@ -167,9 +218,7 @@ class Protocol:
         ValueError, TypeError
             An unknown key or a setting `RunSettings` refuses.
         """
-        values, settings = split_settings(data, (f.name for f in fields(cls)))
-        if "heldout" in values:
-            values["heldout"] = tuple(values["heldout"])
+        values, settings = split_settings(data, (f.name for f in cls.knobs()))
         return cls(**values, settings=settings)
 
     def heldout_cases(self) -> dict[str, dict[str, Any]]:
@@ -235,3 +284,16 @@ class Protocol:
     @property
     def per_start(self) -> int:
         return self.budget // self.starts
+
+
+def _attributes_section(cls: type[Protocol]) -> str:
+    """The numpydoc Attributes section of `Protocol`, from its fields' metadata."""
+    lines = ["", "", "    Attributes", "    ----------"]
+    for f in cls.knobs():
+        text = f.metadata["help"]
+        lines += [f"    {f.name} : {f.type}", f"        {text[0].upper()}{text[1:]}."]
+    lines += ["    settings : RunSettings", "        The runs' plant, physics and rig."]
+    return "\n".join(lines)
+
+
+Protocol.__doc__ = (Protocol.__doc__ or "").rstrip() + _attributes_section(Protocol)
