@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import mujoco
 import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from gymnasium.vector.utils import concatenate, iterate
@@ -129,7 +128,7 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
         with mujoco_messages(physics.messages), physics.hook():
             failed = physics.step(rows, plant.n_sub, plant.remeasure, loops)
         if failed:  # what the member's own mj_step would have raised
-            raise mujoco.FatalError(physics.batch.error(min(failed)))
+            raise physics.failure(min(failed))
         for i, loop in zip(going, loops, strict=True):
             env = self.envs[i]
             try:

@@ -318,6 +318,25 @@ def test_decoupled_plant_runs_one_after_the_other_with_the_same_results():
     check(make, plant="decoupled", duration=0.1)
 
 
+def test_the_interpreted_motor_runs_alone_through_the_row_loop_as_simulate():
+    """No Batch steps its Python callback: each run is a loop of one on its own MjData
+    (mj_step), with simulate's results, errors and MuJoCo messages."""
+    wild = Params().replace(motor={"v_max": 1e6})
+
+    def make():
+        return [paper_pid(), Runaway(), Broken(), UserPD()]
+
+    runs = [{}, {"params": wild}, {}, {"sensors": {"encoder_counts": 4096, "pwm_bits": 8}}]
+    results = check(make, runs, trajectory="hold", duration=0.3, motor="python_interpreted")
+    kinds = [type(r).__name__ for r in results]
+    assert kinds == [
+        "SimulationResult",
+        "SimulationDiverged",
+        "ZeroDivisionError",
+        "SimulationResult",
+    ]
+
+
 def test_bad_settings_fail_their_run_only():
     def make():
         return [paper_pid(), "not a controller", paper_pid()]

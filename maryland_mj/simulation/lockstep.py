@@ -19,8 +19,13 @@ solver from another point than sequential stepping does, and the runs drift apar
 The Python motor runs in the batch's threads as the compiled callback of
 `physics.actuator.batch_motor_callbacks` (keyed by each run's MjModel, stateless per
 call). The interpreted motor cannot run there (MuJoCo's batch refuses Python
-callbacks) and the decoupled plant has no MuJoCo physics to batch: both run as a loop
-of `simulate`, one run after the other, with the same results.
+callbacks): each of its runs is the same loop over one row, whose physics is the run's
+own MjData stepped by `mujoco.mj_step` (`StepPhysics`). The loop asks of its physics
+only the row seam that `PhysicsBatch` and `StepPhysics` share (bound row arrays of the
+state and inputs, the closure residuals, `step`, `failure`, `hook`, `messages`,
+`close`): another backend (a GPU one) plugs in there. The decoupled plant has no MuJoCo
+physics to put in rows: its runs are a loop of `simulate`, one after the other, with
+the same results.
 """
 
 from __future__ import annotations
@@ -131,11 +136,16 @@ def simulate_batch(
         raise ValueError(f"threads must be a whole number >= 1, got {threads!r}")
     base = RunSettings() if settings is None else settings
     plant, motor = overrides.get("plant", base.plant), overrides.get("motor", base.motor)
-    if plant != "mujoco" or motor not in BATCHED_MOTORS:
+    if plant != "mujoco":
         return [
             _simulate_alone(c, settings, kw) for c, kw in zip(controllers, per_run, strict=True)
         ]
-    return _Lockstep(controllers, per_run, settings, motor, threads).run()
+    if motor not in BATCHED_MOTORS:  # no Batch can step it: each run its own MjData
+        return [
+            _Lockstep([c], [kw], settings, motor, threads, StepPhysics).run()[0]
+            for c, kw in zip(controllers, per_run, strict=True)
+        ]
+    return _Lockstep(controllers, per_run, settings, motor, threads, PhysicsBatch).run()
 
 
 def lockstep_key(settings: RunSettings) -> tuple | None:
@@ -234,7 +244,9 @@ class BatchedPlant(MujocoPlant):
         self._residuals = self._qpos = self._qvel = self._act = self._ctrl = None
         self._qfrc = self._xfrc = self._times = self._warnings = None
 
-    _residuals: NDArray | None = None  # until attached: the plant's own MjData serves
+    # Until attached (or never, in a `StepPhysics` row): the plant's own MjData serves.
+    _residuals: NDArray | None = None
+    _times: NDArray | None = None
 
     def closure_residual(self) -> NDArray:
         if self._residuals is None:  # not in a batch yet (an environment's first sample)
@@ -245,6 +257,8 @@ class BatchedPlant(MujocoPlant):
         self.drive(k, volt)  # the batch steps every run at once, then calls `stepped`
 
     def now(self) -> float:
+        if self._times is None:  # its own MjData (a `StepPhysics` row): its own clock
+            return super().now()
         return float(self._times[self.row])
 
 
@@ -573,6 +587,11 @@ class PhysicsBatch:
             self.attribute(who, counts, batch.warning[at, :, 1], new)
         return failed
 
+    def failure(self, row: int) -> Exception:
+        """What MuJoCo raised for `row` in the last `step` (one of the rows it returned):
+        the error its own mj_step would have raised."""
+        return mujoco.FatalError(self.batch.error(row))
+
     @staticmethod
     def attribute(who: list, before, after, messages: list[str]) -> None:
         """Give a period's new MuJoCo messages to the runs that warned first in it (`who`:
@@ -594,10 +613,63 @@ class PhysicsBatch:
         warned[-1].messages.extend(messages[start:])
 
 
+class StepPhysics:
+    """One run's MuJoCo plant as the single row of the loop's physics: its own MjData,
+    stepped by `mujoco.mj_step` (the code path of `simulate`'s plant).
+
+    The same seam as `PhysicsBatch` (`rows`, `residual`, `step`, `failure`, `hook`,
+    `messages`, `close`), for a run that a `Batch` cannot step: the interpreted Python
+    motor, whose callback MuJoCo's batch refuses. The row arrays are views of the MjData
+    (one row), so that the loop's row operations write the plant's own inputs.
+    """
+
+    def __init__(self, plants: list[BatchedPlant], threads: int, motor: str) -> None:
+        (plant,) = plants  # one run: threads and motor are the plant's own business
+        self.plants, self.plant, data = [plant], plant, plant.data
+        self.rows = {
+            name: getattr(data, name)[None]
+            for name in ("qpos", "qvel", "act", "ctrl", "qfrc_applied", "xfrc_applied")
+        }
+        # A copy: MuJoCo's efc arrays live on its arena and move between steps.
+        self.residual = plant.closure_residual()[None].copy()
+        self.messages: list[str] = []
+        self.raised: Exception | None = None
+
+    def hook(self) -> contextlib.AbstractContextManager:
+        """The plant's motor callback (the interpreted motor), installed for its MjData."""
+        return self.plant.running()
+
+    def step(self, rows: NDArray | None, n_sub: int, remeasure: bool, who: Sequence) -> set[int]:
+        """One control period of physics for the row (`rows` is None or the one row); its
+        residual at the state reached as the plant measures it (`remeasure` is the
+        plant's own). Returns {0} when MuJoCo or the motor raised (`failure`), else {}."""
+        plant, seen = self.plant, len(self.messages)
+        try:
+            mujoco.mj_step(plant.model, plant.data, n_sub)
+        except Exception as exc:  # the run's own mj_step raised: the run stops with it
+            self.raised = exc
+            return {0}
+        finally:
+            if len(self.messages) > seen:
+                who[0].messages.extend(self.messages[seen:])
+        self.residual[0] = plant.closure_residual()
+        return set()
+
+    def failure(self, row: int) -> Exception:
+        """What the last `step` raised."""
+        return self.raised
+
+    def close(self) -> None:
+        """Drop the views into the plant's MjData."""
+        self.rows = self.residual = self.raised = None
+
+
 class _Lockstep:
     """The runs of `simulate_batch` on the MuJoCo plant, one control period at a time."""
 
-    def __init__(self, controllers, per_run, settings, motor: str, threads: int) -> None:
+    def __init__(
+        self, controllers, per_run, settings, motor: str, threads: int, physics: type
+    ) -> None:
         self.outcomes: list[SimulationResult | Exception | None] = [None] * len(controllers)
         self.members: list[_Member] = []
         for index, (controller, own) in enumerate(zip(controllers, per_run, strict=True)):
@@ -610,17 +682,17 @@ class _Lockstep:
                 self.outcomes[index] = exc
                 continue
             self.members.append(_Member(index, controller, loop))
-        self.threads, self.motor = threads, motor
+        self.threads, self.motor, self.physics_class = threads, motor, physics
 
     def run(self) -> list[SimulationResult | Exception]:
         if self.members:
-            with self._batch() as batch:
+            with self._batch() as physics:
                 controllers = _Controllers(self.members)
                 # Where simulate's plant re-measures the residual at the state reached
                 # (RK4, as resolved from the settings: the default physics included), so
                 # does the batch; it is the plant's decision, shared by every run.
                 first = self.members[0].loop
-                _Vectorised(self, batch, controllers).run(first.n_sub, first.plant.remeasure)
+                _Vectorised(self, physics, controllers).run(first.n_sub, first.plant.remeasure)
                 controllers.finish()
         for m in self.members:
             self.outcomes[m.index] = m.outcome
@@ -629,11 +701,12 @@ class _Lockstep:
     @contextlib.contextmanager
     def _batch(self):
         """The Batch of the members' plants at their initial states, hooks installed."""
-        physics = PhysicsBatch([m.loop.plant for m in self.members], self.threads, self.motor)
+        plants = [m.loop.plant for m in self.members]
+        physics = self.physics_class(plants, self.threads, self.motor)
         self.physics = physics
         try:
             with mujoco_messages(physics.messages), physics.hook():
-                yield physics.batch
+                yield physics
         finally:
             physics.close()
 
@@ -642,9 +715,10 @@ class _Lockstep:
         mj_step would have raised it."""
         if not failed:
             return
+        rows = {id(m): row for row, m in enumerate(self.members)}  # member i: row i (`_batch`)
         for m in members:
-            if m.loop.plant.row in failed:
-                self._fail(m, mujoco.FatalError(self.physics.batch.error(m.loop.plant.row)))
+            if rows[id(m)] in failed:
+                self._fail(m, self.physics.failure(rows[id(m)]))
 
     def _fail(self, member: _Member, exc: Exception) -> None:
         """The member stops with `exc`, carrying its MuJoCo messages as simulate does."""
@@ -671,8 +745,8 @@ class _Vectorised:
     has had its last sample stops, the others go on.
     """
 
-    def __init__(self, lockstep: _Lockstep, batch: Batch, controllers: _Controllers) -> None:
-        self.lockstep, self.batch, self.controllers = lockstep, batch, controllers
+    def __init__(self, lockstep: _Lockstep, physics, controllers: _Controllers) -> None:
+        self.lockstep, self.controllers = lockstep, controllers
         self.members = lockstep.members
         loops = [m.loop for m in self.members]
         plants = [loop.plant for loop in loops]
@@ -703,11 +777,11 @@ class _Vectorised:
         self.theta_cols, self.omega_cols = plants[0]._theta, plants[0]._omega
         self.v_max = np.array([[loop.v_max] for loop in loops])
         self.sensors = _RowSensors(loops, samples)
-        self.state = {name: batch.bind(name) for name in ("qpos", "qvel", "act", "ctrl")}
-        self.disturbances = _RowDisturbances(plants, samples, lockstep.physics.rows)
+        self.state = {name: physics.rows[name] for name in ("qpos", "qvel", "act", "ctrl")}
+        self.disturbances = _RowDisturbances(plants, samples, physics.rows)
         # The batch row of member i is i (`_Lockstep._batch`).
         self.position = {id(m): i for i, m in enumerate(self.members)}
-        self.residuals = lockstep.physics.residual
+        self.residuals = physics.residual
         # A controller updated alone is shown its own Observation (reused, as simulate's).
         self.own_obs = {id(m): Observation() for m in controllers.alone}
         self._plan(self.members)
