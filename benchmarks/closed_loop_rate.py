@@ -116,7 +116,8 @@ def breakdown(controller: str) -> dict[str, float]:
     timer = PhaseTimer()
     timer.wrap(mujoco, "mj_step", PHYSICS)
     timer.wrap(sim.MujocoPlant, "record", "logging: state, current, residual")
-    timer.wrap(sim.MujocoPlant, "advance", ADVANCE)
+    timer.wrap(sim.MujocoPlant, "drive", ADVANCE)  # the period's inputs
+    timer.wrap(sim.MujocoPlant, "step", ADVANCE)  # mj_step and the periodic check
     timer.wrap(sim.MujocoPlant, "check", CHECKS)
     timer.wrap(sim_loop._ControllerView, "observe", "observation: references, noise")
     timer.wrap(sim, "clip_voltage", CLIP)

@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Callable
 from typing import Any, ClassVar
 
 import gymnasium
@@ -211,10 +210,6 @@ class MarylandTrackingEnv(gymnasium.Env):
         size = observation_size(self.feedforward)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float64)
         self._loop: ClosedLoop | None = None
-        # A vector environment that steps this one's physics in a batch sets these: the
-        # loop class whose plant a batch steps, and where a new episode's plant goes.
-        self._loop_class: type[ClosedLoop] = ClosedLoop
-        self._seat: Callable[[ClosedLoop], None] | None = None
         self._check_settings()
         self._renderer = None
 
@@ -254,13 +249,11 @@ class MarylandTrackingEnv(gymnasium.Env):
                 trajectory = random_minimum_jerk(self.np_random, self.params)
         else:
             trajectory = get_trajectory(self.trajectory_name)
-        self._loop = self._loop_class(trajectory, settings)
-        if self._seat is not None:
-            self._seat(self._loop)
+        self._loop = ClosedLoop(trajectory, settings)
         self._sse_angle, self._sse_torque = np.zeros(3), np.zeros(3)
         self._sse_platform_mm2 = 0.0
         self._diverged = None
-        with self._hooks():
+        with self._loop.running():
             self._loop.observe()
         self._accumulate()
         return self._vector(), self._info()
@@ -276,11 +269,11 @@ class MarylandTrackingEnv(gymnasium.Env):
             Stepping an episode that has ended (reset first), or a member of a vector
             environment (which steps its members itself).
         """
-        if self._seat is not None:  # its plant only moves when the batch steps
-            raise RuntimeError(
+        if self._loop is not None and self._loop.plant.row is not None:
+            raise RuntimeError(  # its plant only moves when the batch steps
                 "this environment is a member of a vector environment: step that instead"
             )
-        volt = self._checked_action(action)
+        volt = self.action_voltage(action)
         loop = self._loop
         try:
             with loop.running():
@@ -289,7 +282,7 @@ class MarylandTrackingEnv(gymnasium.Env):
                     loop.observe()
         except SimulationDiverged as exc:
             self._diverged = str(exc)
-        return self._outcome()
+        return self.outcome()
 
     def render(self) -> NDArray[np.uint8] | None:
         """The mechanism at the current sample (rgb_array), or None without a render mode."""
@@ -326,21 +319,53 @@ class MarylandTrackingEnv(gymnasium.Env):
             raise RuntimeError("the episode is not finished")
         return self._loop.result(_Policy())
 
-    # ---------------------------------------------------------------------- helpers
+    # ------------------------------------- a step in three parts, for a batch's physics
 
-    def _hooks(self) -> contextlib.AbstractContextManager:
-        """The run's MuJoCo hooks, unless a batch steps its physics (and holds them)."""
-        return self._loop.running() if self._seat is None else contextlib.nullcontext()
+    @property
+    def loop(self) -> ClosedLoop | None:
+        """The episode's run (None before the first reset): what a batch steps."""
+        return self._loop
 
-    def _checked_action(self, action) -> NDArray[np.float64]:
-        """The voltage of an action, once the episode is known to be going on."""
+    def action_voltage(self, action) -> NDArray[np.float64]:
+        """The voltage (V) of an action, once the episode is known to be going on.
+
+        Raises
+        ------
+        RuntimeError
+            The episode has ended, or not begun.
+        ValueError
+            The action is not three finite numbers.
+        """
         loop = self._loop
         if loop is None or loop.finished or self._diverged is not None:
             raise RuntimeError("the episode has ended (or not begun): call reset()")
         return self._voltage(action)
 
-    def _outcome(self) -> tuple[NDArray[np.float64], float, bool, bool, dict[str, Any]]:
-        """`step`'s answer once the period has been stepped and the sample observed."""
+    def hold(self, volt: NDArray[np.float64]) -> bool:
+        """Hold `volt` (V, from `action_voltage`) for the period without stepping it;
+        whether the period is to be stepped (not when the run ended or diverged now)."""
+        loop = self._loop
+        try:
+            loop.hold(volt, "action")
+        except SimulationDiverged as exc:
+            self._ended(exc)
+            return False
+        return not loop.finished
+
+    def stepped(self) -> None:
+        """The held period has been stepped (by a batch): the run's checks, then the new
+        sample observed."""
+        loop = self._loop
+        try:
+            loop.stepped()
+        except SimulationDiverged as exc:
+            self._ended(exc)
+            return
+        loop.observe()
+
+    def outcome(self) -> tuple[NDArray[np.float64], float, bool, bool, dict[str, Any]]:
+        """`step`'s answer once the period has been stepped and the sample observed:
+        (observation, reward, terminated, truncated, info)."""
         loop = self._loop
         terminated = self._diverged is not None
         reward = 0.0 if terminated or loop.finished else self._accumulate()
@@ -349,6 +374,14 @@ class MarylandTrackingEnv(gymnasium.Env):
         if truncated:
             info["metrics"] = compute_metrics(self.result())
         return self._vector(), reward, terminated, truncated, info
+
+    # ---------------------------------------------------------------------- helpers
+
+    def _ended(self, exc: SimulationDiverged) -> None:
+        """The episode diverged outside `running` (in a batch): with its MuJoCo messages,
+        as `running` adds them."""
+        messages = tuple(self._loop.messages)
+        self._diverged = str(SimulationDiverged(exc.time, exc.reason, messages))
 
     def _voltage(self, action) -> NDArray[np.float64]:
         action = np.asarray(action, dtype=float)

@@ -23,15 +23,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from gymnasium.vector.utils import concatenate, iterate
 
 from .env import MarylandTrackingEnv
-from .simulation import (
-    BATCHED_MOTORS,
-    BatchedLoop,
-    ClosedLoop,
-    PhysicsBatch,
-    RunSettings,
-    SimulationDiverged,
-    mujoco_messages,
-)
+from .simulation import BATCHED_MOTORS, PhysicsBatch, RunSettings, mujoco_messages
 
 __all__ = ["MarylandTrackingVectorEnv"]
 
@@ -96,32 +88,29 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
         self.threads = 1 if threads is None else threads
         self._physics: PhysicsBatch | None = None
         self._plants: list = [None] * num_envs
-        for i, env in enumerate(self.envs):
-            env._loop_class = BatchedLoop
-            env._seat = lambda loop, i=i: self._seat(i, loop)
 
     # ------------------------------------------------------------------ the batch
 
-    def _seat(self, i: int, loop: ClosedLoop) -> None:
-        """A member's new episode: its plant into row i (once the batch exists)."""
-        self._plants[i] = loop.plant
-        if self._physics is not None:
-            self._physics.seat(i, loop.plant)
-
-    def _open(self) -> PhysicsBatch:
-        """The batch of the members' plants (their episodes' initial states)."""
-        if self._physics is None:
-            if any(p is None for p in self._plants):
-                raise RuntimeError("call reset() before step()")
+    def _seat_new_episodes(self) -> None:
+        """Each member's new episode (a run its reset built and observed at its start, on
+        its own MjData): its plant into the member's row; the batch opened once every
+        member has one."""
+        for i, env in enumerate(self.envs):
+            loop = env.loop
+            if loop is None or loop.plant is self._plants[i]:
+                continue
+            self._plants[i] = loop.plant
+            if self._physics is not None:
+                self._physics.seat(i, loop.plant)
+        if self._physics is None and all(p is not None for p in self._plants):
             motor = self.envs[0].settings.motor
             self._physics = PhysicsBatch(self._plants, self.threads, motor)
-        return self._physics
 
     def _step_physics(self, going: list[int]) -> None:
         """One control period of physics for the members `going` (their voltages held),
-        then each one's divergence checks, as its own plant would run them."""
+        then each one's checks and new sample, as its own `step` would run them."""
         physics = self._physics
-        loops = [self.envs[i]._loop for i in going]
+        loops = [self.envs[i].loop for i in going]
         # None while every member steps: the batch then skips its check of a row list.
         rows = None if len(going) == self.num_envs else np.array(going, dtype=np.int32)
         plant = loops[0].plant
@@ -129,15 +118,8 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
             failed = physics.step(rows, plant.n_sub, plant.remeasure, loops)
         if failed:  # what the member's own mj_step would have raised
             raise physics.failure(min(failed))
-        for i, loop in zip(going, loops, strict=True):
-            env = self.envs[i]
-            try:
-                loop.plant.stepped(loop.k - 1)
-            except SimulationDiverged as exc:  # with its MuJoCo messages, as `running` adds
-                env._diverged = str(SimulationDiverged(exc.time, exc.reason, tuple(loop.messages)))
-                loop.k -= 1  # as in its own `apply`, which raises before counting the period
-                continue
-            loop.observe()
+        for i in going:
+            self.envs[i].stepped()
 
     # ------------------------------------------------------------------ gymnasium API
 
@@ -165,7 +147,8 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
                 f"actions must have shape ({self.num_envs}, 3) (three voltages per member), "
                 f"got {actions.shape}"
             )
-        self._open()
+        if self._physics is None:
+            raise RuntimeError("call reset() before step()")
         mode = self.autoreset_mode
         resetting = (
             self._autoreset_envs.copy()
@@ -175,23 +158,14 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
         # Every member's action is checked before any member moves: a refused one leaves
         # the whole batch as it was.
         volts = {
-            i: env._checked_action(action)
+            i: env.action_voltage(action)
             for i, (action, env) in enumerate(
                 zip(iterate(self.action_space, actions), self.envs, strict=True)
             )
             if not resetting[i]
         }
-        going = []
-        for i, volt in volts.items():
-            env = self.envs[i]
-            loop = env._loop
-            try:
-                loop.apply(volt, "action")  # clipped and held; the batch steps it below
-            except SimulationDiverged as exc:
-                env._diverged = str(SimulationDiverged(exc.time, exc.reason, tuple(loop.messages)))
-                continue
-            if not loop.finished:
-                going.append(i)
+        # Clipped and held; the batch steps them below.
+        going = [i for i, volt in volts.items() if self.envs[i].hold(volt)]
         if going:
             self._step_physics(going)
         infos: dict[str, Any] = {}
@@ -200,13 +174,14 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
                 self._env_obs[i], info = env.reset()
                 self._rewards[i], self._terminations[i], self._truncations[i] = 0.0, False, False
             else:
-                obs, reward, terminated, truncated, info = env._outcome()
+                obs, reward, terminated, truncated, info = env.outcome()
                 self._env_obs[i], self._rewards[i] = obs, reward
                 self._terminations[i], self._truncations[i] = terminated, truncated
                 if mode == AutoresetMode.SAME_STEP and (terminated or truncated):
                     infos = self._add_info(infos, {"final_obs": obs, "final_info": info}, i)
                     self._env_obs[i], info = env.reset()
             infos = self._add_info(infos, info, i)
+        self._seat_new_episodes()
         self._observations = concatenate(
             self.single_observation_space, self._env_obs, self._observations
         )
@@ -219,6 +194,13 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
             np.copy(self._truncations),
             infos,
         )
+
+    def reset(self, *, seed=None, options=None):
+        """Reset the members (see `gymnasium.vector.SyncVectorEnv.reset`), their new
+        episodes seated in the batch."""
+        out = super().reset(seed=seed, options=options)
+        self._seat_new_episodes()
+        return out
 
     def close_extras(self, **kwargs: Any) -> None:
         """Close the members and free the batch (and its threads); no step after it."""

@@ -53,7 +53,6 @@ __all__ = [
     "BATCHED_MOTORS",
     "PER_RUN",
     "SHARED",
-    "BatchedLoop",
     "PhysicsBatch",
     "lockstep_key",
     "simulate_batch",
@@ -221,54 +220,6 @@ def _shared_models(plants: list[MujocoPlant]) -> list[mujoco.MjModel]:
     ]
 
 
-class BatchedPlant(MujocoPlant):
-    """A run's MuJoCo plant whose state lives in a row of a `Batch`, stepped by it.
-
-    Built as `MujocoPlant` (model, initial state, logs), then `attach`ed: its views
-    of qpos, qvel, act, ctrl, the applied forces and the warning counters become the
-    row's, and its loop-closure residual the row of `_Lockstep.residual`.
-    """
-
-    def attach(self, rows: dict[str, NDArray], row: int) -> None:
-        """Read and write the state of `row` of the batch's bound arrays `rows`."""
-        self.row = row
-        self._residuals = rows["residual"]
-        self._qpos, self._qvel, self._act = rows["qpos"][row], rows["qvel"][row], rows["act"][row]
-        self._ctrl = rows["ctrl"][row]
-        self._qfrc, self._xfrc = rows["qfrc_applied"][row], rows["xfrc_applied"][row]
-        self._times = rows["time"]
-        self._warnings = rows["warning"][row, :, 1]  # (lastinfo, number) per warning
-
-    def detach(self) -> None:
-        """Drop the views into the batch's memory, so that the batch can go."""
-        self._residuals = self._qpos = self._qvel = self._act = self._ctrl = None
-        self._qfrc = self._xfrc = self._times = self._warnings = None
-
-    # Until attached (or never, in a `StepPhysics` row): the plant's own MjData serves.
-    _residuals: NDArray | None = None
-    _times: NDArray | None = None
-
-    def closure_residual(self) -> NDArray:
-        if self._residuals is None:  # not in a batch yet (an environment's first sample)
-            return super().closure_residual()
-        return self._residuals[self.row]
-
-    def advance(self, k: int, volt: NDArray) -> None:
-        self.drive(k, volt)  # the batch steps every run at once, then calls `stepped`
-
-    def now(self) -> float:
-        if self._times is None:  # its own MjData (a `StepPhysics` row): its own clock
-            return super().now()
-        return float(self._times[self.row])
-
-
-class BatchedLoop(ClosedLoop):
-    """A `ClosedLoop` whose MuJoCo plant is a row of a `PhysicsBatch` (`BatchedPlant`):
-    its `apply` sets the period's inputs, the batch steps it (`PhysicsBatch.step`)."""
-
-    mujoco_plant = BatchedPlant
-
-
 class _Member:
     """One run of the batch: its place, controller, loop, messages and outcome."""
 
@@ -324,7 +275,7 @@ def _padded(rows: list, samples: int) -> NDArray[np.float64]:
 
 class _RowSensors:
     """The runs' rigs as operations on rows: what `_ControllerView` does to a run's θ, θ̇
-    (noise, encoder, speed by difference, delay) and `ClosedLoop.apply` to its voltage
+    (noise, encoder, speed by difference, delay) and `ClosedLoop.hold` to its voltage
     (PWM levels), for every run at once, element by element the same arithmetic.
 
     Each condition acts on the rows of the runs that have it (a slice while that is
@@ -450,7 +401,7 @@ class PhysicsBatch:
     that steps them; `messages` collects MuJoCo's warnings while it is entered.
     """
 
-    def __init__(self, plants: list[BatchedPlant], threads: int, motor: str) -> None:
+    def __init__(self, plants: list[MujocoPlant], threads: int, motor: str) -> None:
         self.plants = list(plants)
         self.models = _shared_models(self.plants)
         self.motor = motor
@@ -489,7 +440,7 @@ class PhysicsBatch:
             self._hook = batch_motor_callbacks(*zip(*distinct.values(), strict=True))
         return self._hook
 
-    def seat(self, row: int, plant: BatchedPlant) -> None:
+    def seat(self, row: int, plant: MujocoPlant) -> None:
         """Put `plant` (at its initial state) into `row`, in place of the row's plant; its
         sites computed there, as `simulate`'s plant ran mj_forward at its start."""
         self.plants[row].detach()
@@ -623,7 +574,7 @@ class StepPhysics:
     (one row), so that the loop's row operations write the plant's own inputs.
     """
 
-    def __init__(self, plants: list[BatchedPlant], threads: int, motor: str) -> None:
+    def __init__(self, plants: list[MujocoPlant], threads: int, motor: str) -> None:
         (plant,) = plants  # one run: threads and motor are the plant's own business
         self.plants, self.plant, data = [plant], plant, plant.data
         self.rows = {
@@ -676,7 +627,7 @@ class _Lockstep:
             try:
                 check_controller(controller)
                 own = dict(own)
-                loop = BatchedLoop(own.pop("trajectory"), settings, **own)
+                loop = ClosedLoop(own.pop("trajectory"), settings, **own)
                 controller.reset(loop.control_period, loop.v_max)
             except Exception as exc:  # as simulate raises it, before anything is stepped
                 self.outcomes[index] = exc
@@ -740,7 +691,7 @@ class _Vectorised:
     values are the same, element by element, so each run is still `simulate`'s bit for
     bit. Controllers are updated in batches (`Controller.batch`), or alone by their own
     `update` where their class declares none. A voltage that is not three finite values
-    within ±V_max, and a run's last sample, go through the run's own `ClosedLoop.apply`
+    within ±V_max, and a run's last sample, go through the run's own `ClosedLoop.hold`
     (its checks and errors, word for word). Runs may have different lengths: one that
     has had its last sample stops, the others go on.
     """
@@ -813,7 +764,7 @@ class _Vectorised:
 
         While every run goes on, each of these is one NumPy operation on whole arrays
         (slices, no row lists) and one physics call on every row; a member's own loop
-        object is touched only when it stops, fails or needs its own `apply`.
+        object is touched only when it stops, fails or needs its own `hold`.
         """
         lockstep, physics = self.lockstep, self.lockstep.physics
         going, rows = list(self.members), None  # rows None: every member, in row order
@@ -853,7 +804,7 @@ class _Vectorised:
     def _apply_rows(self, k, going, at, volts, raw, theta, omega) -> list[_Member]:
         """Period k's voltages where some are beyond ±V_max, not finite or a run's last:
         clipped (`clip_voltage`'s arithmetic) and held for the whole batch at once, and
-        through the run's own `apply` where not finite, raised, not three floats or at
+        through the run's own `hold` where not finite, raised, not three floats or at
         its last sample (its checks, errors and end). Returns the members to step."""
         v_max = self.v_max
         applied = self.sensors.levels(np.minimum(np.maximum(volts, -v_max), v_max))
@@ -910,7 +861,7 @@ class _Vectorised:
         """Every controller's voltages of sample k, as rows of one (n, 3) array by member
         row (rows of members that have stopped hold nothing of meaning), and by row what
         a controller updated alone gave that is not three floats, or raised: that goes
-        through its run's own `apply`."""
+        through its run's own `hold`."""
         plan = self.plan
         raw: dict[int, Any] = {}
         if not self.alone and len(plan) == 1 and isinstance(plan[0][1], slice):
@@ -949,7 +900,7 @@ class _Vectorised:
         return update.update(self._fill(obs, k, at, theta, omega))
 
     def _apply_alone(self, member: _Member, k: int, volt, theta: NDArray, omega: NDArray) -> bool:
-        """The run's own `ClosedLoop.apply` of sample k (its observation's measured θ, θ̇
+        """The run's own `ClosedLoop.hold` of sample k (its observation's measured θ, θ̇
         and time set first, as `clip_voltage` reads them); False when the run failed
         there (or its controller raised: `volt` is the exception)."""
         if isinstance(volt, Exception):
@@ -960,7 +911,7 @@ class _Vectorised:
         loop.theta = self.qpos[i, k][self.theta_cols]
         loop.obs.t, loop.obs.theta, loop.obs.omega = self.t[k], theta, omega
         try:
-            loop.apply(volt, member.who)
+            loop.hold(volt, member.who)  # the row physics steps it with the others
         except Exception as exc:
             self.lockstep._fail(member, exc)
             return False

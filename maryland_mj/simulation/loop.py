@@ -175,9 +175,6 @@ class ClosedLoop:
         As `simulate`'s, before anything is simulated.
     """
 
-    mujoco_plant: type = MujocoPlant
-    """The MuJoCo plant's class (a batch of runs steps its own)."""
-
     def __init__(
         self,
         trajectory: str | Trajectory = "paper",
@@ -203,7 +200,7 @@ class ClosedLoop:
         self.disturbance_starts = pushes.start if pushes is not None else ()
         self.started = time.perf_counter()
         self.plant = (
-            self.mujoco_plant(settings, self.ref, pushes)
+            MujocoPlant(settings, self.ref, pushes)
             if settings.mujoco
             else DecoupledPlant(settings, self.ref, traj, pushes)
         )
@@ -250,6 +247,19 @@ class ClosedLoop:
 
         After the last sample nothing is stepped: the run is complete (`finished`).
         """
+        volt = self.hold(volt, who)
+        k = self.k
+        if k <= self.last:  # not the last sample, which `hold` finished
+            self.plant.step(k)
+            self.k = k + 1
+        return volt
+
+    def hold(self, volt, who: str = "controller") -> NDArray:
+        """The voltage of control period k, checked, clipped and levelled, logged and set
+        as the plant's input, without stepping; return it as applied. At the last sample
+        the run is checked and complete (`finished`); else whoever steps the plant (the
+        loop's `apply`, a batch) steps the period, then calls `stepped`.
+        """
         try:
             volt = clip_voltage(volt, self.obs, self.v_max, who)
         except SimulationDiverged:
@@ -263,9 +273,19 @@ class ClosedLoop:
             self.plant.check(k)
             self.k = k + 1
         else:
-            self.plant.advance(k, volt)
-            self.k = k + 1
+            self.plant.drive(k, volt)
         return volt
+
+    def stepped(self) -> None:
+        """Period k has been stepped by a batch: the plant's checks, then sample k + 1.
+
+        Raises
+        ------
+        SimulationDiverged
+            The plant's periodic check failed (the run stays at sample k).
+        """
+        self.plant.stepped(self.k)
+        self.k += 1
 
     @property
     def finished(self) -> bool:

@@ -79,10 +79,16 @@ class mujoco_messages:
 class Plant(Protocol):
     """What the closed loop asks of a plant, once per control period k.
 
-    The loop calls `record` (log sample k, give the true θ, θ̇), then `advance` (hold the
-    voltage for the period) for k = 0, 1, ...; `check` raises `SimulationDiverged` at the
-    first bad sample up to k; `series` gives the logs as `SimulationResult` fields.
+    The loop calls `record` (log sample k, give the true θ, θ̇), then `drive` (set the
+    period's inputs: the voltage held, the disturbances) and `step` (advance its own
+    physics through the period, checking it as it goes) for k = 0, 1, ...; `check`
+    raises `SimulationDiverged` at the first bad sample up to k; `series` gives the logs
+    as `SimulationResult` fields. A plant whose state is a `row` of a batch is driven
+    the same way but stepped by the batch, which then calls `stepped`.
     """
+
+    row: int | None
+    """The row of the batch that steps this plant; None while it steps itself."""
 
     def running(self) -> contextlib.AbstractContextManager:
         """What must be installed while the plant steps (a motor callback), or nothing."""
@@ -96,8 +102,14 @@ class Plant(Protocol):
     def platform_at(self, k: int) -> NDArray:
         """The platform's position logged at sample k (m); NaN where it has none."""
 
-    def advance(self, k: int, volt: NDArray) -> None:
-        """Hold `volt` (V) for control period k."""
+    def drive(self, k: int, volt: NDArray) -> None:
+        """Set the inputs of control period k: `volt` (V) held, the disturbances."""
+
+    def step(self, k: int) -> None:
+        """Advance the plant's own physics through control period k (inputs set)."""
+
+    def stepped(self, k: int) -> None:
+        """Period k has been stepped: the checks that follow a period."""
 
     def check(self, k: int) -> None:
         """Raise `SimulationDiverged` at the first bad sample up to k."""
@@ -168,6 +180,8 @@ class MujocoPlant:
         self._theta = _as_slice(self.layout.input_qpos)
         self._hook = None
         self._omega = _as_slice(self.layout.input_dof)
+        self.row = None  # stepped by itself until a batch `attach`es it
+        self._residuals = self._times = None
 
     def running(self) -> contextlib.AbstractContextManager:
         """The Python motor's callback, installed for this run's MjData only (built once)."""
@@ -191,6 +205,8 @@ class MujocoPlant:
 
     def closure_residual(self) -> NDArray:
         """The loop closures' residuals (m), as MuJoCo's constraint rows have them."""
+        if self._residuals is not None:  # in a batch: its row, measured after each step
+            return self._residuals[self.row]
         if self.remeasure:  # harmless: mj_step recomputes every position stage anyway
             mujoco.mj_fwdPosition(self.model, self.data)
         # efc arrays live on MuJoCo's arena and move between steps: fetch them each time.
@@ -205,11 +221,27 @@ class MujocoPlant:
         start = self.layout.platform_qpos
         return self.qpos_log[k, start : start + 3]
 
-    def advance(self, k: int, volt: NDArray) -> None:
-        """Hold `volt` for one control period; check for divergence every CHECK_EVERY."""
-        self.drive(k, volt)
+    def step(self, k: int) -> None:
+        """One control period of its own MjData; check for divergence every CHECK_EVERY."""
         mujoco.mj_step(self.model, self.data, self.n_sub)
         self.stepped(k)
+
+    def attach(self, rows: dict[str, NDArray], row: int) -> None:
+        """Live in `row` of a batch (its bound arrays `rows`): read and write that row's
+        qpos, qvel, act, ctrl, applied forces, clock, warning counters and closure
+        residual instead of the plant's own MjData, which no longer moves."""
+        self.row = row
+        self._residuals = rows["residual"]
+        self._qpos, self._qvel, self._act = rows["qpos"][row], rows["qvel"][row], rows["act"][row]
+        self._ctrl = rows["ctrl"][row]
+        self._qfrc, self._xfrc = rows["qfrc_applied"][row], rows["xfrc_applied"][row]
+        self._times = rows["time"]
+        self._warnings = rows["warning"][row, :, 1]  # (lastinfo, number) per warning
+
+    def detach(self) -> None:
+        """Drop the views into the batch's memory, so that the batch can go."""
+        self._residuals = self._qpos = self._qvel = self._act = self._ctrl = None
+        self._qfrc = self._xfrc = self._times = self._warnings = None
 
     def drive(self, k: int, volt: NDArray) -> None:
         """Set the inputs of period k: the voltage, and the disturbances if any."""
@@ -269,7 +301,7 @@ class MujocoPlant:
 
     def now(self) -> float:
         """MuJoCo's time of the run (s)."""
-        return self.data.time
+        return self.data.time if self._times is None else float(self._times[self.row])
 
     def series(self) -> dict[str, NDArray]:
         layout = self.layout
@@ -339,6 +371,8 @@ class DecoupledPlant:
         self._spare, self._drive = np.empty((3, 3)), np.empty((3, 3))  # no allocation per step
         self.t = ref.t
         self.log = np.empty((n, 3, 3))  # x at every sample
+        self.row = None  # no batch steps it
+        self.volt = np.zeros(3)
 
     def running(self) -> contextlib.AbstractContextManager:
         return contextlib.nullcontext()
@@ -357,12 +391,20 @@ class DecoupledPlant:
         angles (m), as `series`; NaN where they have no pose."""
         return forward(self.log[k : k + 1, :, 2], self.params, invalid="nan")[0]
 
-    def advance(self, k: int, volt: NDArray) -> None:
-        # x Φ + V Γ + w, summed in that order (as one expression would), in place.
+    def drive(self, k: int, volt: NDArray) -> None:
+        """Hold `volt` (V) for period k (its load torques are in the schedule `w`)."""
+        self.volt = volt
+
+    def step(self, k: int) -> None:
+        """Period k, exactly: x Φ + V Γ + w."""
+        # Summed in that order (as one expression would), in place.
         x = np.dot(self.x, self.phit, self._spare)
-        x += np.multiply(volt[:, None], self.gamma_v, self._drive)
+        x += np.multiply(self.volt[:, None], self.gamma_v, self._drive)
         x += self.w[k]
         self._spare, self.x = self.x, x
+
+    def stepped(self, k: int) -> None:
+        """Nothing to check per period: `check` runs at the end."""
 
     def check(self, k: int) -> None:
         finite = np.isfinite(self.log[: k + 1, :, 2]).all(axis=1)
