@@ -373,7 +373,8 @@ class _RowDisturbances:
             for k in d.payload:
                 self.payloads.setdefault(k, []).append(i)
         first = plants[disturbed[0]]
-        self.dofs, self.platform = first._omega, first._platform  # one layout for all
+        # One layout for all: the input dofs, the platform body.
+        self.dofs, self.platform = first.input_columns[1], first.layout.platform_body
         self.qfrc, self.xfrc = bound["qfrc_applied"], bound["xfrc_applied"]
 
     def apply(self, k: int) -> None:
@@ -725,7 +726,7 @@ class _Vectorised:
         self.last = np.array([loop.last for loop in loops])
         self.ends = set(self.last.tolist())
         # Slices where evenly spaced, as the plant's own (a view of the log, not a copy).
-        self.theta_cols, self.omega_cols = plants[0]._theta, plants[0]._omega
+        self.theta_cols, self.omega_cols = plants[0].input_columns
         self.v_max = np.array([[loop.v_max] for loop in loops])
         self.sensors = _RowSensors(loops, samples)
         self.state = {name: physics.rows[name] for name in ("qpos", "qvel", "act", "ctrl")}

@@ -183,6 +183,12 @@ class MujocoPlant:
         self.row = None  # stepped by itself until a batch `attach`es it
         self._residuals = self._times = None
 
+    @property
+    def input_columns(self) -> tuple[slice | NDArray, slice | NDArray]:
+        """Where the input-link angles θ sit in qpos and their speeds θ̇ in qvel (slices
+        where evenly spaced, so that indexing gives views)."""
+        return self._theta, self._omega
+
     def running(self) -> contextlib.AbstractContextManager:
         """The Python motor's callback, installed for this run's MjData only (built once)."""
         if self.motor not in CALLBACK_MOTORS:
