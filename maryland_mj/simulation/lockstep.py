@@ -19,8 +19,13 @@ solver from another point than sequential stepping does, and the runs drift apar
 The Python motor runs in the batch's threads as the compiled callback of
 `physics.motor_callbacks.batch_motor_callbacks` (keyed by each run's MjModel, stateless per
 call). The interpreted motor cannot run there (MuJoCo's batch refuses Python
-callbacks) and the decoupled plant has no MuJoCo physics to batch: both run as a loop
-of `simulate`, one run after the other, with the same results.
+callbacks): each of its runs is the same loop over one row, whose physics is the run's
+own MjData stepped by `mujoco.mj_step` (`StepPhysics`). The loop asks of its physics
+only the row seam that `PhysicsBatch` and `StepPhysics` share (bound row arrays of the
+state and inputs, the closure residuals, `step`, `failure`, `hook`, `messages`,
+`close`): another backend (a GPU one) plugs in there. The decoupled plant has no MuJoCo
+physics to put in rows: its runs are a loop of `simulate`, one after the other, with
+the same results.
 """
 
 from __future__ import annotations
@@ -48,7 +53,6 @@ __all__ = [
     "BATCHED_MOTORS",
     "PER_RUN",
     "SHARED",
-    "BatchedLoop",
     "PhysicsBatch",
     "lockstep_key",
     "simulate_batch",
@@ -131,11 +135,16 @@ def simulate_batch(
         raise ValueError(f"threads must be a whole number >= 1, got {threads!r}")
     base = RunSettings() if settings is None else settings
     plant, motor = overrides.get("plant", base.plant), overrides.get("motor", base.motor)
-    if plant != "mujoco" or motor not in BATCHED_MOTORS:
+    if plant != "mujoco":
         return [
             _simulate_alone(c, settings, kw) for c, kw in zip(controllers, per_run, strict=True)
         ]
-    return _Lockstep(controllers, per_run, settings, motor, threads).run()
+    if motor not in BATCHED_MOTORS:  # no Batch can step it: each run its own MjData
+        return [
+            _Lockstep([c], [kw], settings, motor, threads, StepPhysics).run()[0]
+            for c, kw in zip(controllers, per_run, strict=True)
+        ]
+    return _Lockstep(controllers, per_run, settings, motor, threads, PhysicsBatch).run()
 
 
 def lockstep_key(settings: RunSettings) -> tuple | None:
@@ -211,50 +220,6 @@ def _shared_models(plants: list[MujocoPlant]) -> list[mujoco.MjModel]:
     ]
 
 
-class BatchedPlant(MujocoPlant):
-    """A run's MuJoCo plant whose state lives in a row of a `Batch`, stepped by it.
-
-    Built as `MujocoPlant` (model, initial state, logs), then `attach`ed: its views
-    of qpos, qvel, act, ctrl, the applied forces and the warning counters become the
-    row's, and its loop-closure residual the row of `_Lockstep.residual`.
-    """
-
-    def attach(self, rows: dict[str, NDArray], row: int) -> None:
-        """Read and write the state of `row` of the batch's bound arrays `rows`."""
-        self.row = row
-        self._residuals = rows["residual"]
-        self._qpos, self._qvel, self._act = rows["qpos"][row], rows["qvel"][row], rows["act"][row]
-        self._ctrl = rows["ctrl"][row]
-        self._qfrc, self._xfrc = rows["qfrc_applied"][row], rows["xfrc_applied"][row]
-        self._times = rows["time"]
-        self._warnings = rows["warning"][row, :, 1]  # (lastinfo, number) per warning
-
-    def detach(self) -> None:
-        """Drop the views into the batch's memory, so that the batch can go."""
-        self._residuals = self._qpos = self._qvel = self._act = self._ctrl = None
-        self._qfrc = self._xfrc = self._times = self._warnings = None
-
-    _residuals: NDArray | None = None  # until attached: the plant's own MjData serves
-
-    def closure_residual(self) -> NDArray:
-        if self._residuals is None:  # not in a batch yet (an environment's first sample)
-            return super().closure_residual()
-        return self._residuals[self.row]
-
-    def advance(self, k: int, volt: NDArray) -> None:
-        self.drive(k, volt)  # the batch steps every run at once, then calls `stepped`
-
-    def now(self) -> float:
-        return float(self._times[self.row])
-
-
-class BatchedLoop(ClosedLoop):
-    """A `ClosedLoop` whose MuJoCo plant is a row of a `PhysicsBatch` (`BatchedPlant`):
-    its `apply` sets the period's inputs, the batch steps it (`PhysicsBatch.step`)."""
-
-    mujoco_plant = BatchedPlant
-
-
 class _Member:
     """One run of the batch: its place, controller, loop, messages and outcome."""
 
@@ -310,7 +275,7 @@ def _padded(rows: list, samples: int) -> NDArray[np.float64]:
 
 class _RowSensors:
     """The runs' rigs as operations on rows: what `_ControllerView` does to a run's θ, θ̇
-    (noise, encoder, speed by difference, delay) and `ClosedLoop.apply` to its voltage
+    (noise, encoder, speed by difference, delay) and `ClosedLoop.hold` to its voltage
     (PWM levels), for every run at once, element by element the same arithmetic.
 
     Each condition acts on the rows of the runs that have it (a slice while that is
@@ -408,7 +373,8 @@ class _RowDisturbances:
             for k in d.payload:
                 self.payloads.setdefault(k, []).append(i)
         first = plants[disturbed[0]]
-        self.dofs, self.platform = first._omega, first._platform  # one layout for all
+        # One layout for all: the input dofs, the platform body.
+        self.dofs, self.platform = first.input_columns[1], first.layout.platform_body
         self.qfrc, self.xfrc = bound["qfrc_applied"], bound["xfrc_applied"]
 
     def apply(self, k: int) -> None:
@@ -436,7 +402,7 @@ class PhysicsBatch:
     that steps them; `messages` collects MuJoCo's warnings while it is entered.
     """
 
-    def __init__(self, plants: list[BatchedPlant], threads: int, motor: str) -> None:
+    def __init__(self, plants: list[MujocoPlant], threads: int, motor: str) -> None:
         self.plants = list(plants)
         self.models = _shared_models(self.plants)
         self.motor = motor
@@ -475,7 +441,7 @@ class PhysicsBatch:
             self._hook = batch_motor_callbacks(*zip(*distinct.values(), strict=True))
         return self._hook
 
-    def seat(self, row: int, plant: BatchedPlant) -> None:
+    def seat(self, row: int, plant: MujocoPlant) -> None:
         """Put `plant` (at its initial state) into `row`, in place of the row's plant; its
         sites computed there, as `simulate`'s plant ran mj_forward at its start."""
         self.plants[row].detach()
@@ -573,6 +539,11 @@ class PhysicsBatch:
             self.attribute(who, counts, batch.warning[at, :, 1], new)
         return failed
 
+    def failure(self, row: int) -> Exception:
+        """What MuJoCo raised for `row` in the last `step` (one of the rows it returned):
+        the error its own mj_step would have raised."""
+        return mujoco.FatalError(self.batch.error(row))
+
     @staticmethod
     def attribute(who: list, before, after, messages: list[str]) -> None:
         """Give a period's new MuJoCo messages to the runs that warned first in it (`who`:
@@ -594,33 +565,86 @@ class PhysicsBatch:
         warned[-1].messages.extend(messages[start:])
 
 
+class StepPhysics:
+    """One run's MuJoCo plant as the single row of the loop's physics: its own MjData,
+    stepped by `mujoco.mj_step` (the code path of `simulate`'s plant).
+
+    The same seam as `PhysicsBatch` (`rows`, `residual`, `step`, `failure`, `hook`,
+    `messages`, `close`), for a run that a `Batch` cannot step: the interpreted Python
+    motor, whose callback MuJoCo's batch refuses. The row arrays are views of the MjData
+    (one row), so that the loop's row operations write the plant's own inputs.
+    """
+
+    def __init__(self, plants: list[MujocoPlant], threads: int, motor: str) -> None:
+        (plant,) = plants  # one run: threads and motor are the plant's own business
+        self.plants, self.plant, data = [plant], plant, plant.data
+        self.rows = {
+            name: getattr(data, name)[None]
+            for name in ("qpos", "qvel", "act", "ctrl", "qfrc_applied", "xfrc_applied")
+        }
+        # A copy: MuJoCo's efc arrays live on its arena and move between steps.
+        self.residual = plant.closure_residual()[None].copy()
+        self.messages: list[str] = []
+        self.raised: Exception | None = None
+
+    def hook(self) -> contextlib.AbstractContextManager:
+        """The plant's motor callback (the interpreted motor), installed for its MjData."""
+        return self.plant.running()
+
+    def step(self, rows: NDArray | None, n_sub: int, remeasure: bool, who: Sequence) -> set[int]:
+        """One control period of physics for the row (`rows` is None or the one row); its
+        residual at the state reached as the plant measures it (`remeasure` is the
+        plant's own). Returns {0} when MuJoCo or the motor raised (`failure`), else {}."""
+        plant, seen = self.plant, len(self.messages)
+        try:
+            mujoco.mj_step(plant.model, plant.data, n_sub)
+        except Exception as exc:  # the run's own mj_step raised: the run stops with it
+            self.raised = exc
+            return {0}
+        finally:
+            if len(self.messages) > seen:
+                who[0].messages.extend(self.messages[seen:])
+        self.residual[0] = plant.closure_residual()
+        return set()
+
+    def failure(self, row: int) -> Exception:
+        """What the last `step` raised."""
+        return self.raised
+
+    def close(self) -> None:
+        """Drop the views into the plant's MjData."""
+        self.rows = self.residual = self.raised = None
+
+
 class _Lockstep:
     """The runs of `simulate_batch` on the MuJoCo plant, one control period at a time."""
 
-    def __init__(self, controllers, per_run, settings, motor: str, threads: int) -> None:
+    def __init__(
+        self, controllers, per_run, settings, motor: str, threads: int, physics: type
+    ) -> None:
         self.outcomes: list[SimulationResult | Exception | None] = [None] * len(controllers)
         self.members: list[_Member] = []
         for index, (controller, own) in enumerate(zip(controllers, per_run, strict=True)):
             try:
                 check_controller(controller)
                 own = dict(own)
-                loop = BatchedLoop(own.pop("trajectory"), settings, **own)
+                loop = ClosedLoop(own.pop("trajectory"), settings, **own)
                 controller.reset(loop.control_period, loop.v_max)
             except Exception as exc:  # as simulate raises it, before anything is stepped
                 self.outcomes[index] = exc
                 continue
             self.members.append(_Member(index, controller, loop))
-        self.threads, self.motor = threads, motor
+        self.threads, self.motor, self.physics_class = threads, motor, physics
 
     def run(self) -> list[SimulationResult | Exception]:
         if self.members:
-            with self._batch() as batch:
+            with self._batch() as physics:
                 controllers = _Controllers(self.members)
                 # Where simulate's plant re-measures the residual at the state reached
                 # (RK4, as resolved from the settings: the default physics included), so
                 # does the batch; it is the plant's decision, shared by every run.
                 first = self.members[0].loop
-                _Vectorised(self, batch, controllers).run(first.n_sub, first.plant.remeasure)
+                _Vectorised(self, physics, controllers).run(first.n_sub, first.plant.remeasure)
                 controllers.finish()
         for m in self.members:
             self.outcomes[m.index] = m.outcome
@@ -629,11 +653,12 @@ class _Lockstep:
     @contextlib.contextmanager
     def _batch(self):
         """The Batch of the members' plants at their initial states, hooks installed."""
-        physics = PhysicsBatch([m.loop.plant for m in self.members], self.threads, self.motor)
+        plants = [m.loop.plant for m in self.members]
+        physics = self.physics_class(plants, self.threads, self.motor)
         self.physics = physics
         try:
             with mujoco_messages(physics.messages), physics.hook():
-                yield physics.batch
+                yield physics
         finally:
             physics.close()
 
@@ -642,9 +667,10 @@ class _Lockstep:
         mj_step would have raised it."""
         if not failed:
             return
+        rows = {id(m): row for row, m in enumerate(self.members)}  # member i: row i (`_batch`)
         for m in members:
-            if m.loop.plant.row in failed:
-                self._fail(m, mujoco.FatalError(self.physics.batch.error(m.loop.plant.row)))
+            if rows[id(m)] in failed:
+                self._fail(m, self.physics.failure(rows[id(m)]))
 
     def _fail(self, member: _Member, exc: Exception) -> None:
         """The member stops with `exc`, carrying its MuJoCo messages as simulate does."""
@@ -666,13 +692,13 @@ class _Vectorised:
     values are the same, element by element, so each run is still `simulate`'s bit for
     bit. Controllers are updated in batches (`Controller.batch`), or alone by their own
     `update` where their class declares none. A voltage that is not three finite values
-    within ±V_max, and a run's last sample, go through the run's own `ClosedLoop.apply`
+    within ±V_max, and a run's last sample, go through the run's own `ClosedLoop.hold`
     (its checks and errors, word for word). Runs may have different lengths: one that
     has had its last sample stops, the others go on.
     """
 
-    def __init__(self, lockstep: _Lockstep, batch: Batch, controllers: _Controllers) -> None:
-        self.lockstep, self.batch, self.controllers = lockstep, batch, controllers
+    def __init__(self, lockstep: _Lockstep, physics, controllers: _Controllers) -> None:
+        self.lockstep, self.controllers = lockstep, controllers
         self.members = lockstep.members
         loops = [m.loop for m in self.members]
         plants = [loop.plant for loop in loops]
@@ -700,14 +726,14 @@ class _Vectorised:
         self.last = np.array([loop.last for loop in loops])
         self.ends = set(self.last.tolist())
         # Slices where evenly spaced, as the plant's own (a view of the log, not a copy).
-        self.theta_cols, self.omega_cols = plants[0]._theta, plants[0]._omega
+        self.theta_cols, self.omega_cols = plants[0].input_columns
         self.v_max = np.array([[loop.v_max] for loop in loops])
         self.sensors = _RowSensors(loops, samples)
-        self.state = {name: batch.bind(name) for name in ("qpos", "qvel", "act", "ctrl")}
-        self.disturbances = _RowDisturbances(plants, samples, lockstep.physics.rows)
+        self.state = {name: physics.rows[name] for name in ("qpos", "qvel", "act", "ctrl")}
+        self.disturbances = _RowDisturbances(plants, samples, physics.rows)
         # The batch row of member i is i (`_Lockstep._batch`).
         self.position = {id(m): i for i, m in enumerate(self.members)}
-        self.residuals = lockstep.physics.residual
+        self.residuals = physics.residual
         # A controller updated alone is shown its own Observation (reused, as simulate's).
         self.own_obs = {id(m): Observation() for m in controllers.alone}
         self._plan(self.members)
@@ -739,7 +765,7 @@ class _Vectorised:
 
         While every run goes on, each of these is one NumPy operation on whole arrays
         (slices, no row lists) and one physics call on every row; a member's own loop
-        object is touched only when it stops, fails or needs its own `apply`.
+        object is touched only when it stops, fails or needs its own `hold`.
         """
         lockstep, physics = self.lockstep, self.lockstep.physics
         going, rows = list(self.members), None  # rows None: every member, in row order
@@ -779,7 +805,7 @@ class _Vectorised:
     def _apply_rows(self, k, going, at, volts, raw, theta, omega) -> list[_Member]:
         """Period k's voltages where some are beyond ±V_max, not finite or a run's last:
         clipped (`clip_voltage`'s arithmetic) and held for the whole batch at once, and
-        through the run's own `apply` where not finite, raised, not three floats or at
+        through the run's own `hold` where not finite, raised, not three floats or at
         its last sample (its checks, errors and end). Returns the members to step."""
         v_max = self.v_max
         applied = self.sensors.levels(np.minimum(np.maximum(volts, -v_max), v_max))
@@ -836,7 +862,7 @@ class _Vectorised:
         """Every controller's voltages of sample k, as rows of one (n, 3) array by member
         row (rows of members that have stopped hold nothing of meaning), and by row what
         a controller updated alone gave that is not three floats, or raised: that goes
-        through its run's own `apply`."""
+        through its run's own `hold`."""
         plan = self.plan
         raw: dict[int, Any] = {}
         if not self.alone and len(plan) == 1 and isinstance(plan[0][1], slice):
@@ -875,7 +901,7 @@ class _Vectorised:
         return update.update(self._fill(obs, k, at, theta, omega))
 
     def _apply_alone(self, member: _Member, k: int, volt, theta: NDArray, omega: NDArray) -> bool:
-        """The run's own `ClosedLoop.apply` of sample k (its observation's measured θ, θ̇
+        """The run's own `ClosedLoop.hold` of sample k (its observation's measured θ, θ̇
         and time set first, as `clip_voltage` reads them); False when the run failed
         there (or its controller raised: `volt` is the exception)."""
         if isinstance(volt, Exception):
@@ -886,7 +912,7 @@ class _Vectorised:
         loop.theta = self.qpos[i, k][self.theta_cols]
         loop.obs.t, loop.obs.theta, loop.obs.omega = self.t[k], theta, omega
         try:
-            loop.apply(volt, member.who)
+            loop.hold(volt, member.who)  # the row physics steps it with the others
         except Exception as exc:
             self.lockstep._fail(member, exc)
             return False
