@@ -473,7 +473,6 @@ def _suite_distribution(
     """
     from .bench.suite import available_suites, load_suite
     from .physics.trajectories import RANDOM_PREFIX
-    from .simulation.settings import option_names, read_tables
 
     suite = load_suite(suite_name, check_reachable=False)
     if suite.split != "train":
@@ -482,8 +481,7 @@ def _suite_distribution(
             f"a {suite.split} suite"
         )
     conditions = {
-        name: base.replace(**read_tables({k: v for k, v in table.items() if k in option_names()}))
-        for name, table in suite.condition_settings.items()
+        name: base.replace(**changes) for name, changes in suite.condition_settings.items()
     }
     held_out = []
     for name in available_suites():

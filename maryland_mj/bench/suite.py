@@ -24,10 +24,9 @@ from pathlib import Path
 from typing import Any
 
 from ..documents import read_document
-from ..physics.disturbances import check_disturbances
 from ..physics.params import Params
-from ..physics.sensors import check_sensors
 from ..physics.trajectories import RANDOM_PREFIX, MinimumJerk, get_trajectory
+from ..simulation import RunSettings
 from .runs import RunConfig
 
 __all__ = [
@@ -88,12 +87,15 @@ class Task:
     """The trajectory's registry name (``random:SEED`` for a random one)."""
     condition: str
     """The condition's name in the suite file."""
-    settings: dict[str, Any]
-    """`RunConfig` fields besides the controller (plain values)."""
+    settings: RunSettings
+    """The run's physics and rig: the suite's physics with the condition's changes,
+    validated once when the suite is loaded."""
+    deviation_from: str = "start"
+    """What the disturbance metrics measure from (`metrics.DEVIATION_REFERENCES`)."""
 
     def config(self, controller: str) -> RunConfig:
         """The run of this task for a controller spec."""
-        return RunConfig.of(controller=controller, name=self.name, **self.settings)
+        return RunConfig(controller, self.trajectory, self.settings, self.name, self.deviation_from)
 
 
 @dataclass(frozen=True)
@@ -108,7 +110,8 @@ class Suite:
     conditions: dict[str, str]
     """Condition name → its description, in the file's order."""
     condition_settings: dict[str, dict[str, Any]]
-    """Condition name → the `RunConfig` fields it sets (plant, rig, disturbances)."""
+    """Condition name → the `RunSettings` fields it sets over the suite's physics (the
+    plant's and the controller's parameters as `Params`, sensors, disturbances)."""
     reference_controller: str
     reference_rms_mm: dict[str, float]
     """Per task name, the reference controller's platform RMS error (mm); empty while the
@@ -183,7 +186,8 @@ def _scaled_params(where: str, scale: Any) -> Params:
 
 
 def _condition_settings(name: str, table: Any) -> tuple[dict[str, Any], str]:
-    """(RunConfig fields, description) of one condition table."""
+    """(the `RunSettings` fields it sets, description) of one condition table; the
+    values are checked where they are used, by `RunSettings` (`_tasks`)."""
     where = f"condition {name!r}"
     if not _CONDITION.match(name):
         raise ValueError(f"{where}: names are lower-case words (a-z, 0-9, _)")
@@ -201,21 +205,13 @@ def _condition_settings(name: str, table: Any) -> tuple[dict[str, Any], str]:
     nominal = table.get("nominal", False)
     if not isinstance(nominal, bool):
         raise ValueError(f"{where}: nominal must be true or false, got {nominal!r}")
-    settings: dict[str, Any] = {
-        "params": plant.to_dict(),
-        "nominal_params": Params().to_dict() if nominal else None,
+    changes = {
+        "params": plant,
+        "nominal_params": Params() if nominal else None,
         "sensors": table.get("sensors"),
         "disturbances": table.get("disturbances"),
     }
-    try:
-        check_sensors(settings["sensors"])
-        check_disturbances(settings["disturbances"])
-    except ValueError as exc:
-        raise ValueError(f"{where}: {exc}") from None
-    if settings["disturbances"]:
-        # The recovery is the disturbance's own: measured against the same run without it.
-        settings["deviation_from"] = "undisturbed"
-    return settings, description
+    return changes, description
 
 
 def _trajectories(table: Any) -> list[str]:
@@ -416,16 +412,25 @@ def _tasks(
             f"{len(trajectories)} trajectories x {len(conditions_table)} conditions is more "
             f"than the {MAX_TASKS} tasks a suite may have"
         )
-    conditions = {}
-    settings_of = {}
+    try:
+        base = RunSettings(**physics)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"[physics]: {exc}") from None
+    conditions, settings_of, run_of = {}, {}, {}
     for cname, table in conditions_table.items():
         settings_of[cname], conditions[cname] = _condition_settings(cname, table)
+        try:  # the one validation of the condition's settings
+            run_of[cname] = base.replace(**settings_of[cname])
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"condition {cname!r}: {exc}") from None
     tasks = tuple(
         Task(
             name=f"{_trajectory_label(t)}/{c}",
             trajectory=t,
             condition=c,
-            settings={"trajectory": t, **physics, **settings_of[c]},
+            settings=run_of[c],
+            # A disturbance's recovery is its own: measured against the run without it.
+            deviation_from="undisturbed" if run_of[c].disturbances else "start",
         )
         for t in trajectories
         for c in conditions

@@ -75,7 +75,7 @@ def suite_seconds(suite: str) -> float:
 
     total = 0.0
     for task in loaded_suite(suite).tasks:
-        duration = task.settings.get("duration") or get_trajectory(task.trajectory).duration
+        duration = task.settings.duration or get_trajectory(task.trajectory).duration
         total += duration
     return total
 
@@ -102,12 +102,10 @@ def split_cost(
     """
     loaded = loaded_suite(suite)
     # The score reads the platform's RMS error alone: a disturbed task's undisturbed twin
-    # run (for the deviation metrics) changes no score, and costs 3 of a split's 10 runs.
-    lean = {"deviation_from": "start"}
+    # run (for the deviation metrics) changes no score, and costs 3 of a split's 10 runs:
+    # the deviation is measured from the start (RunConfig's default), with no twin.
     configs = [
-        RunConfig.of(
-            controller=spec, name=task.name, **{**task.settings, **(physics or {}), **lean}
-        )
+        RunConfig(spec, task.trajectory, task.settings.replace(**(physics or {})), task.name)
         for spec in specs
         for task in loaded.tasks
     ]
