@@ -292,7 +292,6 @@ def leaderboard(scores: Sequence[tuple[Path, dict[str, Any]]], suite: Suite) -> 
     for _, _, entry, score, _, _, _ in rows:
         if _family(entry) is not None:
             families.setdefault(_family(entry), []).append(score)
-    conditions = list(suite.conditions)
     lines = [
         f"{suite.name} (version {suite.version}, digest {suite.digest}): score = "
         f"{suite.reference_controller}'s platform RMS error / the controller's, geometric "
@@ -306,48 +305,60 @@ def leaderboard(scores: Sequence[tuple[Path, dict[str, Any]]], suite: Suite) -> 
             (r for r in rows if r[2].get("track", "benchmark") == track),
             key=lambda r: (r[6], -r[3], r[0].name),  # failed tasks first, then score
         )
-        if not mine:
-            continue
-        lines += [
-            "",
-            f"**{track.capitalize()} track** — {description}",
-            "",
-            "| rank | entry | score [95 % CI] | over seeds | "
-            + " | ".join(conditions)
-            + " | failed | energy (J/task) | at V_max | tuning cost |",
-            "|---|---|---|---|" + "---|" * len(conditions) + "---|---|---|---|",
-        ]
-        for rank, (_, doc, entry, score, low, high, failed) in enumerate(mine, 1):
-            by = {c: math.exp(float(np.mean(v))) for c, v in _task_logs(doc, suite).items()}
-            family = families.get(_family(entry), []) if _family(entry) else []
-            seeds = (
-                f"{min(family):.3f}–{max(family):.3f} ({len(family)} seeds)"
-                if len(family) > 1
-                else "-"
-            )
-            energy, saturated = _effort(doc)
-            lines.append(
-                f"| {rank} | {_cell(entry['label'])} | **{_number(score)}** "
-                f"[{_number(low)}, {_number(high)}] | {seeds} | "
-                + " | ".join(_number(by.get(c)) for c in conditions)
-                + f" | {failed} of {len(doc['tasks'])} | "
-                + ("-" if energy is None else f"{energy:.1f}")
-                + " | "
-                + ("-" if saturated is None else f"{saturated:.1%}")
-                + f" | {_cell(_cost_text(entry))} |"
-            )
-    others = [(p, d) for p, d in scores if (p, d) not in ranked]
-    if others:
-        lines += [
-            "",
-            "Not ranked (another suite or version, or not every task; rerun "
-            "`maryland-bench score`):",
-        ]
-        for path, doc in others:
-            frozen = doc["suite"]
-            lines.append(
-                f"- {path.name}: `{_cell(doc['controller'])}` on {frozen.get('name')} version "
-                f"{frozen.get('version')}, digest {frozen.get('digest')}, "
-                f"{len(doc['tasks'])} of its tasks"
-            )
+        if mine:
+            lines += _track_table(track, description, mine, families, suite)
+    lines += _unranked([(p, d) for p, d in scores if (p, d) not in ranked])
     return "\n".join(lines)
+
+
+def _track_table(
+    track: str, description: str, rows: list[tuple], families: dict, suite: Suite
+) -> list[str]:
+    """One track's table, its rows ranked already: (path, doc, entry, score, low, high,
+    failed) each."""
+    conditions = list(suite.conditions)
+    lines = [
+        "",
+        f"**{track.capitalize()} track** — {description}",
+        "",
+        "| rank | entry | score [95 % CI] | over seeds | "
+        + " | ".join(conditions)
+        + " | failed | energy (J/task) | at V_max | tuning cost |",
+        "|---|---|---|---|" + "---|" * len(conditions) + "---|---|---|---|",
+    ]
+    for rank, (_, doc, entry, score, low, high, failed) in enumerate(rows, 1):
+        by = {c: math.exp(float(np.mean(v))) for c, v in _task_logs(doc, suite).items()}
+        family = families.get(_family(entry), []) if _family(entry) else []
+        seeds = (
+            f"{min(family):.3f}–{max(family):.3f} ({len(family)} seeds)" if len(family) > 1 else "-"
+        )
+        energy, saturated = _effort(doc)
+        lines.append(
+            f"| {rank} | {_cell(entry['label'])} | **{_number(score)}** "
+            f"[{_number(low)}, {_number(high)}] | {seeds} | "
+            + " | ".join(_number(by.get(c)) for c in conditions)
+            + f" | {failed} of {len(doc['tasks'])} | "
+            + ("-" if energy is None else f"{energy:.1f}")
+            + " | "
+            + ("-" if saturated is None else f"{saturated:.1%}")
+            + f" | {_cell(_cost_text(entry))} |"
+        )
+    return lines
+
+
+def _unranked(others: list[tuple[Path, dict[str, Any]]]) -> list[str]:
+    """The lines naming the score files left out (another suite or version, a subset)."""
+    if not others:
+        return []
+    lines = [
+        "",
+        "Not ranked (another suite or version, or not every task; rerun `maryland-bench score`):",
+    ]
+    for path, doc in others:
+        frozen = doc["suite"]
+        lines.append(
+            f"- {path.name}: `{_cell(doc['controller'])}` on {frozen.get('name')} version "
+            f"{frozen.get('version')}, digest {frozen.get('digest')}, "
+            f"{len(doc['tasks'])} of its tasks"
+        )
+    return lines

@@ -395,48 +395,63 @@ def plot_scores(doc: dict[str, Any], baselines: dict[str, dict[str, Any]], path:
     path : Path
         The PNG to write.
     """
-    from scipy.stats import bootstrap
-
-    from .score import SCORE_FLOOR
-
-    def logs_by_condition(d: dict[str, Any]) -> dict[str, np.ndarray]:
-        out: dict[str, list[float]] = {}
-        for t in d["tasks"]:
-            s = t.get("score") if t.get("status") == "ok" else None
-            ok = isinstance(s, int | float) and np.isfinite(s)
-            out.setdefault(t["condition"], []).append(
-                np.log(max(s, SCORE_FLOOR) if ok else SCORE_FLOOR)
-            )
-        return {c: np.array(v) for c, v in out.items()}
-
-    def effort(d: dict[str, Any]) -> float | None:
-        e = [t["summary"].get("electrical_energy_j") for t in d["tasks"] if t.get("summary")]
-        return float(np.mean(e)) if e and all(isinstance(v, int | float) for v in e) else None
-
-    mine = logs_by_condition(doc)
-    conditions = list(mine)
     fig, (ax, pareto) = plt.subplots(
         1, 2, figsize=(12.0, 4.8), gridspec_kw={"width_ratios": [1.6, 1.0]}
     )
     fig.subplots_adjust(left=0.07, right=0.98, top=0.86, bottom=0.2, wspace=0.3)
+    _plot_conditions(ax, doc, baselines)
+    _plot_pareto(pareto, doc, baselines)
+    return save_figure(fig, path)
+
+
+def _logs_by_condition(doc: dict[str, Any]) -> dict[str, np.ndarray]:
+    """Per condition, the log of each task's score (a failed task at the floor)."""
+    from .score import SCORE_FLOOR
+
+    out: dict[str, list[float]] = {}
+    for t in doc["tasks"]:
+        s = t.get("score") if t.get("status") == "ok" else None
+        ok = isinstance(s, int | float) and np.isfinite(s)
+        out.setdefault(t["condition"], []).append(
+            np.log(max(s, SCORE_FLOOR) if ok else SCORE_FLOOR)
+        )
+    return {c: np.array(v) for c, v in out.items()}
+
+
+def _effort(doc: dict[str, Any]) -> float | None:
+    """Mean electrical energy per task (J), or None where a task has none."""
+    e = [t["summary"].get("electrical_energy_j") for t in doc["tasks"] if t.get("summary")]
+    return float(np.mean(e)) if e and all(isinstance(v, int | float) for v in e) else None
+
+
+def _geometric_interval(logs: np.ndarray) -> tuple[float, float, float]:
+    """(geometric mean, 95 % interval low, high) of scores given by their logs: a
+    percentile bootstrap of the mean log (no interval for one task or equal ones)."""
+    from scipy.stats import bootstrap
+
+    centre = float(np.exp(logs.mean()))
+    if logs.size < 2 or np.ptp(logs) == 0:
+        return centre, centre, centre
+    ci = bootstrap(
+        (logs,), np.mean, n_resamples=2000, method="percentile", rng=np.random.default_rng(0)
+    ).confidence_interval
+    return centre, float(np.exp(ci.low)), float(np.exp(ci.high))
+
+
+def _plot_conditions(ax, doc: dict[str, Any], baselines: dict[str, dict[str, Any]]) -> None:
+    """The entry's score per condition with its interval, the others' as grey ticks."""
+    from .score import SCORE_FLOOR
+
+    mine = _logs_by_condition(doc)
+    conditions = list(mine)
     x = np.arange(len(conditions))
-    centre, low, high = [], [], []
-    for c in conditions:
-        v = mine[c]
-        centre.append(float(np.exp(v.mean())))
-        if v.size > 1 and np.ptp(v) > 0:
-            ci = bootstrap(
-                (v,), np.mean, n_resamples=2000, method="percentile", rng=np.random.default_rng(0)
-            ).confidence_interval
-            low.append(float(np.exp(ci.low))), high.append(float(np.exp(ci.high)))
-        else:
-            low.append(centre[-1]), high.append(centre[-1])
+    centre, low, high = np.array([_geometric_interval(mine[c]) for c in conditions]).T
     name = _entry_name(doc)
     ax.bar(x, centre, 0.6, color="C0", alpha=0.85, label=name)
     ax.errorbar(
         x,
         centre,
-        yerr=[np.subtract(centre, low), np.subtract(high, centre)],
+        yerr=[centre - low, high - centre],
         fmt="none",
         ecolor="k",
         capsize=3,
@@ -444,7 +459,7 @@ def plot_scores(doc: dict[str, Any], baselines: dict[str, dict[str, Any]], path:
         label="95 % interval over the tasks",
     )
     for k, other in enumerate(baselines.values()):
-        theirs = logs_by_condition(other)
+        theirs = _logs_by_condition(other)
         ys = [float(np.exp(theirs[c].mean())) if c in theirs else np.nan for c in conditions]
         ax.plot(x, ys, "_", color="0.45", ms=18, mew=1.2, label="other entries" if k == 0 else None)
     ax.axhline(1.0, color="k", lw=0.8, ls="--")
@@ -461,34 +476,39 @@ def plot_scores(doc: dict[str, Any], baselines: dict[str, dict[str, Any]], path:
         + (f" (overall {total:.3f})" if total is not None else ""),
         fontsize=10,
     )
+
+
+def _plot_pareto(ax, doc: dict[str, Any], baselines: dict[str, dict[str, Any]]) -> None:
+    """Error (1 / score) against effort of every entry, the lower-left front drawn."""
     points = []
-    for label, d in {name: doc, **{_entry_name(o): o for o in baselines.values()}}.items():
-        e, score = effort(d), d.get("score")
+    for label, d in {
+        _entry_name(doc): doc,
+        **{_entry_name(o): o for o in baselines.values()},
+    }.items():
+        e, score = _effort(d), d.get("score")
         if e is not None and score:
             points.append((label, 1.0 / score, e, d is doc))
-    front = sorted(points, key=lambda p: (p[1], p[2]))
-    best, pareto_pts = np.inf, []
-    for p in front:
+    best, front = np.inf, []
+    for p in sorted(points, key=lambda p: (p[1], p[2])):
         if p[2] < best:
             best = p[2]
-            pareto_pts.append(p)
-    if len(pareto_pts) > 1:
-        pareto.plot(
-            [p[1] for p in pareto_pts],
-            [p[2] for p in pareto_pts],
+            front.append(p)
+    if len(front) > 1:
+        ax.plot(
+            [p[1] for p in front],
+            [p[2] for p in front],
             "-",
             color="0.7",
             lw=1,
             label="Pareto front",
         )
     for label, err, e, is_mine in points:
-        pareto.plot(err, e, "o", color="C0" if is_mine else "0.45", ms=7 if is_mine else 5)
-        pareto.annotate(label, (err, e), fontsize=6, xytext=(3, 3), textcoords="offset points")
-    pareto.set_xscale("log")
-    pareto.set_xlabel("error: 1 / score (reference = 1)")
-    pareto.set_ylabel("effort: electrical energy per task (J)")
-    pareto.set_title("error against effort (lower left is better)", fontsize=10)
-    pareto.grid(alpha=0.3)
-    if len(pareto_pts) > 1:
-        pareto.legend(fontsize=7)
-    return save_figure(fig, path)
+        ax.plot(err, e, "o", color="C0" if is_mine else "0.45", ms=7 if is_mine else 5)
+        ax.annotate(label, (err, e), fontsize=6, xytext=(3, 3), textcoords="offset points")
+    ax.set_xscale("log")
+    ax.set_xlabel("error: 1 / score (reference = 1)")
+    ax.set_ylabel("effort: electrical energy per task (J)")
+    ax.set_title("error against effort (lower left is better)", fontsize=10)
+    ax.grid(alpha=0.3)
+    if len(front) > 1:
+        ax.legend(fontsize=7)

@@ -95,63 +95,16 @@ def _baselines(folder: Path, doc: dict) -> dict[str, dict]:
 def cmd_score(args: argparse.Namespace) -> int:
     """Score a controller on a suite (or `--check` a stored score)."""
     from ..bench import score
-    from ..bench.outputs import check_output_folder, publish, write_json
-    from ..bench.provenance import engine_note
+    from ..bench.outputs import check_output_folder
     from ..bench.registry import build_controller
     from ..bench.suite import DEFAULT_SUITE, load_suite
 
     timer = Timer()
     if args.check:
-        if args.controller is not None:
-            raise ValueError("give a CONTROLLER or --check SCORE.json, not both")
-        ignored = [
-            flag
-            for flag, value in (
-                ("--tasks", args.tasks),
-                ("--suite", args.suite),
-                ("--out", args.out),
-            )
-            if value is not None
-        ]
-        if ignored:
-            raise ValueError(
-                f"--check reruns the stored score as it was made: {', '.join(ignored)} "
-                "do not apply (it writes nothing)"
-            )
-        doc, suite = score.load_score(args.check)
-        note = engine_note(doc["versions"], args.check)
-        if note:
-            print(note)
-        problems, exact, notes = score.check_score(
-            doc, suite, jobs=args.jobs, progress=not args.quiet
-        )
-        for line in notes:
-            print(f"note: {line}")
-        subject = f"{args.check} ({_entry_label(doc)} on {suite.name}, {len(doc['tasks'])} tasks)"
-        if not report_check("score check", subject, problems, exact):
-            return 1
-        print(timer.summary())
-        return 0
+        return _check_stored(args, timer)
     if args.controller is None:
         raise ValueError("give a CONTROLLER to score (or --check SCORE.json)")
-    controller, entry = args.controller, None
-    if ".json" in controller.split("(")[0]:  # a tuning file (TUNING.json or TUNING.json:LABEL)
-        from ..experiments.tuning import tuned_entry
-
-        controller, entry = tuned_entry(controller)
-    elif controller.split("(")[0].endswith(".npz"):  # a policy file (maryland-bench learn)
-        from ..bench.policies import policy_entry
-
-        controller, entry = policy_entry(controller)
-    elif "," in controller.split("(")[0]:
-        raise ValueError("score takes one controller; run it once per controller")
-    else:
-        from ..bench.registry import anchored_spec
-
-        anchored = anchored_spec(controller)
-        if anchored != controller:  # a user's file: kept by its absolute path, shown as given
-            entry = {"label": controller, "track": "benchmark", "objective": None}
-            controller = anchored
+    controller, entry = _scored_entry(args.controller)
     out = check_output_folder(args.out or "results")
     suite = load_suite(args.suite or DEFAULT_SUITE)
     build_controller(controller)  # a bad spec is bad input, before any run
@@ -165,6 +118,69 @@ def cmd_score(args: argparse.Namespace) -> int:
     )
     timer.add("simulation", sum(t["wall_time_s"] for t in doc["tasks"]))
     print(scorecard(doc))
+    _publish_score(out, doc, args)
+    print(timer.summary().replace("simulation", "simulation (summed over workers)"))
+    for name in doc["failed"]:
+        t = next(t for t in doc["tasks"] if t["name"] == name)
+        print(f"FAILED {name}: {t['reason']}", file=sys.stderr)
+    return 1 if doc["failed"] else 0
+
+
+def _check_stored(args: argparse.Namespace, timer: Timer) -> int:
+    """`score --check SCORE.json`: rerun a stored score as it was made; 0 if it reproduces."""
+    from ..bench import score
+    from ..bench.provenance import engine_note
+
+    if args.controller is not None:
+        raise ValueError("give a CONTROLLER or --check SCORE.json, not both")
+    given = (("--tasks", args.tasks), ("--suite", args.suite), ("--out", args.out))
+    ignored = [flag for flag, value in given if value is not None]
+    if ignored:
+        raise ValueError(
+            f"--check reruns the stored score as it was made: {', '.join(ignored)} "
+            "do not apply (it writes nothing)"
+        )
+    doc, suite = score.load_score(args.check)
+    note = engine_note(doc["versions"], args.check)
+    if note:
+        print(note)
+    problems, exact, notes = score.check_score(doc, suite, jobs=args.jobs, progress=not args.quiet)
+    for line in notes:
+        print(f"note: {line}")
+    subject = f"{args.check} ({_entry_label(doc)} on {suite.name}, {len(doc['tasks'])} tasks)"
+    if not report_check("score check", subject, problems, exact):
+        return 1
+    print(timer.summary())
+    return 0
+
+
+def _scored_entry(text: str) -> tuple[str, dict | None]:
+    """(the controller spec to run, its leaderboard entry or None) of `score`'s CONTROLLER:
+    a spec, a tuning file TUNING.json[:LABEL], or a policy file POLICY.npz."""
+    head = text.split("(")[0]
+    if ".json" in head:  # a tuning file (TUNING.json or TUNING.json:LABEL)
+        from ..experiments.tuning import tuned_entry
+
+        return tuned_entry(text)
+    if head.endswith(".npz"):  # a policy file (maryland-bench learn)
+        from ..bench.policies import policy_entry
+
+        return policy_entry(text)
+    if "," in head:
+        raise ValueError("score takes one controller; run it once per controller")
+    from ..bench.registry import anchored_spec
+
+    anchored = anchored_spec(text)
+    if anchored != text:  # a user's file: kept by its absolute path, shown as given
+        return anchored, {"label": text, "track": "benchmark", "objective": None}
+    return text, None
+
+
+def _publish_score(out: Path, doc: dict, args: argparse.Namespace) -> None:
+    """score.json and (unless --no-figures) scores.png into `out`, as one set or none: a
+    failed plot leaves the previous score and figure as they were."""
+    from ..bench.outputs import publish, write_json
+
     written = ["score.json"] + ([] if args.no_figures else ["scores.png"])
 
     def write(tmp: Path) -> None:
@@ -175,16 +191,11 @@ def cmd_score(args: argparse.Namespace) -> int:
             baselines = args.baselines or committed_scores(doc["suite"]["name"])
             plot_scores(doc, _baselines(Path(baselines), doc), tmp / "scores.png")
 
-    try:  # one set or none: a failed plot leaves the previous score and figure as they were
+    try:
         publish(out, write, "score.json", ["scores.png"])
     except (OSError, ValueError) as exc:
         raise WritingFailed(f"writing the score to {out} failed: {exc}") from exc
     print(f"wrote {', '.join(written)} to {out}/")
-    print(timer.summary().replace("simulation", "simulation (summed over workers)"))
-    for name in doc["failed"]:
-        t = next(t for t in doc["tasks"] if t["name"] == name)
-        print(f"FAILED {name}: {t['reason']}", file=sys.stderr)
-    return 1 if doc["failed"] else 0
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
