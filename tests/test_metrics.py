@@ -97,3 +97,33 @@ def test_overshoot_after_switch():
     # A response that approaches from below never overshoots.
     rad, _ = overshoot(r.t, np.minimum(r.theta, r.theta_des), r.theta_des, r.switch_times)
     np.testing.assert_allclose(rad[0], 0.0)
+
+
+def test_aggregates_are_declared_once_and_documented():
+    """Each aggregate is its metric reduced over the motors, the score's summary and a
+    study's rows take the same one, and docs/metrics.md lists every one."""
+    from pathlib import Path
+
+    from maryland_mj.bench.metrics import AGGREGATES, aggregate, recovery
+    from maryland_mj.bench.report import SUMMARY_AGGREGATES, summary_rows
+    from maryland_mj.bench.score import SCORE_SUMMARY
+
+    r = synthetic()
+    m = compute_metrics(r)
+    assert aggregate("sse_torque", m) == sum(m["sse_torque"])
+    assert aggregate("voltage_saturation_fraction", m) == 1.0
+    assert aggregate("platform_rms_error_mm", m) == pytest.approx(5.0)
+    assert aggregate("max_overshoot_deg", m) == pytest.approx(
+        np.degrees(max(m["overshoot_rad"][0]))
+    )
+    assert aggregate("disturbance_peak_deviation_rad", m) is None  # no disturbance: no value
+    assert aggregate("peak_voltage_v", m) is None  # a metric the run did not give
+    assert recovery(m) == (None, None)
+    assert recovery({"disturbance_recovery_s": [[0.1, None, 0.2]]}) == (False, None)
+    assert recovery({"disturbance_recovery_s": [[0.1, 0.3], [0.2, 0.0]]}) == (True, 0.3)
+    assert set(SCORE_SUMMARY) - {"disturbance_recovery_s"} <= set(AGGREGATES)
+    assert set(SUMMARY_AGGREGATES) <= set(AGGREGATES)
+    (row,) = summary_rows([{"labels": {}, "name": "x", "status": "ok", "metrics": m}])
+    assert row["sse_torque"] == aggregate("sse_torque", m)
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "metrics.md").read_text()
+    assert all(f"`{name}`" in docs for name in AGGREGATES), "docs/metrics.md, Aggregates"

@@ -12,13 +12,14 @@ froze them, else within the cross-engine tolerance).
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from maryland_mj import cli
 from maryland_mj.bench.provenance import CROSS_ENGINE_RTOL, engine_differences
-from maryland_mj.bench.score import SCHEMA, SCORE_METRICS, overall_score, task_score
+from maryland_mj.bench.score import SCHEMA, SCORE_SUMMARY, overall_score, task_score
 from maryland_mj.bench.suite import load_suite, suite_path, tasks_digest
 from maryland_mj.experiments.tuning import RANDOM_HELDOUT
 
@@ -163,7 +164,7 @@ def test_score_json_follows_its_schema(sample_score, suite):
     assert len(doc["fingerprint"]) == 16 and doc["failed"] == []
     assert doc["reference"]["controller"] == "stiff_pid"
     for task in doc["tasks"]:
-        assert task["status"] == "ok" and set(task["summary"]) <= set(SCORE_METRICS)
+        assert task["status"] == "ok" and set(task["summary"]) <= set(SCORE_SUMMARY)
         assert {
             "platform_rms_error_mm",
             "sse_torque",
@@ -336,3 +337,17 @@ def test_a_suite_with_an_edited_reference_number_is_refused(tmp_path):
     forged.write_text(text.replace('"paper/ideal" = 7.97', '"paper/ideal" = 8.97', 1))
     with pytest.raises(ValueError, match=r"its frozen reference .* is not what maryland-v1 froze"):
         load_suite(forged, check_reachable=False)
+
+
+def test_committed_summaries_are_the_aggregates_of_their_metrics():
+    """A score's per-task summary is `metrics.AGGREGATES` of the task's stored metrics, key
+    for key and bit for bit, on every task of a committed score (disturbed ones too)."""
+    from maryland_mj.bench.score import _summary
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks/scores/maryland-v2/adrc.json"
+    doc = json.loads(path.read_text())
+    ok = [t for t in doc["tasks"] if t["status"] == "ok"]
+    assert len(ok) == len(doc["tasks"]) == 63
+    for task in ok:
+        summary = _summary(task["metrics"])
+        assert list(summary.items()) == list(task["summary"].items()), task["name"]

@@ -203,8 +203,8 @@ def test_disturbance_and_sensor_studies_run_and_summarise():
     )
     for row, entry in zip(rows, entries, strict=True):
         peak = max(max(d) for d in entry["metrics"]["disturbance_peak_deviation_rad"])
-        assert row["peak_deviation_mrad"] == pytest.approx(1e3 * peak)
-        assert row["peak_deviation_mrad"] > 0.1  # each disturbance moved the joints
+        assert row["disturbance_peak_deviation_rad"] == pytest.approx(peak)
+        assert row["disturbance_peak_deviation_rad"] > 1e-4  # each disturbance moved the joints
         assert row["iae_angle"] == pytest.approx(sum(entry["metrics"]["iae_angle"]))
 
 

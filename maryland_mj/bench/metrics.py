@@ -42,6 +42,9 @@ lists of three numbers in limb order.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -50,12 +53,15 @@ from numpy.typing import NDArray
 from ..simulation import SimulationResult
 
 __all__ = [
+    "AGGREGATES",
     "CSV_METRICS",
     "DEVIATION_REFERENCES",
     "METRIC_UNITS",
     "RECOVERY_FLOOR_RAD",
     "RECOVERY_FRACTION",
     "STARTUP_S",
+    "Aggregate",
+    "aggregate",
     "compute_metrics",
     "disturbance_response",
     "overshoot",
@@ -120,6 +126,104 @@ CSV_METRICS = (
     "peak_current_a",
 )
 """The per-motor metrics written to metrics.csv, in column order."""
+
+
+@dataclass(frozen=True)
+class Aggregate:
+    """One number of a run from one of its metrics: its values over the motors (and
+    switches, disturbances) reduced by `over`, times `scale`."""
+
+    metric: str
+    """The metric it reduces (a `METRIC_UNITS` key, or one a caller adds: the score's
+    ``peak_voltage_v`` and ``current_saturation_fraction``)."""
+    over: Callable[[list[float]], float]
+    """`sum` or `max` of the flattened values, in their order."""
+    unit: str
+    description: str
+    scale: float = 1.0
+    """From the metric's unit to `unit`."""
+    empty: float | None = None
+    """The value of a metric with no values (no switch, no disturbance)."""
+
+
+AGGREGATES = {
+    "platform_rms_error_mm": Aggregate(
+        "platform_rms_error_m", max, "mm", "RMS of |p − p_d| over the run", scale=1e3
+    ),
+    "platform_peak_error_mm": Aggregate(
+        "platform_peak_error_m", max, "mm", "max |p − p_d| over the run", scale=1e3
+    ),
+    "sse_torque": Aggregate("sse_torque", sum, "N²·m²", "Σ over the motors of sse_torque"),
+    "mse_torque": Aggregate("mse_torque", sum, "N²·m²", "Σ over the motors of mse_torque"),
+    "sse_angle": Aggregate("sse_angle", sum, "rad²", "Σ over the motors of sse_angle"),
+    "mse_angle": Aggregate("mse_angle", sum, "rad²", "Σ over the motors of mse_angle"),
+    "iae_angle": Aggregate("iae_angle", sum, "rad·s", "Σ over the motors of Σ_k |θ_d − θ| Tc"),
+    "itae_angle": Aggregate("itae_angle", sum, "rad·s²", "Σ over the motors of the ITAE"),
+    "max_overshoot_deg": Aggregate(
+        "overshoot_rad",
+        max,
+        "deg",
+        "largest overshoot over the switches and motors",
+        scale=180 / math.pi,
+        empty=0.0,
+    ),
+    "peak_voltage_v": Aggregate("peak_voltage_v", max, "V", "max over motors and samples of |V|"),
+    "voltage_saturation_fraction": Aggregate(
+        "saturation_fraction", max, "1", "largest share over the motors of samples at |V| = V_max"
+    ),
+    "peak_current_a": Aggregate("peak_current_a", max, "A", "max over motors and samples of |i|"),
+    "current_saturation_fraction": Aggregate(
+        "current_saturation_fraction",
+        max,
+        "1",
+        "largest share over the motors of samples at |i| >= V_max/Ra",
+    ),
+    "electrical_energy_j": Aggregate(
+        "electrical_energy_j", sum, "J", "Σ over the motors of Σ_k V_k i_k Tc"
+    ),
+    "disturbance_peak_deviation_rad": Aggregate(
+        "disturbance_peak_deviation_rad", max, "rad", "largest deviation over the disturbances"
+    ),
+    "disturbance_iae_rad_s": Aggregate(
+        "disturbance_iae_rad_s", sum, "rad·s", "Σ over disturbances and motors of its IAE"
+    ),
+}
+"""Every aggregate of a run, declared once: the score's per-task summary
+(`bench.score.SCORE_SUMMARY`) and a study's or sweep's summary rows
+(`bench.report.summary_rows`) take theirs from here, by these names. The recovery time
+(`disturbance_recovery_s`, the slowest motor's; None when one is not back) is computed
+by `recovery` beside them: it is no plain reduction."""
+
+
+def aggregate(name: str, metrics: dict[str, Any]) -> float | None:
+    """The aggregate `name` (`AGGREGATES`) of one run's metrics; None where the metric is
+    missing or None (no platform error in a decoupled run that left the workspace)."""
+    spec = AGGREGATES[name]
+    value = metrics.get(spec.metric)
+    if value is None:
+        return None
+    values = _flattened(value)
+    if not values:
+        return spec.empty
+    reduced = spec.over(values)
+    return reduced if spec.scale == 1.0 else spec.scale * reduced
+
+
+def recovery(metrics: dict[str, Any]) -> tuple[bool | None, float | None]:
+    """(whether every motor came back after every disturbance, the slowest recovery (s)):
+    (None, None) without disturbances, (False, None) when one did not come back."""
+    times = _flattened(metrics.get("disturbance_recovery_s") or [])
+    if not times:
+        return None, None
+    if any(t is None for t in times):
+        return False, None
+    return True, max(times)
+
+
+def _flattened(value: Any) -> list:
+    if isinstance(value, list | tuple):
+        return [x for v in value for x in _flattened(v)]
+    return [value]
 
 
 def _per_joint(x: NDArray) -> list[float]:

@@ -253,8 +253,8 @@ _LOG_SCALED = (
     "mse_torque",
     "mse_angle",
     "iae_angle",
-    "deviation_iae_mrad_s",
-    "peak_deviation_mrad",
+    "disturbance_iae_rad_s",
+    "disturbance_peak_deviation_rad",
 )
 """Summary columns plotted on a log axis (they span decades across controllers)."""
 

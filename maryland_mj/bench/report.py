@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from .metrics import aggregate, recovery
 from .runs import RunRecord
 
 __all__ = ["TABLE_COLUMNS", "paper_table", "runs_table", "summary_rows", "summary_table"]
@@ -114,51 +114,39 @@ def runs_table(records: Sequence[RunRecord]) -> str:
 # --------------------------------------------------------------------------- studies
 
 
+SUMMARY_AGGREGATES = (
+    *("sse_torque", "sse_angle", "mse_torque", "mse_angle", "max_overshoot_deg"),
+    *("platform_rms_error_mm", "voltage_saturation_fraction", "iae_angle", "itae_angle"),
+    *("electrical_energy_j", "peak_current_a", "disturbance_peak_deviation_rad"),
+    "disturbance_iae_rad_s",
+)
+"""The aggregates (`metrics.AGGREGATES`) in a study's or sweep's summary rows."""
+
+
 def summary_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per case: its labels, status, Σ over motors of the torque and angle SSE and MSE, max
-    overshoot (deg), platform RMS error (mm), saturation (max over motors), Σ IAE (rad·s)
-    and ITAE (rad·s²) of the angle, Σ electrical energy (J), peak current (A, max over
-    motors), and for its disturbances the peak deviation (mrad, max over disturbances and
-    motors), Σ IAE of the deviation (mrad·s), whether all recovered and the longest
-    recovery time (s; None if one did not recover, or there were none), wall time (s).
+    """Per case: its labels, name, status and reason, the `SUMMARY_AGGREGATES` of its
+    metrics (by the names and in the units of `metrics.AGGREGATES`: the same as a score's
+    summary), whether every motor recovered from every disturbance
+    (``disturbance_recovered``, None without disturbances) and the slowest recovery
+    (``disturbance_recovery_s``, s; None when one did not come back), and its wall time
+    (s). A failed case has None for each.
 
     SSE sums samples taken at the control period, so it scales with the number of samples:
     compare runs with different control periods by MSE."""
     rows = []
     for e in entries:
-        m = e.get("metrics") or {}
         ok = e["status"] == "ok"
-        over = [v for switch in m.get("overshoot_rad", []) for v in switch] if ok else []
-        rms = m.get("platform_rms_error_m") if ok else None
-        peaks = [v for d in m.get("disturbance_peak_deviation_rad", []) for v in d] if ok else []
-        recovery = [v for d in m.get("disturbance_recovery_s", []) for v in d] if ok else []
-        recovered = None if not recovery else all(v is not None for v in recovery)
-        deviation_iae = m.get("disturbance_iae_rad_s", []) if ok else []
+        m = (e.get("metrics") or {}) if ok else {}
+        recovered, slowest = recovery(m)
         rows.append(
             {
                 **e["labels"],
                 "name": e["name"],
                 "status": e["status"],
                 "reason": e.get("reason", ""),
-                "sse_torque": sum(m["sse_torque"]) if ok else None,
-                "sse_angle": sum(m["sse_angle"]) if ok else None,
-                "mse_torque": sum(m["mse_torque"]) if ok else None,
-                "mse_angle": sum(m["mse_angle"]) if ok else None,
-                "max_overshoot_deg": math.degrees(max(over)) if over else (0.0 if ok else None),
-                "platform_rms_error_mm": None if rms is None else rms * 1e3,
-                "saturation": max(m["saturation_fraction"]) if ok else None,
-                "iae_angle": sum(m["iae_angle"]) if ok and "iae_angle" in m else None,
-                "itae_angle": sum(m["itae_angle"]) if ok and "itae_angle" in m else None,
-                "energy_j": sum(m["electrical_energy_j"]) if ok else None,
-                "peak_current_a": max(m["peak_current_a"])
-                if ok and "peak_current_a" in m
-                else None,
-                "peak_deviation_mrad": 1e3 * max(peaks) if peaks else None,
-                "deviation_iae_mrad_s": (
-                    1e3 * sum(sum(d) for d in deviation_iae) if deviation_iae else None
-                ),
-                "recovered": recovered,
-                "recovery_s": max(recovery) if recovered else None,
+                **{name: aggregate(name, m) if ok else None for name in SUMMARY_AGGREGATES},
+                "disturbance_recovered": recovered,
+                "disturbance_recovery_s": slowest,
                 "wall_time_s": e.get("wall_time_s", 0.0),
             }
         )
@@ -172,7 +160,7 @@ TABLE_COLUMNS = (
     "mse_angle",
     "max_overshoot_deg",
     "platform_rms_error_mm",
-    "saturation",
+    "voltage_saturation_fraction",
 )
 """The summary columns a study's table shows unless it names its own (`Study.columns`)."""
 
@@ -187,7 +175,8 @@ def summary_table(
 
     def fmt(v: Any, col: str, row: dict[str, Any]) -> str:
         if v is None:
-            return "never" if col == "recovery_s" and row.get("recovered") is False else "—"
+            not_back = col == "disturbance_recovery_s" and row.get("disturbance_recovered") is False
+            return "never" if not_back else "—"
         if isinstance(v, float):
             return f"{v:.4g}"
         return str(v)

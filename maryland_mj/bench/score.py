@@ -30,6 +30,7 @@ from maryland_mj.controllers.base import Controller
 
 from ..physics.sensors import quantises
 from .baseline import DEFAULT_TOLERANCE, QUANTISED_RTOL, TOLERANCES, compare
+from .metrics import aggregate, recovery
 from .provenance import case_fingerprint, engine_differences, reproduction_rtol, versions
 from .runs import RunConfig, RunRecord, execute, execute_many, run_all
 from .suite import DEFAULT_SUITE, Suite, available_suites, load_suite
@@ -38,7 +39,7 @@ __all__ = [
     "PRIMARY",
     "SCHEMA",
     "SCORE_FLOOR",
-    "SCORE_METRICS",
+    "SCORE_SUMMARY",
     "check_score",
     "execute_task",
     "load_score",
@@ -58,21 +59,15 @@ SCORE_FLOOR = 0.01
 PRIMARY = "platform_rms_error_mm"
 """The primary measure: the RMS of |p − p_d| over the run (mm)."""
 
-SCORE_METRICS = {
-    "platform_rms_error_mm": "RMS of |p − p_d| over the run (mm), the primary measure",
-    "platform_peak_error_mm": "max |p − p_d| (mm)",
-    "sse_torque": "Σ over motors and samples of (Tm_des − Tm)² (N²·m²), the paper's measure",
-    "mse_torque": "sse_torque / samples, summed over the motors (N²·m²)",
-    "iae_angle": "Σ over motors of Σ_k |θ_d − θ| Tc (rad·s)",
-    "peak_voltage_v": "max over motors and samples of |V| (V)",
-    "voltage_saturation_fraction": "largest share over the motors of samples at |V| = V_max",
-    "peak_current_a": "max over motors and samples of |i| (A)",
-    "current_saturation_fraction": "largest share over the motors of samples at |i| >= V_max/Ra",
-    "electrical_energy_j": "Σ over motors of Σ_k V_k i_k Tc (J)",
-    "disturbance_peak_deviation_rad": "largest deviation from the undisturbed twin (rad)",
-    "disturbance_recovery_s": "slowest motor's recovery (s); null: not back by the run's end",
-}
-"""The per-task summary in score.json (all metrics of the run are kept beside it)."""
+SCORE_SUMMARY = (
+    *("platform_rms_error_mm", "platform_peak_error_mm", "sse_torque", "mse_torque"),
+    *("iae_angle", "peak_voltage_v", "voltage_saturation_fraction", "peak_current_a"),
+    *("current_saturation_fraction", "electrical_energy_j", "disturbance_peak_deviation_rad"),
+    "disturbance_recovery_s",
+)
+"""The per-task summary in score.json, in its order (all metrics of the run are kept
+beside it): aggregates of `metrics.AGGREGATES` (their meaning and unit there) and the
+slowest recovery (`metrics.recovery`); the disturbance ones only for a disturbed task."""
 
 
 def execute_task(config: RunConfig) -> RunRecord:
@@ -106,29 +101,13 @@ def _scored(record: RunRecord) -> RunRecord:
 
 
 def _summary(metrics: dict[str, Any]) -> dict[str, Any]:
-    """The `SCORE_METRICS` of one run's metrics (None where the run has no platform error)."""
-    rms, peak = metrics["platform_rms_error_m"], metrics["platform_peak_error_m"]
-    recovery = [x for per in metrics["disturbance_recovery_s"] for x in per]
-    out = {
-        "platform_rms_error_mm": None if rms is None else 1e3 * rms,
-        "platform_peak_error_mm": None if peak is None else 1e3 * peak,
-        "sse_torque": sum(metrics["sse_torque"]),
-        "mse_torque": sum(metrics["mse_torque"]),
-        "iae_angle": sum(metrics["iae_angle"]),
-        "peak_voltage_v": max(metrics["peak_voltage_v"]),
-        "voltage_saturation_fraction": max(metrics["saturation_fraction"]),
-        "peak_current_a": max(metrics["peak_current_a"]),
-        "current_saturation_fraction": max(metrics["current_saturation_fraction"]),
-        "electrical_energy_j": sum(metrics["electrical_energy_j"]),
-        "disturbance_peak_deviation_rad": max(
-            (x for per in metrics["disturbance_peak_deviation_rad"] for x in per), default=None
-        ),
-        "disturbance_recovery_s": (
-            None if not recovery or any(x is None for x in recovery) else max(recovery)
-        ),
-    }
-    if not recovery:
-        out.pop("disturbance_peak_deviation_rad"), out.pop("disturbance_recovery_s")
+    """The `SCORE_SUMMARY` of one run's metrics (None where the run has no platform error)."""
+    recovered, slowest = recovery(metrics)
+    out = {}
+    for name in SCORE_SUMMARY:
+        if name.startswith("disturbance_") and recovered is None:
+            continue  # an undisturbed task
+        out[name] = slowest if name == "disturbance_recovery_s" else aggregate(name, metrics)
     return out
 
 

@@ -169,24 +169,27 @@ DISTURBANCES = {
 a push sideways and down on the platform; the platform mass doubled."""
 
 DISTURBANCE_COLUMNS = (
-    "peak_deviation_mrad",
-    "recovery_s",
-    "deviation_iae_mrad_s",
+    "disturbance_peak_deviation_rad",
+    "disturbance_recovery_s",
+    "disturbance_iae_rad_s",
     "iae_angle",
     "itae_angle",
-    "energy_j",
+    "electrical_energy_j",
     "peak_current_a",
 )
 
 DISTURBANCE_PANELS = (
-    ("peak_deviation_mrad", "peak angle deviation (mrad)"),
-    ("recovery_s", "recovery time (s)"),
-    ("deviation_iae_mrad_s", "Σ IAE of the deviation (mrad·s)"),
+    ("disturbance_peak_deviation_rad", "peak angle deviation (rad)"),
+    ("disturbance_recovery_s", "recovery time (s)"),
+    ("disturbance_iae_rad_s", "Σ IAE of the deviation (rad·s)"),
 )
 """The plot panels of a study or sweep with disturbances."""
 
 
-_TRACKING_COLUMNS = ("mse_torque", "mse_angle", "iae_angle", "max_overshoot_deg", "saturation")
+_TRACKING_COLUMNS = (
+    *("mse_torque", "mse_angle", "iae_angle", "max_overshoot_deg"),
+    "voltage_saturation_fraction",
+)
 """The table columns of the studies on the paper trajectory that vary the rig."""
 
 
