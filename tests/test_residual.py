@@ -229,7 +229,7 @@ def test_learn_refuses_bad_input_before_any_work(tmp_path, capsys):
         (["--cpu-minutes", "0"], "--cpu-minutes must be in"),
         (["--envs", "0"], "--envs must be"),
         (["--base", "nope"], "unknown controller 'nope'"),
-        (["--base", "missing.json:pid"], "no tuning file missing.json"),
+        (["--base", "missing.json:pid"], "tuned gains file missing.json not found"),
     ]:
         assert cli.main(["learn", *argv, "--out", str(out)]) == 2
         err = capsys.readouterr().err

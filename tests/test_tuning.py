@@ -791,3 +791,19 @@ def test_committed_benchmark_tuning_is_converged_inside_its_space_and_reproducib
     label, entry = next(iter(doc["controllers"].items()))
     (again,) = split_cost(tuning.TRAIN_SPLIT, [entry["controller"]])
     assert_reproduces(again["cost"], entry["train_cost"], doc, sensors={"encoder_counts": 1})
+
+
+def test_a_committed_tuning_is_found_by_its_name_from_any_folder(tmp_path, monkeypatch):
+    """`score NAME.json:LABEL` and `learn --base NAME.json:LABEL` take a committed tuning
+    by its file name alone, as a committed policy is taken by its name."""
+    from maryland_mj.documents import shipped_file
+    from maryland_mj.experiments.tuning import tuned_entry
+
+    committed = shipped_file("tuned", "benchmark_seed0.json")
+    monkeypatch.chdir(tmp_path)
+    assert tuned_entry("benchmark_seed0.json:stiff_pid") == tuned_entry(f"{committed}:stiff_pid")
+    with pytest.raises(ValueError, match=r"tuned gains file nosuch\.json not found"):
+        tuned_entry("nosuch.json:stiff_pid")
+    (tmp_path / "benchmark_seed0.json").write_text("{}")  # a file here is the one meant
+    with pytest.raises(ValueError, match=r"benchmark_seed0\.json is malformed"):
+        tuned_entry("benchmark_seed0.json:stiff_pid")

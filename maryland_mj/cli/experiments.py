@@ -297,24 +297,15 @@ LEARN_BASE = "benchmark_seed0.json:stiff_pid"
 
 def _base_spec(text: str) -> str:
     """A base controller's spec from `--base`: a spec, or TUNING.json:LABEL (a path, or a
-    committed tuning's name in maryland_mj/tuned/)."""
+    committed tuning's name: `tuning.tuned_entry`)."""
     if ".json" not in text.split("(")[0]:
         from ..bench.registry import anchored_spec, build_controller
 
         build_controller(text)
         return anchored_spec(text)
-    from ..documents import shipped_file
     from ..experiments.tuning import tuned_entry
 
-    stem, _, label = text.partition(".json")  # label: "" or ":LABEL"
-    file = stem + ".json"
-    if not Path(file).is_file() and "/" not in file:
-        try:
-            file = str(shipped_file("tuned", file))
-        except FileNotFoundError:
-            raise ValueError(f"--base: no tuning file {file} here nor committed") from None
-    spec, _ = tuned_entry(file + label)
-    return spec
+    return tuned_entry(text)[0]
 
 
 def cmd_learn(args: argparse.Namespace) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -9,7 +10,7 @@ from typing import Any
 
 from ...bench.outputs import write_json
 from ...bench.registry import build_controller
-from ...documents import read_document
+from ...documents import read_document, shipped_file
 from ...simulation import RunSettings
 from .protocol import LEGACY_PARAMS, LEGACY_PHYSICS, Protocol
 
@@ -160,7 +161,9 @@ def tuned_entry(reference: str) -> tuple[str, dict[str, Any]]:
     ----------
     reference : str
         ``TUNING.json`` (a file of one controller) or ``TUNING.json:LABEL`` (one of its
-        controllers, by the label it was tuned under, e.g. ``fopid``).
+        controllers, by the label it was tuned under, e.g. ``fopid``); a bare file name
+        that is no file here is a committed tuning (``maryland_mj/tuned/``), found from
+        any folder.
 
     Returns
     -------
@@ -185,6 +188,9 @@ def tuned_entry(reference: str) -> tuple[str, dict[str, Any]]:
 
     text, _, label = reference.rpartition(":") if ".json:" in reference else (reference, "", "")
     path = Path(text)
+    if not path.is_file() and "/" not in text:
+        with contextlib.suppress(FileNotFoundError):  # else `load` names the missing file
+            path = shipped_file("tuned", text)
     doc = load(path)
     controllers = doc["controllers"]
     if not label:
