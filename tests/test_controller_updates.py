@@ -87,3 +87,40 @@ def test_grunwald_letnikov_update_is_the_array_formula():
     expected, integral = gl_reference(ref, errors)
     np.testing.assert_array_equal(updates, expected)
     np.testing.assert_array_equal(ctrl.integral, integral)
+
+
+def test_the_default_batch_is_each_controllers_own_update():
+    """A class without a batch of its own is driven by `EachUpdate`: each instance's
+    `update` on its row, the same voltages; a row that raises or gives no three floats is
+    rejected (NaN row), and `keep` drops stopped rows."""
+    from maryland_mj.controllers.base import Controller, EachUpdate
+
+    class Gain(Controller):
+        def __init__(self, k):
+            self.k = k
+
+        def update(self, obs):
+            if self.k == 0:
+                raise RuntimeError("no gain")
+            if self.k < 0:
+                return [1.0, 2.0, 3.0]  # a list, not an array: its run's own checks decide
+            return self.k * (obs.theta_des - obs.theta)
+
+    controllers = [Gain(1.0), Gain(0.0), Gain(2.0), Gain(-1.0)]
+    assert Gain.batch(controllers) == []
+    update = EachUpdate(controllers, [0, 1, 2, 3])
+    rng = np.random.default_rng(0)
+    fields = ("theta", "omega", "theta_des", "omega_des", "alpha_des", "torque_des", "voltage_ff")
+    obs = Observation(t=0.1, **{name: rng.normal(size=(4, 3)) for name in fields})
+    volts = update.update(obs)
+    for row in (0, 2):
+        own = Observation(t=0.1, theta=obs.theta[row], theta_des=obs.theta_des[row])
+        np.testing.assert_array_equal(volts[row], controllers[row].update(own))
+    assert set(update.rejected) == {1, 3} and np.isnan(volts[[1, 3]]).all()
+    assert isinstance(update.rejected[1], RuntimeError) and update.rejected[3] == [1.0, 2.0, 3.0]
+    update.keep(np.array([True, False, True, False]))
+    volts = update.update(
+        Observation(t=0.2, theta=obs.theta[[0, 2]], theta_des=obs.theta_des[[0, 2]])
+    )
+    assert volts.shape == (2, 3) and not update.rejected
+    np.testing.assert_array_equal(volts[1], 2.0 * (obs.theta_des[2] - obs.theta[2]))

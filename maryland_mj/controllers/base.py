@@ -27,11 +27,12 @@ Batches. A runner of many runs in lockstep (`maryland_mj.simulation.simulate_bat
 each controller class, through the class method `Controller.batch`, which of its
 instances it can update together; it gives those one `Observation` whose arrays have
 shape (n, 3), a row per run, and takes back (n, 3) voltages from the `BatchUpdate`.
-Every other controller is updated alone with `update(obs)`, as in a single run: a
-class that only writes `update` runs in a batch unchanged. A class that declares
-batches promises the same bits as its `update`, one instance at a time. A subclass
-that overrides `update` must override `batch` too; the built-in ones refuse (return
-no batch) for a class whose `update` is not theirs.
+Every other controller is driven by `EachUpdate`, the default batch: its own
+`update(obs)` row by row, as in a single run, so that a class that only writes `update`
+runs in a batch unchanged and the runner speaks to every controller the same way. A
+class that declares batches promises the same bits as its `update`, one instance at a
+time. A subclass that overrides `update` must override `batch` too; the built-in ones
+refuse (return no batch) for a class whose `update` is not theirs.
 """
 
 from __future__ import annotations
@@ -39,8 +40,8 @@ from __future__ import annotations
 import inspect
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import ClassVar
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -140,6 +141,10 @@ class BatchUpdate(ABC):
 
     def __init__(self, members: Sequence[int]) -> None:
         self.members = list(members)
+        self.rejected: dict[int, Any] = {}
+        """After `update`: the rows whose controller gave no three float64 voltages this
+        period, row → the exception it raised or what it returned (their voltage rows
+        are NaN); the runner ends those runs alone, with their own checks and messages."""
 
     @abstractmethod
     def update(self, obs: Observation) -> NDArray[np.float64]:
@@ -152,6 +157,57 @@ class BatchUpdate(ABC):
     @abstractmethod
     def finish(self) -> None:
         """Leave every controller in the state its own updates would have left it."""
+
+
+_OBSERVED = tuple(f.name for f in fields(Observation) if f.name != "t")
+"""The per-joint fields of an `Observation` (each a row of a batch's)."""
+
+
+class EachUpdate(BatchUpdate):
+    """The default batch: each controller's own `update`, one row at a time, on an
+    `Observation` of its own filled with its row (views of the batch's rows).
+
+    A controller that raises, or returns anything but a float64 array of shape (3,),
+    is `rejected` for that period (its row NaN): the runner then ends its run alone.
+
+    Parameters
+    ----------
+    controllers : sequence of Controller
+        The instances given to `Controller.batch`.
+    members : sequence of int
+        The positions of those this update drives.
+    """
+
+    def __init__(self, controllers: Sequence[Controller], members: Sequence[int]) -> None:
+        super().__init__(members)
+        self.controllers = [controllers[i] for i in self.members]
+        self.observations = [Observation() for _ in self.members]
+
+    def update(self, obs: Observation) -> NDArray[np.float64]:
+        volts = np.empty((len(self.controllers), 3))
+        self.rejected = {}
+        pairs = zip(self.controllers, self.observations, strict=True)
+        for row, (controller, own) in enumerate(pairs):
+            own.t = obs.t
+            for name in _OBSERVED:
+                setattr(own, name, getattr(obs, name)[row])
+            try:
+                volt = controller.update(own)
+            except Exception as exc:  # that run's controller failed: the run ends alone
+                volt = exc
+            if isinstance(volt, np.ndarray) and volt.shape == (3,) and volt.dtype == np.float64:
+                volts[row] = volt
+            else:
+                self.rejected[row] = volt
+                volts[row] = np.nan
+        return volts
+
+    def keep(self, mask: NDArray[np.bool_]) -> None:
+        self.controllers = [c for c, kept in zip(self.controllers, mask, strict=True) if kept]
+        self.observations = [o for o, kept in zip(self.observations, mask, strict=True) if kept]
+
+    def finish(self) -> None:
+        """Nothing to hand back: each controller's own `update` kept its state."""
 
 
 class Controller(ABC):
@@ -195,7 +251,7 @@ class Controller(ABC):
     @classmethod
     def batch(cls, controllers: Sequence[Controller]) -> list[BatchUpdate]:
         """Updates of several of `controllers` at once (instances of exactly this class,
-        reset); those not in any are updated one at a time. Default: none."""
+        reset); the runner drives those not in any by `EachUpdate`. Default: none."""
         return []
 
     def describe(self) -> dict:

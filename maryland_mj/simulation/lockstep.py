@@ -7,7 +7,8 @@ period the MuJoCo plant of every run still going is stepped by one call of
 `mujoco.batch.Batch.step`, which runs the MjData of all runs on a pool of threads and
 keeps each run's whole integration state (warm start included) between calls. The
 controllers are updated together where their class says it can (`Controller.batch`:
-PID and FOPID, gains as arrays over the batch), one at a time otherwise.
+PID and FOPID, gains as arrays over the batch), through `EachUpdate` (each one's own
+`update`, row by row) otherwise.
 
 Why `mujoco.batch` and not `mujoco.rollout`: a rollout call starts each run from a
 state vector and a warm start given to it, but gives back only the state
@@ -40,7 +41,7 @@ import numpy as np
 from mujoco.batch import Batch, SimulationError
 from numpy.typing import NDArray
 
-from maryland_mj.controllers.base import BatchUpdate, Controller, Observation
+from maryland_mj.controllers.base import BatchUpdate, Controller, EachUpdate, Observation
 
 from ..physics.motor_callbacks import batch_motor_callbacks
 from ..physics.sensors import pwm_levels, quantise_angle
@@ -233,21 +234,23 @@ class _Member:
 
 
 class _Controllers:
-    """The members' controllers: batches of a class that can (`Controller.batch`), and
-    the others, each updated by its own `update` (`alone`)."""
+    """The members' controllers as batch updates only: those of a class that can
+    (`Controller.batch`), and `EachUpdate` (each one's own `update`) for the rest."""
 
     def __init__(self, members: list[_Member]) -> None:
         by_class: dict[type, list[_Member]] = {}
         for m in members:
             by_class.setdefault(type(m.controller), []).append(m)
         self.batches: list[tuple[BatchUpdate, list[_Member]]] = []
-        batched: set[int] = set()
         for cls, group in by_class.items():
-            for update in cls.batch([m.controller for m in group]):
-                chosen = [group[i] for i in update.members]
-                self.batches.append((update, chosen))
-                batched.update(id(m) for m in chosen)
-        self.alone = [m for m in members if id(m) not in batched]
+            controllers = [m.controller for m in group]
+            updates = cls.batch(controllers)
+            covered = {i for update in updates for i in update.members}
+            rest = [i for i in range(len(group)) if i not in covered]
+            if rest:
+                updates = [*updates, EachUpdate(controllers, rest)]
+            for update in updates:
+                self.batches.append((update, [group[i] for i in update.members]))
 
     def finish(self) -> None:
         for update, _ in self.batches:
@@ -690,11 +693,11 @@ class _Vectorised:
     the disturbances (`MujocoPlant.drive`) — is here one NumPy operation over the runs
     (`_RowSensors`, `_RowDisturbances`), on logs that are rows of batch-wide arrays; the
     values are the same, element by element, so each run is still `simulate`'s bit for
-    bit. Controllers are updated in batches (`Controller.batch`), or alone by their own
-    `update` where their class declares none. A voltage that is not three finite values
-    within ±V_max, and a run's last sample, go through the run's own `ClosedLoop.hold`
-    (its checks and errors, word for word). Runs may have different lengths: one that
-    has had its last sample stops, the others go on.
+    bit. Controllers are updated in batches only (`Controller.batch`, and `EachUpdate`
+    — each one's own `update`, row by row — where their class declares none). A voltage
+    that is not three finite values within ±V_max, and a run's last sample, go through
+    the run's own `ClosedLoop.hold` (its checks and errors, word for word). Runs may have
+    different lengths: one that has had its last sample stops, the others go on.
     """
 
     def __init__(self, lockstep: _Lockstep, physics, controllers: _Controllers) -> None:
@@ -734,15 +737,12 @@ class _Vectorised:
         # The batch row of member i is i (`_Lockstep._batch`).
         self.position = {id(m): i for i, m in enumerate(self.members)}
         self.residuals = physics.residual
-        # A controller updated alone is shown its own Observation (reused, as simulate's).
-        self.own_obs = {id(m): Observation() for m in controllers.alone}
         self._plan(self.members)
 
     def _plan(self, going: list[_Member]) -> None:
         """Each controller batch's members still going and where their rows are: a slice
         of every row while all members of the batch go on in row order (views, no
-        copies), else their row numbers; and the controllers updated alone that go on.
-        Called when a run stops, not every period."""
+        copies), else their row numbers. Called when a run stops, not every period."""
         ids = {id(m) for m in going}
         plan = []
         for number, (update, chosen) in enumerate(self.controllers.batches):
@@ -757,7 +757,6 @@ class _Vectorised:
             everyone = len(chosen) == len(self.members) and (at == np.arange(at.size)).all()
             plan.append((update, slice(None) if everyone else at, Observation()))
         self.plan = plan
-        self.alone = [m for m in self.controllers.alone if id(m) in ids]
 
     def run(self, n_sub: int, remeasure: bool) -> None:
         """Period by period: log, measure, update, check the voltages, disturb, step,
@@ -861,26 +860,19 @@ class _Vectorised:
     def _update(self, k: int, theta: NDArray, omega: NDArray) -> tuple[NDArray, dict]:
         """Every controller's voltages of sample k, as rows of one (n, 3) array by member
         row (rows of members that have stopped hold nothing of meaning), and by row what
-        a controller updated alone gave that is not three floats, or raised: that goes
-        through its run's own `hold`."""
+        a controller gave that is not three floats, or raised (`BatchUpdate.rejected`):
+        that goes through its run's own `hold`."""
         plan = self.plan
-        raw: dict[int, Any] = {}
-        if not self.alone and len(plan) == 1 and isinstance(plan[0][1], slice):
-            return self._batch_update(k, *plan[0], theta, omega), raw  # one batch of all
+        if len(plan) == 1 and isinstance(plan[0][1], slice):  # one batch of all, in order
+            update = plan[0][0]
+            volts = self._batch_update(k, *plan[0], theta, omega)
+            return volts, dict(update.rejected)
         volts = np.zeros((len(self.members), 3))
+        raw: dict[int, Any] = {}
         for update, at, obs in plan:
             volts[at] = self._batch_update(k, update, at, obs, theta, omega)
-        for m in self.alone:
-            i = self.position[id(m)]
-            try:
-                volt = m.controller.update(self._fill(self.own_obs[id(m)], k, i, theta, omega))
-            except Exception as exc:  # the run's controller failed: that run stops
-                raw[i] = exc
-                continue
-            if isinstance(volt, np.ndarray) and volt.shape == (3,) and volt.dtype == np.float64:
-                volts[i] = volt
-            else:
-                raw[i] = volt
+            for row, value in update.rejected.items():
+                raw[row if isinstance(at, slice) else int(at[row])] = value
         return volts, raw
 
     def _fill(self, obs: Observation, k: int, at, theta: NDArray, omega: NDArray) -> Observation:
