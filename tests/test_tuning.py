@@ -807,3 +807,16 @@ def test_a_committed_tuning_is_found_by_its_name_from_any_folder(tmp_path, monke
     (tmp_path / "benchmark_seed0.json").write_text("{}")  # a file here is the one meant
     with pytest.raises(ValueError, match=r"benchmark_seed0\.json is malformed"):
         tuned_entry("benchmark_seed0.json:stiff_pid")
+
+
+def test_the_physics_check_tolerance_knows_the_splits_rig():
+    """The score objective's splits run a rig task (encoder, PWM): its physics check
+    allows the quantised tolerance; the paper objectives on ideal sensors do not."""
+    from maryland_mj.bench import accuracy
+    from maryland_mj.experiments.tuning.evaluation import _quantised
+
+    assert _quantised(Protocol())  # maryland-train-v1 and -validation-v1 have a rig task
+    assert not _quantised(Protocol(**FAST))
+    rig = RunSettings(sensors={"encoder_counts": 4096})
+    assert _quantised(Protocol(settings=rig, **FAST))
+    assert accuracy.QUANTISED_RTOL > accuracy.RTOL

@@ -163,7 +163,7 @@ def _quantised(protocol: Protocol) -> bool:
     """Whether a run of the protocol goes through an encoder or a PWM amplifier."""
     if protocol.on_splits:  # the splits as the objective loaded them (once per process)
         return any(
-            quantises(t.settings.get("sensors"))
+            quantises(t.settings.sensors)
             for name in (protocol.split, protocol.validation)
             for t in loaded_suite(name).tasks
         )
