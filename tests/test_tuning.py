@@ -820,3 +820,22 @@ def test_the_physics_check_tolerance_knows_the_splits_rig():
     rig = RunSettings(sensors={"encoder_counts": 4096})
     assert _quantised(Protocol(settings=rig, **FAST))
     assert accuracy.QUANTISED_RTOL > accuracy.RTOL
+
+
+def test_a_tuning_label_may_hold_colons(tmp_path):
+    """`TUNING.json:mine.py:MyPD` (docs/controllers.md): the label is everything after the
+    file's name, a user's file:Class included."""
+    import json
+
+    from maryland_mj.documents import shipped_file
+    from maryland_mj.experiments.tuning import tuned_entry
+
+    doc = json.loads(shipped_file("tuned", "benchmark_seed0.json").read_text())
+    doc["controllers"] = {"mine.py:MyPD": doc["controllers"]["stiff_pid"]}
+    doc["comparisons"] = []  # they named the file's other labels
+    path = tmp_path / "mine.json"
+    path.write_text(json.dumps(doc))
+    spec, entry = tuned_entry(f"{path}:mine.py:MyPD")
+    assert spec == doc["controllers"]["mine.py:MyPD"]["controller"]
+    assert entry["controller"] == "mine.py:MyPD"
+    assert tuned_entry(str(path))[0] == spec  # one controller: the label may be left out

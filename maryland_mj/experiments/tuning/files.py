@@ -186,7 +186,9 @@ def tuned_entry(reference: str) -> tuple[str, dict[str, Any]]:
 
     from ...bench.leaderboard import track_of
 
-    text, _, label = reference.rpartition(":") if ".json:" in reference else (reference, "", "")
+    # The label follows the file's name and may hold colons itself (``mine.py:MyPD``).
+    text, _, label = reference.partition(".json:")
+    text = text + ".json" if label else reference
     path = Path(text)
     if not path.is_file() and "/" not in text:
         with contextlib.suppress(FileNotFoundError):  # else `load` names the missing file
