@@ -200,3 +200,13 @@ def test_the_committed_leaderboard_is_what_its_scores_give(suite_name):
     if suite_name == DEFAULT_SUITE:  # README shows the default suite's board, tables and all
         readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
         assert committed.split("\n", 1)[1].strip() in readme
+
+
+def test_the_folder_score_wrote_is_read_without_its_record_of_outputs(tmp_path):
+    """`score --out DIR` leaves its record of what it wrote (`outputs.MANIFEST`, a hidden
+    JSON file) beside score.json; `leaderboard --scores DIR` reads the score alone."""
+    from maryland_mj.bench.outputs import MANIFEST
+
+    _write(tmp_path, "score", _doc("mine", lambda k, t: 1.5))
+    (tmp_path / MANIFEST).write_text('{"written": ["score.json"]}')
+    assert [p.name for p, _ in read_scores(tmp_path)] == ["score.json"]

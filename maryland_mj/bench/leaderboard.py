@@ -71,7 +71,8 @@ def track_of(objective: str | None) -> str:
 
 
 def read_scores(folder: str | Path) -> list[tuple[Path, dict[str, Any]]]:
-    """Every score document in `folder` (`*.json`, sorted by name).
+    """Every score document in `folder` (`*.json`, sorted by name; not hidden files, such
+    as the record of what a command wrote there, `outputs.MANIFEST`).
 
     Raises
     ------
@@ -84,6 +85,8 @@ def read_scores(folder: str | Path) -> list[tuple[Path, dict[str, Any]]]:
         raise ValueError(f"scores folder {folder} does not exist")
     found = []
     for path in sorted(folder.glob("*.json")):
+        if path.name.startswith("."):  # `score --out` writes its record of outputs there
+            continue
         doc = read_document(path, "score file", fmt="json")
         if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
             raise ValueError(f"score file {path} is no {SCHEMA['name']} v{SCHEMA['version']} score")
