@@ -380,8 +380,7 @@ class MarylandTrackingEnv(gymnasium.Env):
     def _ended(self, exc: SimulationDiverged) -> None:
         """The episode diverged outside `running` (in a batch): with its MuJoCo messages,
         as `running` adds them."""
-        messages = tuple(self._loop.messages)
-        self._diverged = str(SimulationDiverged(exc.time, exc.reason, messages))
+        self._diverged = str(exc.with_messages(self._loop.messages))
 
     def _voltage(self, action) -> NDArray[np.float64]:
         action = np.asarray(action, dtype=float)

@@ -144,7 +144,7 @@ def summary_rows(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "name": e["name"],
                 "status": e["status"],
                 "reason": e.get("reason", ""),
-                **{name: aggregate(name, m) if ok else None for name in SUMMARY_AGGREGATES},
+                **{name: aggregate(name, m) for name in SUMMARY_AGGREGATES},  # None if failed
                 "disturbance_recovered": recovered,
                 "disturbance_recovery_s": slowest,
                 "wall_time_s": e.get("wall_time_s", 0.0),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import glob
 import inspect
 import sys
@@ -17,27 +18,28 @@ from .common import Failed, Timer, WritingFailed, print_random_heldout
 from .options import FORMATTER, add_jobs_option, add_run_options, run_settings
 
 
-def _knob_type(name: str) -> type:
-    """The type a `Protocol` field's option reads: its annotation without None (a tuple:
-    a list of names)."""
+@functools.cache
+def _knob_types() -> dict[str, type]:
+    """The type each `Protocol` field's option reads: its annotation without None (a
+    tuple: a list of names). Once per process: the annotations are evaluated here."""
     from ..experiments.tuning import Protocol
 
-    hint = typing.get_type_hints(Protocol)[name]
-    base = next((t for t in typing.get_args(hint) if t is not type(None)), hint)
-    return typing.get_origin(base) or base
+    types = {}
+    for name, hint in typing.get_type_hints(Protocol).items():
+        base = next((t for t in typing.get_args(hint) if t is not type(None)), hint)
+        types[name] = typing.get_origin(base) or base
+    return types
 
 
 def add_protocol_options(p: argparse.ArgumentParser) -> None:
-    """One option per `Protocol` field (`Protocol.knobs`): its help, choices and default
-    come from the field, so that a new field is an option of `tune` with no code here.
-    A field whose default depends on the objective (None) is left to `Protocol`."""
+    """One option per `Protocol` field (`Protocol.knobs`): its names, help, choices and
+    default come from the field, so that a new field is an option of `tune` with no code
+    here. A field whose default depends on the objective (None) is left to `Protocol`."""
     from ..experiments.tuning import Protocol
 
     for f in Protocol.knobs():
-        meta, kind = f.metadata, _knob_type(f.name)
-        flags = [meta["flag"] or "--" + f.name.replace("_", "-")]
-        if f.name == "cost":
-            flags.append("--cost")  # the option's older name
+        meta, kind = f.metadata, _knob_types()[f.name]
+        flags = meta["flags"] or ("--" + f.name.replace("_", "-"),)
         if kind is tuple:  # names, as one comma-separated text ('' for none)
             p.add_argument(*flags, dest=f.name, default=None, metavar="NAMES", help=meta["help"])
             continue
@@ -53,7 +55,7 @@ def _protocol(args: argparse.Namespace):
 
     values = {f.name: getattr(args, f.name) for f in Protocol.knobs()}
     for name, value in values.items():
-        if value is not None and _knob_type(name) is tuple:
+        if value is not None and _knob_types()[name] is tuple:
             values[name] = tuple(item.strip() for item in value.split(",") if item.strip())
     return Protocol(**values, settings=run_settings(args))
 

@@ -50,6 +50,7 @@ __all__ = [
     "ERROR_SIGNALS",
     "BatchUpdate",
     "Controller",
+    "EachUpdate",
     "JointController",
     "Observation",
     "SearchSpace",

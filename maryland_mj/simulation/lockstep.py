@@ -638,6 +638,8 @@ class _Lockstep:
                 continue
             self.members.append(_Member(index, controller, loop))
         self.threads, self.motor, self.physics_class = threads, motor, physics
+        # Member i is row i of the physics (`_batch`).
+        self.row_of = {id(m): row for row, m in enumerate(self.members)}
 
     def run(self) -> list[SimulationResult | Exception]:
         if self.members:
@@ -670,15 +672,14 @@ class _Lockstep:
         mj_step would have raised it."""
         if not failed:
             return
-        rows = {id(m): row for row, m in enumerate(self.members)}  # member i: row i (`_batch`)
         for m in members:
-            if rows[id(m)] in failed:
-                self._fail(m, self.physics.failure(rows[id(m)]))
+            if self.row_of[id(m)] in failed:
+                self._fail(m, self.physics.failure(self.row_of[id(m)]))
 
     def _fail(self, member: _Member, exc: Exception) -> None:
         """The member stops with `exc`, carrying its MuJoCo messages as simulate does."""
         if isinstance(exc, SimulationDiverged):
-            exc = SimulationDiverged(exc.time, exc.reason, tuple(member.messages))
+            exc = exc.with_messages(member.messages)
         # Without its traceback: its frames would keep the batch (and MuJoCo's thread
         # pool) alive for as long as the caller keeps the result.
         member.outcome = exc.with_traceback(None)
@@ -734,8 +735,7 @@ class _Vectorised:
         self.sensors = _RowSensors(loops, samples)
         self.state = {name: physics.rows[name] for name in ("qpos", "qvel", "act", "ctrl")}
         self.disturbances = _RowDisturbances(plants, samples, physics.rows)
-        # The batch row of member i is i (`_Lockstep._batch`).
-        self.position = {id(m): i for i, m in enumerate(self.members)}
+        self.position = lockstep.row_of
         self.residuals = physics.residual
         self._plan(self.members)
 

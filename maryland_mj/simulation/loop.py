@@ -146,7 +146,7 @@ class _Running:
         finally:
             self.messages.__exit__(kind, exc, traceback)
         if isinstance(exc, SimulationDiverged):  # carry MuJoCo's own words along
-            raise SimulationDiverged(exc.time, exc.reason, tuple(self.loop.messages)) from None
+            raise exc.with_messages(self.loop.messages) from None
         return False
 
 

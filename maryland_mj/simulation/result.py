@@ -30,6 +30,10 @@ class SimulationDiverged(RuntimeError):
         self.reason = reason
         self.messages = messages
 
+    def with_messages(self, messages) -> SimulationDiverged:
+        """The same divergence carrying the run's MuJoCo `messages` (a sequence of str)."""
+        return SimulationDiverged(self.time, self.reason, tuple(messages))
+
 
 @dataclass(frozen=True)
 class SimulationResult:

@@ -94,12 +94,12 @@ def random_heldout(n: int) -> dict[str, dict[str, Any]]:
     return cases
 
 
-def _knob(default: Any, help: str, *, choices=None, flag: str | None = None, older=False):
+def _knob(default: Any, help: str, *, choices=None, flags: tuple[str, ...] = (), older=False):
     """A `Protocol` field with its meaning: `help` (the `tune` option's help and the
     field's entry in the class docstring), `choices` (the registry itself, never a copy),
-    `flag` (the option where it is not ``--field-name``), `older` (a tuning file written
-    before the field existed may lack it)."""
-    meta = {"help": help, "choices": choices, "flag": flag, "older": older}
+    `flags` (the option's names where they are not ``--field-name``), `older` (a tuning
+    file written before the field existed may lack it)."""
+    meta = {"help": help, "choices": choices, "flags": flags, "older": older}
     return field(default=default, metadata=meta)
 
 
@@ -124,7 +124,7 @@ class Protocol:
         "score",
         "the objective: " + "; ".join(f"{name}: {text}" for name, text in OBJECTIVES.items()),
         choices=OBJECTIVES,
-        flag="--objective",
+        flags=("--objective", "--cost"),  # --cost: the option's older name
     )
     budget: int = _knob(400, "cost evaluations per controller, split evenly over the starts")
     starts: int = _knob(4, "starts per controller (the hand-set gains first)")
