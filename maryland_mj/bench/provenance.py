@@ -8,8 +8,9 @@ the user modules that module imports.
 
 A committed number (the baseline, a tuning) is reproduced bit for bit only by the engine
 that made it: the same MuJoCo and NumPy releases on the same architecture with the same
-NumPy SIMD kernels (`ENGINE_KEYS`; NumPy's AVX-512 and AVX2 kernels of sin, arcsin, exp
-differ in the last bit). `reproduction_rtol` says how closely a re-computation must agree:
+NumPy SIMD kernels and BLAS kernels (`ENGINE_KEYS`; NumPy's AVX-512 and AVX2 kernels of
+sin, arcsin, exp differ in the last bit, and so do OpenBLAS's SkylakeX and Haswell dot
+products). `reproduction_rtol` says how closely a re-computation must agree:
 exactly under that engine, else within the cross-engine tolerance measured in
 docs/metrics.md ("Reproducing committed numbers").
 """
@@ -41,9 +42,12 @@ __all__ = [
 _ROOT = Path(__file__).resolve().parents[2]
 
 
-ENGINE_KEYS = ("mujoco", "numpy", "machine", "numpy_simd")
+ENGINE_KEYS = ("mujoco", "numpy", "machine", "numpy_simd", "blas")
 """The entries of `versions` that decide the bits of a number: the same values, the same
-bits (MuJoCo's promise within one release on one architecture, and NumPy's kernels)."""
+bits (MuJoCo's promise within one release on one architecture, NumPy's kernels, and the
+BLAS kernels OpenBLAS chose for the CPU: an AMD EPYC with AVX-512 gets OpenBLAS's
+Haswell kernels where an Intel AVX-512 CPU gets SkylakeX ones, under the same
+`numpy_simd`, and a 15 s FOPID run then differs by 2e-11 relative)."""
 
 CROSS_ENGINE_RTOL = {"continuous": 1e-8, "quantised": 5e-3}
 """Relative agreement of a number re-computed by another engine (docs/metrics.md).
@@ -64,6 +68,22 @@ def _numpy_simd() -> str:
     return " ".join(sorted(t for t in targets if not t.startswith("baseline"))) or "baseline"
 
 
+def _blas() -> str:
+    """The BLAS libraries NumPy and SciPy run on, each as "library version kernels"
+    (OpenBLAS's kernels are chosen per CPU when it loads; OPENBLAS_CORETYPE overrides
+    the choice). SciPy's own BLAS is loaded first, so that the answer does not depend on
+    what the process imported before."""
+    import scipy.linalg  # noqa: F401  (loads SciPy's BLAS beside NumPy's)
+    from threadpoolctl import threadpool_info
+
+    found = {
+        f"{lib['internal_api']} {lib.get('version')} {lib.get('architecture')}"
+        for lib in threadpool_info()
+        if lib["user_api"] == "blas"
+    }
+    return "; ".join(sorted(found)) or "none found"
+
+
 @functools.cache
 def _versions() -> tuple[tuple[str, str], ...]:
     return (
@@ -73,12 +93,14 @@ def _versions() -> tuple[tuple[str, str], ...]:
         ("python", platform.python_version()),
         ("machine", platform.machine()),
         ("numpy_simd", _numpy_simd()),
+        ("blas", _blas()),
     )
 
 
 def versions() -> dict[str, str]:
-    """Versions of maryland-mj, MuJoCo, NumPy and Python, the architecture and NumPy's
-    SIMD kernels (for reproducibility records; `ENGINE_KEYS` decide the bits)."""
+    """Versions of maryland-mj, MuJoCo, NumPy and Python, the architecture, NumPy's SIMD
+    kernels and the BLAS kernels (for reproducibility records; `ENGINE_KEYS` decide the
+    bits)."""
     return dict(_versions())
 
 
