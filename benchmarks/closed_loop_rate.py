@@ -37,7 +37,7 @@ from maryland_mj import simulate
 from maryland_mj import simulation as sim
 from maryland_mj.controllers import FOPID, PID, paper_fopid
 from maryland_mj.physics.trajectories import Helix
-from maryland_mj.simulation import loop as sim_loop
+from maryland_mj.simulation import lockstep
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from paper_timing import replay  # the same replay for both scripts
@@ -111,16 +111,15 @@ class PhaseTimer:
 
 
 def breakdown(controller: str) -> dict[str, float]:
-    """µs per control period of each part of one `simulate` run (compiled motor, paper)."""
+    """µs per control period of each part of one `simulate` run (compiled motor, paper):
+    the loop of one run (`simulation.lockstep`) on its own MjData (`StepPhysics`)."""
     ctrl = CONTROLLERS[controller]()
     timer = PhaseTimer()
     timer.wrap(mujoco, "mj_step", PHYSICS)
-    timer.wrap(sim.MujocoPlant, "record", "logging: state, current, residual")
-    timer.wrap(sim.MujocoPlant, "drive", ADVANCE)  # the period's inputs
-    timer.wrap(sim.MujocoPlant, "step", ADVANCE)  # mj_step and the periodic check
+    timer.wrap(sim.MujocoPlant, "closure_residual", RESIDUAL)
+    timer.wrap(lockstep.StepPhysics, "step", ADVANCE)  # mj_step, the residual after it
     timer.wrap(sim.MujocoPlant, "check", CHECKS)
-    timer.wrap(sim_loop._ControllerView, "observe", "observation: references, noise")
-    timer.wrap(sim, "clip_voltage", CLIP)
+    timer.wrap(lockstep._Vectorised, "_fill", "observation: references, measured state")
     timer.wrap(ctrl, "update", UPDATE)
     try:
         run = simulate(ctrl, "paper", duration=DURATION)
@@ -129,17 +128,17 @@ def breakdown(controller: str) -> dict[str, float]:
     periods = run.t.size
     us = {phase: ns / 1e3 / periods for phase, ns in timer.ns.items()}
     # Nested calls: report each part once, exclusive of what it calls.
-    us[ADVANCE] -= us[PHYSICS] + us[CHECKS]
+    us[ADVANCE] -= us[PHYSICS] + us[RESIDUAL]
     total = run.wall_time_s * 1e6 / periods
-    us["rest: loop, voltage log, set-up, results, timers"] = total - sum(us.values())
+    us["rest: logs, voltage check, loop, set-up, results, timers"] = total - sum(us.values())
     us["total"] = total
     return us
 
 
 PHYSICS = "physics: mj_step, motor callback included"
-ADVANCE = "advance: ctrl write, call"
+ADVANCE = "advance: the physics call"
+RESIDUAL = "loop-closure residual at the state reached"
 CHECKS = "divergence checks"
-CLIP = "voltage check and clip"
 UPDATE = "controller update"
 
 

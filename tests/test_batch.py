@@ -10,7 +10,7 @@ from maryland_mj.bench.metrics import compute_metrics
 from maryland_mj.bench.registry import BUILTIN, build_controller
 from maryland_mj.controllers import FOPID, PID, Controller, JointController, paper_fopid, paper_pid
 from maryland_mj.physics.model import default_physics
-from maryland_mj.simulation import simulate_batch
+from maryland_mj.simulation import ClosedLoop, check_controller, simulate_batch
 
 SERIES = (
     "t",
@@ -96,19 +96,35 @@ def same_outcome(alone, batched):
     assert compute_metrics(batched) == compute_metrics(alone)
 
 
-def alone(make, runs, **settings):
+def stepped(controller, trajectory="paper", **settings):
+    """The run stepped period by period through its `ClosedLoop` (observe, update,
+    apply), the environment's code path: a reference apart from the row loop."""
+    check_controller(controller)
+    loop = ClosedLoop(trajectory, **settings)
+    controller.reset(loop.control_period, loop.v_max)
+    with loop.running():
+        for _ in range(loop.t.size):
+            loop.apply(controller.update(loop.observe()), f"controller {controller.name!r}")
+    return loop.result(controller)
+
+
+def alone(make, runs, run=simulate, **settings):
     out = []
     for c, own in zip(make(), runs, strict=True):
         try:
-            out.append(simulate(c, **{**settings, **own}))
+            out.append(run(c, **{**settings, **own}))
         except Exception as exc:
             out.append(exc)
     return out
 
 
 def check(make, runs=None, threads=None, **settings):
+    """Each run of the batch is `simulate` of it alone, and both are the run stepped
+    through its `ClosedLoop`."""
     runs = runs or [{}] * len(make())
-    reference = alone(make, runs, **settings)
+    reference = alone(make, runs, run=stepped, **settings)
+    for a, b in zip(reference, alone(make, runs, **settings), strict=True):
+        same_outcome(a, b)
     batched = simulate_batch(make(), runs=runs, threads=threads, **settings)
     assert len(batched) == len(reference)
     for a, b in zip(reference, batched, strict=True):
@@ -311,11 +327,26 @@ def test_a_batch_of_mixed_conditions_is_simulate_of_each_run_alone(motor, integr
     assert [r.t.size for r in results[:2]] == [121, 71]
 
 
-def test_decoupled_plant_runs_one_after_the_other_with_the_same_results():
-    def make():
-        return [paper_pid(), paper_fopid(), UserPD()]
+def test_decoupled_plants_are_rows_of_one_state_with_the_same_results():
+    """The decoupled plant's runs are rows of one state array (`DecoupledPhysics`), each
+    with its own parameters, load, disturbance and rig; a diverging run stops alone."""
+    wild = Params().replace(motor={"v_max": 1e6})
+    load = {"kind": "motor_torque", "shape": "step", "time": 0.03, "value": [0.05, 0.0, -0.02]}
 
-    check(make, plant="decoupled", duration=0.1)
+    def make():
+        return [paper_pid(), paper_fopid(), UserPD(), Runaway(), Broken()]
+
+    runs = [
+        {},
+        {"params": Params(m_p=1.5 * Params().m_p), "sensors": RIG},
+        {"disturbances": [load], "noise": {"theta": 1e-4, "seed": 3}, "duration": 0.07},
+        {"params": wild, "trajectory": "hold"},
+        {},
+    ]
+    results = check(make, runs, plant="decoupled", duration=0.1)
+    kinds = [type(r).__name__ for r in results]
+    assert kinds == ["SimulationResult"] * 4 + ["ZeroDivisionError"]
+    assert np.abs(results[3].voltage).max() > 1e3  # the runaway's supply, far beyond 36 V
 
 
 def test_the_interpreted_motor_runs_alone_through_the_row_loop_as_simulate():

@@ -13,13 +13,15 @@ By concept:
   MuJoCo's ``<dcmotor>`` ("native"); "decoupled", the paper's independent-joint model,
   each motor alone with the oracle's load along the *desired* motion, exact ZOH;
 - `references` — the desired motion and what it asks of the motors;
-- `loop` — `ClosedLoop` (one run, one period at a time: the code path of `simulate` and
-  the Gymnasium environment), the controller's view, `simulate`;
-- `lockstep` — the loop over many runs, `simulate_batch`: each run a row of one
-  `mujoco.batch.Batch` (`PhysicsBatch`, which the vector environment steps too), every
-  condition of a run (noise, sensors, PWM, disturbances, parameters, length) an
-  operation on its rows, each run still `simulate`'s bit for bit; `lockstep_key`, what
-  runs share to go in one batch;
+- `loop` — `ClosedLoop`, a run: its references, the controller's view, its plant, its
+  rare checks (`clip_voltage`, `hold`) and result; what the Gymnasium environment steps
+  one period at a time;
+- `lockstep` — the loop over rows: `simulate` (one run), `simulate_batch` (many), each
+  run still `simulate`'s bit for bit, every condition of a run (noise, sensors, PWM,
+  disturbances, parameters, length) an operation on its rows; its physics one seam
+  with three backends (`PhysicsBatch`: the rows of one `mujoco.batch.Batch`, which the
+  vector environment steps too; `StepPhysics`: one MjData; `DecoupledPhysics`);
+  `lockstep_key`, what runs share to go in one batch;
 - `result` — `SimulationResult` and `SimulationDiverged`.
 
 A real rig's imperfections are settings, all off by default: disturbances (load torques,
@@ -33,9 +35,10 @@ from .lockstep import (
     SHARED,
     PhysicsBatch,
     lockstep_key,
+    simulate,
     simulate_batch,
 )
-from .loop import ClosedLoop, check_controller, clip_voltage, reachable_run_times, simulate
+from .loop import ClosedLoop, check_controller, clip_voltage, reachable_run_times
 from .plants import CLOSURE_LIMIT_M, DecoupledPlant, MujocoPlant, Plant, mujoco_messages
 from .result import SimulationDiverged, SimulationResult
 from .settings import (

@@ -1,32 +1,44 @@
-"""The closed loop over many runs in lockstep: `simulate_batch` (one result per controller).
+"""The closed loop, over one run or many in lockstep: `simulate` and `simulate_batch`.
 
-Each run is the `ClosedLoop` that `simulate` steps (its references, sensors, noise,
-disturbances, clipping, logs and result), so a run of a batch is `simulate` of its
-controller alone, bit for bit. What changes is who advances the physics: per control
-period the MuJoCo plant of every run still going is stepped by one call of
-`mujoco.batch.Batch.step`, which runs the MjData of all runs on a pool of threads and
-keeps each run's whole integration state (warm start included) between calls. The
-controllers are updated together where their class says it can (`Controller.batch`:
-PID and FOPID, gains as arrays over the batch), through `EachUpdate` (each one's own
-`update`, row by row) otherwise.
+Every run is a row. Per control period the loop logs each row's state, shows each
+controller its sample (the references, and the rig's noise, encoder, speed by
+difference and delay acting on the plant's θ, θ̇: `_RowSensors`), updates the
+controllers, checks, clips and levels (PWM) the voltages, sets the disturbances
+(`_RowDisturbances`) and has the physics advance every row still going, each as one
+NumPy operation over the rows. A run's set-up, references, rare paths (a voltage that
+is not three finite values, its last sample: `ClosedLoop.hold`, word for word) and
+result are its `ClosedLoop`'s; `simulate` is the loop of one run, so a run of a batch
+is `simulate` of its controller alone, bit for bit (tests/test_batch.py, against the
+run stepped through its `ClosedLoop` as the environment steps it). Runs may last
+different times: one that has had its last sample, or failed, stops; the others go on.
+
+The controllers are updated in batches only: together where their class says it can
+(`Controller.batch`: PID and FOPID, gains as arrays over the batch), through
+`EachUpdate` (each one's own `update`, row by row) otherwise; a run alone is updated by
+its controller's own `update` (`_Alone`).
+
+The physics is one seam with three backends, which the loop asks only for bound row
+arrays of the state and inputs, the closure residuals, `step`, `failure`, `hook`,
+`messages` and `close` (another backend, a GPU one, plugs in there):
+
+- `PhysicsBatch`: the MuJoCo plants of many runs as the rows of one
+  `mujoco.batch.Batch`, whose `step` runs the MjData of all rows on a pool of threads
+  and keeps each row's whole integration state (warm start included) between calls;
+- `StepPhysics`: one run's own MjData stepped by `mujoco.mj_step` (a run alone, where a
+  one-row Batch costs more, and the interpreted motor, whose Python callback MuJoCo's
+  batch refuses);
+- `DecoupledPhysics`: the decoupled plants of many runs as rows of one state array,
+  each row stepped exactly by its own plant.
 
 Why `mujoco.batch` and not `mujoco.rollout`: a rollout call starts each run from a
 state vector and a warm start given to it, but gives back only the state
 (mjSTATE_FULLPHYSICS, no qacc_warmstart); the next call then starts the constraint
 solver from another point than sequential stepping does, and the runs drift apart by
 ~1e-12 within a few hundred periods (measured). `Batch` keeps mjSTATE_INTEGRATION
-(warm start included) per run and is bit-identical to sequential mj_step.
-
-The Python motor runs in the batch's threads as the compiled callback of
-`physics.motor_callbacks.batch_motor_callbacks` (keyed by each run's MjModel, stateless per
-call). The interpreted motor cannot run there (MuJoCo's batch refuses Python
-callbacks): each of its runs is the same loop over one row, whose physics is the run's
-own MjData stepped by `mujoco.mj_step` (`StepPhysics`). The loop asks of its physics
-only the row seam that `PhysicsBatch` and `StepPhysics` share (bound row arrays of the
-state and inputs, the closure residuals, `step`, `failure`, `hook`, `messages`,
-`close`): another backend (a GPU one) plugs in there. The decoupled plant has no MuJoCo
-physics to put in rows: its runs are a loop of `simulate`, one after the other, with
-the same results.
+(warm start included) per run and is bit-identical to sequential mj_step. The Python
+motor runs in the batch's threads as the compiled callback of
+`physics.motor_callbacks.batch_motor_callbacks` (keyed by each run's MjModel, stateless
+per call).
 """
 
 from __future__ import annotations
@@ -45,8 +57,9 @@ from maryland_mj.controllers.base import BatchUpdate, Controller, EachUpdate, Ob
 
 from ..physics.motor_callbacks import batch_motor_callbacks
 from ..physics.sensors import pwm_levels, quantise_angle
-from .loop import ClosedLoop, check_controller, simulate
-from .plants import CHECK_EVERY, MujocoPlant, mujoco_messages
+from ..physics.trajectories import Trajectory
+from .loop import ClosedLoop, check_controller
+from .plants import CHECK_EVERY, DecoupledPlant, MujocoPlant, mujoco_messages
 from .result import SimulationDiverged, SimulationResult
 from .settings import RunSettings, option_names
 
@@ -136,16 +149,66 @@ def simulate_batch(
         raise ValueError(f"threads must be a whole number >= 1, got {threads!r}")
     base = RunSettings() if settings is None else settings
     plant, motor = overrides.get("plant", base.plant), overrides.get("motor", base.motor)
-    if plant != "mujoco":
+    if plant == "mujoco" and motor not in BATCHED_MOTORS:  # no Batch: each its own MjData
         return [
-            _simulate_alone(c, settings, kw) for c, kw in zip(controllers, per_run, strict=True)
-        ]
-    if motor not in BATCHED_MOTORS:  # no Batch can step it: each run its own MjData
-        return [
-            _Lockstep([c], [kw], settings, motor, threads, StepPhysics).run()[0]
+            _Lockstep([c], [kw], settings, threads, StepPhysics).run()[0]
             for c, kw in zip(controllers, per_run, strict=True)
         ]
-    return _Lockstep(controllers, per_run, settings, motor, threads, PhysicsBatch).run()
+    physics = PhysicsBatch if plant == "mujoco" else DecoupledPhysics
+    return _Lockstep(controllers, per_run, settings, threads, physics).run()
+
+
+def _physics(settings: RunSettings) -> type:
+    """The physics of a run alone: its own MjData by mj_step (a one-row Batch costs
+    more), or the decoupled plant's exact step."""
+    return StepPhysics if settings.mujoco else DecoupledPhysics
+
+
+def simulate(
+    controller: Controller,
+    trajectory: str | Trajectory = "paper",
+    settings: RunSettings | None = None,
+    **overrides: Any,
+) -> SimulationResult:
+    """Run a controller on a trajectory in a plant: the loop of one run.
+
+    Parameters
+    ----------
+    controller : controllers.Controller
+        Reset once, then updated exactly once per control period.
+    trajectory : str or Trajectory
+        A name from `trajectories.TRAJECTORIES` or a `Trajectory` object.
+    settings : RunSettings, optional
+        The plant, its physics and the rig (default: `RunSettings()`: the MuJoCo plant
+        with the python motor, RK4 at 1 ms, a 1 ms control period, ideal sensors).
+    **overrides
+        `RunSettings` fields (plant, motor, variant, duration in s, dt in s, integrator,
+        control_period in s, params, nominal_params, noise, disturbances, sensors) that
+        replace those of `settings`: ``simulate(pid, "helix", duration=2.0)``.
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    TypeError
+        `controller` is not a `maryland_mj.controllers.Controller`.
+    ValueError
+        Bad settings or an unreachable trajectory (before simulating); a controller
+        that returns a voltage of the wrong shape or a non-finite one from a finite state.
+    SimulationDiverged
+        The run went unstable (NaN state, MuJoCo's bad-state warnings, or a loop-closure
+        violation beyond `CLOSURE_LIMIT_M`).
+    """
+    check_controller(controller)
+    settings = RunSettings.of(settings, **overrides)
+    physics = _physics(settings)
+    run = _Lockstep([controller], [{"trajectory": trajectory}], settings, 1, physics).run()
+    (outcome,) = run
+    if isinstance(outcome, BaseException):
+        raise outcome
+    return outcome
 
 
 def lockstep_key(settings: RunSettings) -> tuple | None:
@@ -193,16 +256,6 @@ def _per_run_settings(controllers, trajectory, runs, overrides) -> list[dict[str
     return out
 
 
-def _simulate_alone(
-    controller, settings: RunSettings | None, own: dict[str, Any]
-) -> SimulationResult | Exception:
-    own = dict(own)
-    try:
-        return simulate(controller, own.pop("trajectory"), settings, **own)
-    except Exception as exc:  # the run's own failure, given back in its place
-        return exc
-
-
 def _shared_models(plants: list[MujocoPlant]) -> list[mujoco.MjModel]:
     """The MjModel each run steps on: one per set of physical parameters.
 
@@ -238,6 +291,9 @@ class _Controllers:
     (`Controller.batch`), and `EachUpdate` (each one's own `update`) for the rest."""
 
     def __init__(self, members: list[_Member]) -> None:
+        if len(members) == 1:  # a run alone: its controller's own update, as it is
+            self.batches = [(_Alone(members[0].controller), members)]
+            return
         by_class: dict[type, list[_Member]] = {}
         for m in members:
             by_class.setdefault(type(m.controller), []).append(m)
@@ -255,6 +311,40 @@ class _Controllers:
     def finish(self) -> None:
         for update, _ in self.batches:
             update.finish()
+
+
+class _Alone(BatchUpdate):
+    """The controller of a run alone: its own `update`, shown its run's row as (3,)
+    arrays (the loop fills its observation so), its voltage given back as the row
+    (1, 3). What `EachUpdate` does for one row, without the per-period copying that
+    makes the update of many rows uniform: this is `simulate`'s update of every period.
+    A controller that raises, or returns anything but three float64 values, is
+    `rejected` (its run's own `hold` then checks it, as `simulate`'s does).
+    """
+
+    def __init__(self, controller: Controller) -> None:
+        super().__init__([0])
+        self.controller = controller
+        self.missing = np.full((1, 3), np.nan)
+
+    def update(self, obs: Observation) -> NDArray[np.float64]:
+        try:
+            volt = self.controller.update(obs)
+        except Exception as exc:  # the run ends with it, in its own `hold`
+            self.rejected = {0: exc}
+            return self.missing
+        if isinstance(volt, np.ndarray) and volt.shape == (3,) and volt.dtype == np.float64:
+            if self.rejected:
+                self.rejected = {}
+            return volt[None]
+        self.rejected = {0: volt}
+        return self.missing
+
+    def keep(self, mask: NDArray[np.bool_]) -> None:
+        """Nothing to drop: the one run stops with its loop."""
+
+    def finish(self) -> None:
+        """Nothing to hand back: the controller's own `update` kept its state."""
 
 
 def _rows(mask: list[bool] | NDArray[np.bool_]) -> slice | NDArray[np.intp] | None:
@@ -291,9 +381,9 @@ class _RowSensors:
         noisy = [v.noise_theta is not None for v in views]
         self.noisy = _rows(noisy)
         if self.noisy is not None:
-            noises = [v for v in views if v.noise_theta is not None]
-            self.noise_theta = _padded([v.noise_theta for v in noises], samples)
-            self.noise_omega = _padded([v.noise_omega for v in noises], samples)
+            noises = [v.noises for v in views if v.noises is not None]
+            self.noise_theta = _padded([theta for theta, _ in noises], samples)
+            self.noise_omega = _padded([omega for _, omega in noises], samples)
         self.coded = _rows([bool(v.counts) for v in views])
         self.counts = np.array([[v.counts] for v in views if v.counts])  # per coded run
         self.difference = _rows([v.difference for v in views])
@@ -598,17 +688,18 @@ class StepPhysics:
         """One control period of physics for the row (`rows` is None or the one row); its
         residual at the state reached as the plant measures it (`remeasure` is the
         plant's own). Returns {0} when MuJoCo or the motor raised (`failure`), else {}."""
-        plant, seen = self.plant, len(self.messages)
+        plant, messages = self.plant, self.messages
+        seen = len(messages)
         try:
             mujoco.mj_step(plant.model, plant.data, n_sub)
         except Exception as exc:  # the run's own mj_step raised: the run stops with it
             self.raised = exc
             return {0}
         finally:
-            if len(self.messages) > seen:
-                who[0].messages.extend(self.messages[seen:])
+            if len(messages) > seen:
+                who[0].messages.extend(messages[seen:])
         self.residual[0] = plant.closure_residual()
-        return set()
+        return _NO_FAILURE
 
     def failure(self, row: int) -> Exception:
         """What the last `step` raised."""
@@ -619,12 +710,57 @@ class StepPhysics:
         self.rows = self.residual = self.raised = None
 
 
-class _Lockstep:
-    """The runs of `simulate_batch` on the MuJoCo plant, one control period at a time."""
+class DecoupledPhysics:
+    """The decoupled plants of several runs as the rows of one state array (n, 3, 3):
+    per row the joints' current, speed and angle, as `DecoupledPlant.x`.
 
-    def __init__(
-        self, controllers, per_run, settings, motor: str, threads: int, physics: type
-    ) -> None:
+    The same seam as `PhysicsBatch`; each plant is `attach`ed to its row, and a period
+    of a row is its own plant's exact step (x Φ + V Γ + w, its own matrices and load),
+    the arithmetic of `simulate`'s.
+    """
+
+    def __init__(self, plants: list[DecoupledPlant], threads: int, motor: str) -> None:
+        n = len(plants)
+        self.plants = list(plants)
+        self.x, self.volt = np.empty((n, 3, 3)), np.empty((n, 3))
+        for row, p in enumerate(self.plants):
+            p.attach(self.x[row], self.volt[row])
+        x = self.x
+        # Views of the state: what the loop reads as qpos, qvel and act, and writes as ctrl.
+        self.rows = {"qpos": x[:, :, 2], "qvel": x[:, :, 1], "act": x[:, :, 0], "ctrl": self.volt}
+        self.residual = np.empty((n, 0))  # no loop closures
+        self.messages: list[str] = []
+        self.k = [0] * n  # each row's period
+
+    def hook(self) -> contextlib.AbstractContextManager:
+        """Nothing to install: no MuJoCo."""
+        return contextlib.nullcontext()
+
+    def step(self, rows: NDArray | None, n_sub: int, remeasure: bool, who: Sequence) -> set[int]:
+        """One control period of `rows` (None: every row), each by its own plant; never
+        a failure (a NaN state is found by the plant's `check`)."""
+        for row in range(len(self.plants)) if rows is None else rows.tolist():
+            self.plants[row].step(self.k[row])
+            self.k[row] += 1
+        return _NO_FAILURE
+
+    def failure(self, row: int) -> Exception:
+        raise AssertionError("the decoupled plant's step never fails")
+
+    def close(self) -> None:
+        """Nothing to free (the plants keep their rows' arrays as their own)."""
+
+
+_NO_FAILURE: frozenset[int] = frozenset()
+"""What a period of physics in which no row failed returns."""
+
+
+class _Lockstep:
+    """The runs of `simulate` and `simulate_batch`, one control period at a time, as the
+    rows of one `physics` (a class of the row seam: `PhysicsBatch`, `StepPhysics`,
+    `DecoupledPhysics`)."""
+
+    def __init__(self, controllers, per_run, settings, threads: int, physics: type) -> None:
         self.outcomes: list[SimulationResult | Exception | None] = [None] * len(controllers)
         self.members: list[_Member] = []
         for index, (controller, own) in enumerate(zip(controllers, per_run, strict=True)):
@@ -637,7 +773,7 @@ class _Lockstep:
                 self.outcomes[index] = exc
                 continue
             self.members.append(_Member(index, controller, loop))
-        self.threads, self.motor, self.physics_class = threads, motor, physics
+        self.threads, self.physics_class = threads, physics
         # Member i is row i of the physics (`_batch`).
         self.row_of = {id(m): row for row, m in enumerate(self.members)}
 
@@ -659,7 +795,8 @@ class _Lockstep:
     def _batch(self):
         """The Batch of the members' plants at their initial states, hooks installed."""
         plants = [m.loop.plant for m in self.members]
-        physics = self.physics_class(plants, self.threads, self.motor)
+        motor = self.members[0].loop.settings.motor  # shared (`SHARED`)
+        physics = self.physics_class(plants, self.threads, motor)
         self.physics = physics
         try:
             with mujoco_messages(physics.messages), physics.hook():
@@ -707,14 +844,14 @@ class _Vectorised:
         loops = [m.loop for m in self.members]
         plants = [loop.plant for loop in loops]
         longest = max(loops, key=lambda loop: loop.t.size)
-        n, samples, model = len(loops), longest.t.size, plants[0].model
+        n, samples, first = len(loops), longest.t.size, plants[0]
         # Each run's logs become (the start of) its row of one array, so that one
         # assignment logs all; zeros past a run's end, where a stopped run's row is read
         # (and never shown to anyone).
-        self.qpos = np.zeros((n, samples, model.nq))
-        self.qvel = np.zeros((n, samples, model.nv))
+        self.qpos = np.zeros((n, samples, first.qpos_log.shape[1]))
+        self.qvel = np.zeros((n, samples, first.qvel_log.shape[1]))
         self.current = np.zeros((n, samples, 3))
-        self.residual = np.zeros((n, samples, plants[0].nres))
+        self.residual = np.zeros((n, samples, first.nres))
         self.voltage = np.zeros((n, samples, 3))
         for i, (loop, plant) in enumerate(zip(loops, plants, strict=True)):
             length = loop.t.size
@@ -722,9 +859,15 @@ class _Vectorised:
             plant.current, plant.residual = self.current[i, :length], self.residual[i, :length]
             loop.voltage = self.voltage[i, :length]
         # What `_ControllerView` shows of the references, stacked over the runs.
+        # Sample-major, (samples, n, 3): a sample's rows of every run are one integer
+        # index away (a view), as `_ControllerView`'s lists are for one run. A run alone
+        # is shown them from its view's own lists, one index each.
+        self.alone = loops[0].view if n == 1 else None
         self.shown = {
-            name: _padded([getattr(loop.view, view) for loop in loops], samples)
-            for name, view in _SHOWN.items()
+            name: np.ascontiguousarray(
+                _padded([loop.view.references[name] for loop in loops], samples).transpose(1, 0, 2)
+            )
+            for name in (() if n == 1 else _SHOWN)
         }
         self.t = longest.view.t  # lockstep: every run has the same instants, t_k = k·Tc
         self.last = np.array([loop.last for loop in loops])
@@ -732,6 +875,9 @@ class _Vectorised:
         # Slices where evenly spaced, as the plant's own (a view of the log, not a copy).
         self.theta_cols, self.omega_cols = plants[0].input_columns
         self.v_max = np.array([[loop.v_max] for loop in loops])
+        # One limit shared by every run (the usual case): two reductions decide a period.
+        shared = np.unique(self.v_max)
+        self.v_shared = float(shared[0]) if shared.size == 1 else None
         self.sensors = _RowSensors(loops, samples)
         self.state = {name: physics.rows[name] for name in ("qpos", "qvel", "act", "ctrl")}
         self.disturbances = _RowDisturbances(plants, samples, physics.rows)
@@ -755,8 +901,15 @@ class _Vectorised:
                 continue
             at = np.array([self.position[id(m)] for m in chosen])
             everyone = len(chosen) == len(self.members) and (at == np.arange(at.size)).all()
-            plan.append((update, slice(None) if everyone else at, Observation()))
+            if isinstance(update, _Alone):
+                at = 0  # its row as (3,) arrays: what the controller's own update takes
+            elif everyone:
+                at = slice(None)
+            plan.append((update, at, Observation()))
         self.plan = plan
+        # One update of every row in order (not a list of rows): `run` calls it directly.
+        alone = len(plan) == 1 and not isinstance(plan[0][1], np.ndarray)
+        self.single = plan[0] if alone else None
 
     def run(self, n_sub: int, remeasure: bool) -> None:
         """Period by period: log, measure, update, check the voltages, disturb, step,
@@ -764,42 +917,83 @@ class _Vectorised:
 
         While every run goes on, each of these is one NumPy operation on whole arrays
         (slices, no row lists) and one physics call on every row; a member's own loop
-        object is touched only when it stops, fails or needs its own `hold`.
+        object is touched only when it stops, fails or needs its own `hold`. What a run
+        has none of (sensors that change θ, θ̇; PWM levels; disturbances) costs it no
+        call per period, and the arrays are bound once: at one run the loop's own work
+        is about `ClosedLoop`'s (docs/performance.md).
         """
         lockstep, physics = self.lockstep, self.lockstep.physics
+        sensors, ends, v_shared = self.sensors, self.ends, self.v_shared
+        measure = sensors.measure if sensors.changes else None
+        levels = sensors.levels if sensors.pwm is not None else None
+        disturb = self.disturbances.apply if self.disturbances.any else None
+        ctrl, voltage, qpos, qvel = self.state["ctrl"], self.voltage, self.qpos, self.qvel
+        theta_cols, omega_cols, fill = self.theta_cols, self.omega_cols, self._fill
+        # `MujocoPlant.record` of every run: its state rows into its logs' row k.
+        logged = [
+            (log, self.state[name])
+            for log, name in ((qpos, "qpos"), (qvel, "qvel"), (self.current, "act"))
+        ]
+        logged.append((self.residual, self.residuals))
         going, rows = list(self.members), None  # rows None: every member, in row order
+        every = slice(None)
         k = 0
         while going:
-            at = slice(None) if rows is None else rows
-            self._record(k, at)
-            theta, omega = self._measure(k)
-            volts, raw = self._update(k, theta, omega)
-            fine = (np.abs(volts[at]) <= self.v_max[at]).all()  # NaN is not fine
-            if fine and not raw and k not in self.ends:
-                applied = self.sensors.levels(volts)
-                self.voltage[at, k] = applied[at]
-                self.state["ctrl"][at] = applied[at]
+            if rows is None:
+                at = every
+                for log, row in logged:
+                    log[:, k] = row
+            else:
+                at = rows
+                for log, row in logged:
+                    log[at, k] = row[at]
+            theta, omega = qpos[:, k, theta_cols], qvel[:, k, omega_cols]
+            if measure is not None:
+                theta, omega = measure(k, theta, omega)
+            if self.single is not None:  # one update of every row, in order
+                update, rows_shown, obs = self.single
+                volts, raw = update.update(fill(obs, k, rows_shown, theta, omega)), update.rejected
+            else:
+                volts, raw = self._update(k, theta, omega)
+            mine = volts if rows is None else volts[at]
+            if v_shared is None:
+                fine = (np.abs(mine) <= self.v_max[at]).all()  # NaN is not fine
+            elif mine.size <= _FEW:  # `clip_voltage`'s test, on Python floats
+                values = mine.ravel().tolist()
+                fine = max(values) <= v_shared and min(values) >= -v_shared
+            else:  # NaN is not fine: it fails both comparisons
+                fine = mine.max() <= v_shared and mine.min() >= -v_shared
+            if fine and not raw and k not in ends:
+                applied = volts if levels is None else levels(volts)
+                voltage[at, k] = applied if rows is None else applied[at]
+                ctrl[at] = applied if rows is None else applied[at]
             else:
                 stepping = self._apply_rows(k, going, at, volts, raw, theta, omega)
                 if len(stepping) < len(going):
                     going, rows = self._regroup(stepping)
                     if not going:
                         break
-            self.disturbances.apply(k)
+            if disturb is not None:
+                disturb(k)
             failed = physics.step(rows, n_sub, remeasure, going)
-            lockstep._fail_raised(going, failed)
-            stopped = bool(failed)  # whether a run stopped this period: regroup then only
-            if k % CHECK_EVERY == 0:  # `MujocoPlant.stepped` of period k, run by run
-                for m in going:
-                    if m.outcome is None:
-                        try:
-                            m.loop.plant.check(k)
-                        except Exception as exc:
-                            lockstep._fail(m, exc)
-                            stopped = True
-            k += 1
-            if stopped:
+            if failed:
+                lockstep._fail_raised(going, failed)
+            # `MujocoPlant.stepped` of period k, run by run; regroup when a run stopped.
+            if (k % CHECK_EVERY == 0 and self._check(k, going)) or failed:
                 going, rows = self._regroup([m for m in going if m.outcome is None])
+            k += 1
+
+    def _check(self, k: int, going: list[_Member]) -> bool:
+        """Every going run's divergence check of period k; whether one failed."""
+        failed = False
+        for m in going:
+            if m.outcome is None:
+                try:
+                    m.loop.plant.check(k)
+                except Exception as exc:
+                    self.lockstep._fail(m, exc)
+                    failed = True
+        return failed
 
     def _apply_rows(self, k, going, at, volts, raw, theta, omega) -> list[_Member]:
         """Period k's voltages where some are beyond ±V_max, not finite or a run's last:
@@ -827,12 +1021,14 @@ class _Vectorised:
         return stepping
 
     def _finish(self, member: _Member) -> None:
-        """The member's result, on logs of its own (not views of the batch's arrays)."""
+        """The member's result, on logs of its own (not views of the batch's arrays,
+        which a run alone has to itself)."""
         loop = member.loop
-        plant = loop.plant
-        plant.qpos_log, plant.qvel_log = plant.qpos_log.copy(), plant.qvel_log.copy()
-        plant.current, plant.residual = plant.current.copy(), plant.residual.copy()
-        loop.voltage = loop.voltage.copy()
+        if len(self.members) > 1:
+            plant = loop.plant
+            plant.qpos_log, plant.qvel_log = plant.qpos_log.copy(), plant.qvel_log.copy()
+            plant.current, plant.residual = plant.current.copy(), plant.residual.copy()
+            loop.voltage = loop.voltage.copy()
         member.outcome = loop.result(member.controller)
 
     def _regroup(self, going: list[_Member]) -> tuple[list[_Member], NDArray | None]:
@@ -842,31 +1038,12 @@ class _Vectorised:
             return going, None
         return going, np.array([self.position[id(m)] for m in going], dtype=np.int32)
 
-    def _record(self, k: int, at: slice | NDArray) -> None:
-        """`MujocoPlant.record` of sample k for every run going on (rows `at`)."""
-        state = self.state
-        self.qpos[at, k] = state["qpos"][at]
-        self.qvel[at, k] = state["qvel"][at]
-        self.current[at, k] = state["act"][at]
-        self.residual[at, k] = self.residuals[at]
-
-    def _measure(self, k: int) -> tuple[NDArray, NDArray]:
-        """What every run's sensors give at sample k, (n, 3) each (a stopped run's rows
-        hold nothing of meaning)."""
-        theta = self.qpos[:, k][:, self.theta_cols]
-        omega = self.qvel[:, k][:, self.omega_cols]
-        return self.sensors.measure(k, theta, omega)
-
     def _update(self, k: int, theta: NDArray, omega: NDArray) -> tuple[NDArray, dict]:
         """Every controller's voltages of sample k, as rows of one (n, 3) array by member
         row (rows of members that have stopped hold nothing of meaning), and by row what
         a controller gave that is not three floats, or raised (`BatchUpdate.rejected`):
         that goes through its run's own `hold`."""
         plan = self.plan
-        if len(plan) == 1 and isinstance(plan[0][1], slice):  # one batch of all, in order
-            update = plan[0][0]
-            volts = self._batch_update(k, *plan[0], theta, omega)
-            return volts, dict(update.rejected)
         volts = np.zeros((len(self.members), 3))
         raw: dict[int, Any] = {}
         for update, at, obs in plan:
@@ -880,12 +1057,20 @@ class _Vectorised:
         obs.t = self.t[k]
         obs.theta = theta[at]
         obs.omega = omega[at]
+        if at.__class__ is int:  # a run alone: its references as its own view holds them
+            view = self.alone
+            obs.theta_des = view.theta[k]
+            obs.omega_des = view.omega[k]
+            obs.alpha_des = view.alpha[k]
+            obs.torque_des = view.torque[k]
+            obs.voltage_ff = view.voltage[k]
+            return obs
         shown = self.shown
-        obs.theta_des = shown["theta_des"][at, k]
-        obs.omega_des = shown["omega_des"][at, k]
-        obs.alpha_des = shown["alpha_des"][at, k]
-        obs.torque_des = shown["torque_des"][at, k]
-        obs.voltage_ff = shown["voltage_ff"][at, k]
+        obs.theta_des = shown["theta_des"][k][at]
+        obs.omega_des = shown["omega_des"][k][at]
+        obs.alpha_des = shown["alpha_des"][k][at]
+        obs.torque_des = shown["torque_des"][k][at]
+        obs.voltage_ff = shown["voltage_ff"][k][at]
         return obs
 
     def _batch_update(self, k: int, update: BatchUpdate, at, obs, theta, omega) -> NDArray:
@@ -911,14 +1096,13 @@ class _Vectorised:
         return True
 
 
+_FEW = 12
+"""Voltages (four runs) up to which Python's max and min beat NumPy's two reductions. A
+NaN fails NumPy's comparisons; among Python floats it can pass, as in `clip_voltage`,
+whose outcome for the run is then the same (the voltage held as given)."""
+
 _POSITION = int(mujoco.mjtStage.mjSTAGE_POS)
 """The position stage, as `Batch.forward` takes it."""
 
-_SHOWN = {
-    "theta_des": "theta",
-    "omega_des": "omega",
-    "alpha_des": "alpha",
-    "torque_des": "torque",
-    "voltage_ff": "voltage",
-}
-"""Observation fields of the references, by `_ControllerView` attribute."""
+_SHOWN = ("theta_des", "omega_des", "alpha_des", "torque_des", "voltage_ff")
+"""The Observation fields of the references (`_ControllerView.references`)."""

@@ -1,11 +1,16 @@
-"""The closed loop: per control period Tc, read θ, θ̇ at t_k, call `controller.update`
-exactly once, clip the voltage to ±V_max, hold it for Tc while the plant advances Tc/dt
-physics steps (docs/model.md §5–§7).
+"""A run: its settings validated, references, controller's view, plant, logs and
+result (`ClosedLoop`); stepped one period at a time by the Gymnasium environments.
 
-`ClosedLoop` is the one code path of `simulate`, of a batch's runs and of the Gymnasium
-environment; `simulate` is where control laws and physics meet. What the controller is
-shown (the references, and the rig's sensors acting on the plant's θ and θ̇) is
-`_ControllerView`'s job; the plants are in `plants`, the settings in `settings`.
+Per control period Tc: read θ, θ̇ at t_k, call `controller.update` exactly once, clip
+the voltage to ±V_max, hold it for Tc while the plant advances Tc/dt physics steps
+(docs/model.md §5–§7). `simulate` and `simulate_batch` (`lockstep`) run the periods of
+one or many `ClosedLoop`s as the rows of one loop, with this module's references, view,
+checks (`clip_voltage`, `ClosedLoop.hold`) and result; the environments step a
+`ClosedLoop` by its own `observe` and `apply` (`hold`, then `stepped` when a batch
+advanced the physics), with the same numbers (tests/test_batch.py, tests/test_env.py).
+What the controller is shown (the references, and the rig's sensors acting on the
+plant's θ and θ̇) is `_ControllerView`'s job; the plants are in `plants`, the settings
+in `settings`.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from .references import Reference, reference
 from .result import SimulationDiverged, SimulationResult
 from .settings import EXACT, RunSettings, physics_times, sample_times
 
-__all__ = ["ClosedLoop", "check_controller", "clip_voltage", "reachable_run_times", "simulate"]
+__all__ = ["ClosedLoop", "check_controller", "clip_voltage", "reachable_run_times"]
 
 
 class _ControllerView:
@@ -51,13 +56,25 @@ class _ControllerView:
         self.t = ref.t.tolist()
         self.theta, self.omega, self.alpha = list(ref.theta), list(ref.omega), list(ref.alpha)
         self.torque, self.voltage = list(nominal.torque_des), list(nominal.voltage_ff)
-        self.noise_theta = self.noise_omega = None
+        # The same references as (samples, 3) arrays, by Observation field: what a batch
+        # stacks over its runs.
+        self.references = {
+            "theta_des": ref.theta,
+            "omega_des": ref.omega,
+            "alpha_des": ref.alpha,
+            "torque_des": nominal.torque_des,
+            "voltage_ff": nominal.voltage_ff,
+        }
+        self.noise_theta = self.noise_omega = self.noises = None
         if noise:
             rng = np.random.default_rng(int(noise.get("seed", 0)))
             n = ref.t.size
             sd_theta, sd_omega = float(noise.get("theta", 0.0)), float(noise.get("omega", 0.0))
-            self.noise_theta = list(sd_theta * rng.standard_normal((n, 3)))
-            self.noise_omega = list(sd_omega * rng.standard_normal((n, 3)))
+            self.noises = (
+                sd_theta * rng.standard_normal((n, 3)),
+                sd_omega * rng.standard_normal((n, 3)),
+            )
+            self.noise_theta, self.noise_omega = (list(a) for a in self.noises)
         sensors = sensors or {}
         self.counts = sensors.get("encoder_counts")
         self.difference = sensors.get("velocity") == "difference"
@@ -151,7 +168,7 @@ class _Running:
 
 
 class ClosedLoop:
-    """One run, one control period at a time: the one code path of `simulate` and the env.
+    """One run: what `simulate` and a batch run as a row, and what an environment steps.
 
     Validates the settings, computes the references, builds the plant; then per control
     period k: `observe` logs sample k and returns what the controller sees, `apply` takes
@@ -349,51 +366,3 @@ def check_controller(controller: Any) -> None:
             f"controller must be a maryland_mj.controllers.Controller, "
             f"got {type(controller).__name__}"
         )
-
-
-def simulate(
-    controller: Controller,
-    trajectory: str | Trajectory = "paper",
-    settings: RunSettings | None = None,
-    **overrides: Any,
-) -> SimulationResult:
-    """Run a controller on a trajectory in a plant (see the module docstring).
-
-    Parameters
-    ----------
-    controller : controllers.Controller
-        Reset once, then updated exactly once per control period.
-    trajectory : str or Trajectory
-        A name from `trajectories.TRAJECTORIES` or a `Trajectory` object.
-    settings : RunSettings, optional
-        The plant, its physics and the rig (default: `RunSettings()`: the MuJoCo plant
-        with the python motor, RK4 at 1 ms, a 1 ms control period, ideal sensors).
-    **overrides
-        `RunSettings` fields (plant, motor, variant, duration in s, dt in s, integrator,
-        control_period in s, params, nominal_params, noise, disturbances, sensors) that
-        replace those of `settings`: ``simulate(pid, "helix", duration=2.0)``.
-
-    Returns
-    -------
-    SimulationResult
-
-    Raises
-    ------
-    TypeError
-        `controller` is not a `maryland_mj.controllers.Controller`.
-    ValueError
-        Bad settings or an unreachable trajectory (before simulating); a controller
-        that returns a voltage of the wrong shape or a non-finite one from a finite state.
-    SimulationDiverged
-        The run went unstable (NaN state, MuJoCo's bad-state warnings, or a loop-closure
-        violation beyond `CLOSURE_LIMIT_M`).
-    """
-    check_controller(controller)
-    loop = ClosedLoop(trajectory, settings, **overrides)
-    controller.reset(loop.control_period, loop.v_max)
-    who = f"controller {controller.name!r}"
-    observe, apply, update = loop.observe, loop.apply, controller.update  # looked up once
-    with loop.running():
-        for _ in range(loop.t.size):
-            apply(update(observe()), who)
-    return loop.result(controller)

@@ -377,51 +377,68 @@ class DecoupledPlant:
         self.x[:, 2] = ref.theta[0]
         self._spare, self._drive = np.empty((3, 3)), np.empty((3, 3))  # no allocation per step
         self.t = ref.t
-        self.log = np.empty((n, 3, 3))  # x at every sample
-        self.row = None  # no batch steps it
+        # The logs of every sample, as the MuJoCo plant's: θ, θ̇ and the current.
+        self.qpos_log, self.qvel_log, self.current = (np.empty((n, 3)) for _ in range(3))
+        self.residual = np.empty((n, 0))  # no loop closures
+        self.nres, self.remeasure, self.n_sub = 0, False, n_sub
+        # The load torques of its disturbances are in `w`: nothing for a loop to apply.
+        self.disturbances = None
+        self.row = None  # stepped by itself until a batch `attach`es it
         self.volt = np.zeros(3)
+
+    input_columns = (slice(None), slice(None))
+    """Where θ and θ̇ sit in `qpos_log` and `qvel_log`: they are all of them."""
 
     def running(self) -> contextlib.AbstractContextManager:
         return contextlib.nullcontext()
 
     def record(self, k: int) -> tuple[NDArray, NDArray]:
-        row = self.log[k]
-        row[:] = self.x
-        return row[:, 2], row[:, 1]
+        x = self.x
+        self.qpos_log[k] = x[:, 2]
+        self.qvel_log[k] = x[:, 1]
+        self.current[k] = x[:, 0]
+        return self.qpos_log[k], self.qvel_log[k]
 
     def current_at(self, k: int) -> NDArray:
         """The motor currents logged at sample k (A)."""
-        return self.log[k, :, 0]
+        return self.current[k]
 
     def platform_at(self, k: int) -> NDArray:
         """The platform's position at sample k by the forward kinematics of its input
         angles (m), as `series`; NaN where they have no pose."""
-        return forward(self.log[k : k + 1, :, 2], self.params, invalid="nan")[0]
+        return forward(self.qpos_log[k : k + 1], self.params, invalid="nan")[0]
+
+    def attach(self, x: NDArray, volt: NDArray) -> None:
+        """Live in a row of a batch: `x` (3, 3) and `volt` (3,) are that row's state and
+        voltage, in place of the plant's own (copied in first)."""
+        x[:] = self.x
+        volt[:] = self.volt
+        self.x, self.volt, self.row = x, volt, 0
 
     def drive(self, k: int, volt: NDArray) -> None:
         """Hold `volt` (V) for period k (its load torques are in the schedule `w`)."""
-        self.volt = volt
+        self.volt[:] = volt
 
     def step(self, k: int) -> None:
-        """Period k, exactly: x Φ + V Γ + w."""
-        # Summed in that order (as one expression would), in place.
+        """Period k, exactly: x Φ + V Γ + w, in place (a batch's row may be a view)."""
+        # Summed in that order (as one expression would).
         x = np.dot(self.x, self.phit, self._spare)
         x += np.multiply(self.volt[:, None], self.gamma_v, self._drive)
         x += self.w[k]
-        self._spare, self.x = self.x, x
+        self.x[:] = x
 
     def stepped(self, k: int) -> None:
         """Nothing to check per period: `check` runs at the end."""
 
     def check(self, k: int) -> None:
-        finite = np.isfinite(self.log[: k + 1, :, 2]).all(axis=1)
+        finite = np.isfinite(self.qpos_log[: k + 1]).all(axis=1)
         if not finite.all():
             first = int(np.argmin(finite))
             raise SimulationDiverged(float(self.t[first]), "state became NaN/inf")
 
     def series(self) -> dict[str, NDArray]:
         n = self.t.size
-        current, omega, theta = (np.ascontiguousarray(self.log[:, :, j]) for j in range(3))
+        theta, omega, current = self.qpos_log, self.qvel_log, self.current
         return {
             "theta": theta,
             "omega": omega,
