@@ -119,6 +119,7 @@ def test_platform_impulse_changes_its_momentum_by_the_impulse():
     # no closures there are no residuals to log, nor a mechanism to check.
     plant.data.eq_active[:] = 0
     plant.nres, plant.residual = 0, np.zeros((loop.t.size, 0))
+    plant._site1 = plant._site2 = np.zeros(0, dtype=np.intp)  # the closures' sites: none
     plant.check = lambda k: None
     body = plant.layout.platform_body
     mass = plant.model.body_mass[body]

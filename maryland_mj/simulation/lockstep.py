@@ -59,7 +59,7 @@ from ..physics.motor_callbacks import batch_motor_callbacks
 from ..physics.sensors import pwm_levels, quantise_angle
 from ..physics.trajectories import Trajectory
 from .loop import ClosedLoop, check_controller
-from .plants import CHECK_EVERY, DecoupledPlant, MujocoPlant, mujoco_messages
+from .plants import CHECK_EVERY, DecoupledPlant, MujocoPlant, closure_sites, mujoco_messages
 from .result import SimulationDiverged, SimulationResult
 from .settings import RunSettings, option_names
 
@@ -583,12 +583,8 @@ class PhysicsBatch:
 
     def _closures(self, model: mujoco.MjModel, sites: NDArray) -> None:
         """Where the loop-closure residuals of every run come from: the sites."""
-        connects = (model.eq_type == mujoco.mjtEq.mjEQ_CONNECT) & (
-            model.eq_objtype == mujoco.mjtObj.mjOBJ_SITE
-        )
-        if not connects.all():
-            raise ValueError("a batched run needs loop closures that are site <connect>s")
-        self.sites, self.site1, self.site2 = sites, model.eq_obj1id.copy(), model.eq_obj2id.copy()
+        self.sites = sites
+        self.site1, self.site2 = closure_sites(model)
         self.residual = np.empty((sites.shape[0], 3 * model.neq))
 
     def measure_closures(self) -> None:
@@ -600,7 +596,8 @@ class PhysicsBatch:
         re-measures (RK4: `position_stage`, as `simulate` does).
         """
         out = self.residual.reshape(self.sites.shape[0], -1, 3)
-        np.subtract(self.sites[:, self.site1], self.sites[:, self.site2], out=out)
+        sites = self.sites
+        np.subtract(sites.take(self.site1, axis=1), sites.take(self.site2, axis=1), out=out)
 
     def step(self, rows: NDArray | None, n_sub: int, remeasure: bool, who: Sequence) -> set[int]:
         """One control period of physics for `rows` (None: every row; `remeasure`: their

@@ -119,6 +119,26 @@ class Plant(Protocol):
         """The run's logs, by `SimulationResult` field name."""
 
 
+def closure_sites(model: mujoco.MjModel) -> tuple[NDArray, NDArray]:
+    """The two sites of every loop closure (site ids, in equality order).
+
+    A site <connect>'s residual is site1 − site2 (m), the subtraction MuJoCo's constraint
+    row does (its efc_pos), so the residual can be read from the sites' positions, which
+    the kinematics alone computes and a batch can bind (it cannot bind efc_pos).
+
+    Raises
+    ------
+    ValueError
+        A loop closure that is not a site <connect>.
+    """
+    connects = (model.eq_type == mujoco.mjtEq.mjEQ_CONNECT) & (
+        model.eq_objtype == mujoco.mjtObj.mjOBJ_SITE
+    )
+    if not connects.all():
+        raise ValueError("the loop closures must be site <connect>s")
+    return model.eq_obj1id.astype(np.intp), model.eq_obj2id.astype(np.intp)
+
+
 def _as_slice(index: NDArray) -> slice | NDArray:
     """`index` as a slice when evenly spaced (a view instead of a copy), else itself."""
     index = np.asarray(index)
@@ -179,6 +199,8 @@ class MujocoPlant:
         self._qfrc, self._xfrc = data.qfrc_applied, data.xfrc_applied
         self._warnings = data.warning.number
         self._theta = _as_slice(self.layout.input_qpos)
+        self._site1, self._site2 = closure_sites(model)
+        self._sites = data.site_xpos  # a view that never moves
         self._hook = None
         self._omega = _as_slice(self.layout.input_dof)
         self.row = None  # stepped by itself until a batch `attach`es it
@@ -211,13 +233,18 @@ class MujocoPlant:
         return qpos[self._theta], qvel[self._omega]
 
     def closure_residual(self) -> NDArray:
-        """The loop closures' residuals (m), as MuJoCo's constraint rows have them."""
+        """The loop closures' residuals (m), as MuJoCo's constraint rows have them: site1 −
+        site2 of each <connect>, at the sites of the last position stage (one substep
+        behind the state after mj_step), or at the state reached where the plant
+        re-measures (RK4): there the kinematics alone computes the sites, at a third of
+        mj_fwdPosition's cost and with its bits (harmless: mj_step recomputes every
+        stage from the state)."""
         if self._residuals is not None:  # in a batch: its row, measured after each step
             return self._residuals[self.row]
-        if self.remeasure:  # harmless: mj_step recomputes every position stage anyway
-            mujoco.mj_fwdPosition(self.model, self.data)
-        # efc arrays live on MuJoCo's arena and move between steps: fetch them each time.
-        return self.data.efc_pos[: self.nres]
+        if self.remeasure:
+            mujoco.mj_kinematics(self.model, self.data)
+        sites = self._sites  # `take`: a fifth of fancy indexing's cost on six rows
+        return np.subtract(sites.take(self._site1, axis=0), sites.take(self._site2, axis=0)).ravel()
 
     def current_at(self, k: int) -> NDArray:
         """The motor currents logged at sample k (A)."""
