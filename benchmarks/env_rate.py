@@ -1,7 +1,8 @@
 """Gymnasium environment steps per second against `simulate`'s control periods per second,
 and the native vector environment against Gymnasium's SyncVectorEnv of single ones.
 
-Both drive the same `ClosedLoop` with the same stiff position PID on the paper trajectory;
+Both run the same loop (`simulate` to the end, the environment one `Episode` period at a
+time) with the same stiff position PID on the paper trajectory;
 the environment additionally builds the observation vector, the reward, the info and the
 Gymnasium checks of each step, and installs its motor callback per step (so that several
 environments can be stepped in turn). Goal: the environment within 1.5x of `simulate`

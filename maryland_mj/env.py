@@ -8,11 +8,11 @@ Importing this module registers ``maryland_mj/MarylandTracking-v0``::
     env = gymnasium.make("maryland_mj/MarylandTracking-v0", trajectory="random")
 
 One step is one control period. The physics is the runner's own: the environment steps
-a `simulation.ClosedLoop`, the object `simulate` steps, so a controller driven through
-the environment gives bit for bit the run `simulate` gives (tested), and the plant
-options are `simulate`'s. A trained policy comes back into the benchmark as a
-`maryland_mj.controllers.PolicyController`, which reads the same observation vector
-(`maryland_mj.controllers.policy.observation_vector`).
+a `simulation.Episode`, the loop `simulate` runs, given the action as the period's
+voltage, so a controller driven through the environment gives bit for bit the run
+`simulate` gives (tested), and the plant options are `simulate`'s. A trained policy
+comes back into the benchmark as a `maryland_mj.controllers.PolicyController`, which
+reads the same observation vector (`maryland_mj.controllers.policy.observation_vector`).
 
 - **Action**: the three motor voltages (V), ``Box(−V_max, V_max)``, clipped as the runner
   clips a controller's voltage (``normalize=True``: in [−1, 1], times V_max).
@@ -71,6 +71,7 @@ from .physics.trajectories import (
 )
 from .simulation import (
     ClosedLoop,
+    Episode,
     RunSettings,
     SimulationDiverged,
     SimulationResult,
@@ -106,6 +107,10 @@ feed-forward through)."""
 LOST_PLATFORM_MM = 1e3
 """The platform error (mm) a sample without a platform pose counts in the reward (the
 decoupled plant's angles beyond the workspace): the workspace's size, never NaN."""
+
+
+_FAILED = frozenset({0})
+"""A run's row (its only one) among those the batch's physics raised for."""
 
 
 class _Policy(Controller):
@@ -209,7 +214,8 @@ class MarylandTrackingEnv(gymnasium.Env):
         self.action_space = spaces.Box(-bound, bound, shape=(3,), dtype=np.float64)
         size = observation_size(self.feedforward)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float64)
-        self._loop: ClosedLoop | None = None
+        self._loop: ClosedLoop | None = None  # the episode's run
+        self._episode: Episode | None = None  # what steps it
         self._check_settings()
         self._renderer = None
 
@@ -249,12 +255,13 @@ class MarylandTrackingEnv(gymnasium.Env):
                 trajectory = random_minimum_jerk(self.np_random, self.params)
         else:
             trajectory = get_trajectory(self.trajectory_name)
-        self._loop = ClosedLoop(trajectory, settings)
+        self._episode = episode = Episode(trajectory, settings, _Policy())
+        self._loop = episode.run
         self._sse_angle, self._sse_torque = np.zeros(3), np.zeros(3)
         self._sse_platform_mm2 = 0.0
         self._diverged = None
-        with self._loop.running():
-            self._loop.observe()
+        with episode.running():
+            episode.observe()
         self._accumulate()
         return self._vector(), self._info()
 
@@ -269,19 +276,18 @@ class MarylandTrackingEnv(gymnasium.Env):
             Stepping an episode that has ended (reset first), or a member of a vector
             environment (which steps its members itself).
         """
-        if self._loop is not None and self._loop.plant.row is not None:
+        if self._episode is not None and self._episode.seated:
             raise RuntimeError(  # its plant only moves when the batch steps
                 "this environment is a member of a vector environment: step that instead"
             )
         volt = self.action_voltage(action)
-        loop = self._loop
-        try:
-            with loop.running():
-                loop.apply(volt, "action")
-                if not loop.finished:
-                    loop.observe()
-        except SimulationDiverged as exc:
-            self._diverged = str(exc)
+        episode = self._episode
+        with episode.running():
+            if episode.hold(volt):
+                episode.step()
+            if episode.outcome is None:
+                episode.observe()
+        self._note_divergence()
         return self.outcome()
 
     def render(self) -> NDArray[np.uint8] | None:
@@ -315,16 +321,22 @@ class MarylandTrackingEnv(gymnasium.Env):
 
     def result(self) -> SimulationResult:
         """The finished episode as `simulate` returns it."""
-        if self._loop is None or not self._loop.finished:
+        if self._episode is None or not isinstance(self._episode.outcome, SimulationResult):
             raise RuntimeError("the episode is not finished")
-        return self._loop.result(_Policy())
+        return self._episode.outcome
 
     # ------------------------------------- a step in three parts, for a batch's physics
 
     @property
     def loop(self) -> ClosedLoop | None:
-        """The episode's run (None before the first reset): what a batch steps."""
+        """The episode's run (None before the first reset): its plant is what a batch
+        steps."""
         return self._loop
+
+    def seat(self, physics, row: int) -> None:
+        """The episode's run lives in `row` of a vector environment's batch `physics`
+        from now on (its plant seated there at its first sample)."""
+        self._episode.seat(physics, row)
 
     def action_voltage(self, action) -> NDArray[np.float64]:
         """The voltage (V) of an action, once the episode is known to be going on.
@@ -344,24 +356,18 @@ class MarylandTrackingEnv(gymnasium.Env):
     def hold(self, volt: NDArray[np.float64]) -> bool:
         """Hold `volt` (V, from `action_voltage`) for the period without stepping it;
         whether the period is to be stepped (not when the run ended or diverged now)."""
-        loop = self._loop
-        try:
-            loop.hold(volt, "action")
-        except SimulationDiverged as exc:
-            self._ended(exc)
-            return False
-        return not loop.finished
+        going = self._episode.hold(volt)
+        self._note_divergence()
+        return going
 
-    def stepped(self) -> None:
-        """The held period has been stepped (by a batch): the run's checks, then the new
-        sample observed."""
-        loop = self._loop
-        try:
-            loop.stepped()
-        except SimulationDiverged as exc:
-            self._ended(exc)
-            return
-        loop.observe()
+    def stepped(self, failed: bool = False) -> None:
+        """The held period has been stepped (by a batch; `failed`: MuJoCo raised for the
+        run's row): the run's checks, then the new sample observed."""
+        episode = self._episode
+        episode.stepped(_FAILED if failed else frozenset())
+        self._note_divergence()
+        if episode.outcome is None:
+            episode.observe()
 
     def outcome(self) -> tuple[NDArray[np.float64], float, bool, bool, dict[str, Any]]:
         """`step`'s answer once the period has been stepped and the sample observed:
@@ -377,10 +383,10 @@ class MarylandTrackingEnv(gymnasium.Env):
 
     # ---------------------------------------------------------------------- helpers
 
-    def _ended(self, exc: SimulationDiverged) -> None:
-        """The episode diverged outside `running` (in a batch): with its MuJoCo messages,
-        as `running` adds them."""
-        self._diverged = str(exc.with_messages(self._loop.messages))
+    def _note_divergence(self) -> None:
+        """The episode's divergence (with its MuJoCo messages), once it diverged."""
+        if isinstance(self._episode.outcome, SimulationDiverged):
+            self._diverged = str(self._episode.outcome)
 
     def _voltage(self, action) -> NDArray[np.float64]:
         action = np.asarray(action, dtype=float)

@@ -102,9 +102,12 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
             self._plants[i] = loop.plant
             if self._physics is not None:
                 self._physics.seat(i, loop.plant)
+                env.seat(self._physics, i)
         if self._physics is None and all(p is not None for p in self._plants):
             motor = self.envs[0].settings.motor
             self._physics = PhysicsBatch(self._plants, self.threads, motor)
+            for i, env in enumerate(self.envs):
+                env.seat(self._physics, i)
 
     def _step_physics(self, going: list[int]) -> None:
         """One control period of physics for the members `going` (their voltages held),
@@ -116,10 +119,8 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
         plant = loops[0].plant
         with mujoco_messages(physics.messages), physics.hook():
             failed = physics.step(rows, plant.n_sub, plant.remeasure, loops)
-        if failed:  # what the member's own mj_step would have raised
-            raise physics.failure(min(failed))
-        for i in going:
-            self.envs[i].stepped()
+        for i in going:  # a row MuJoCo raised for raises its error, as its own mj_step
+            self.envs[i].stepped(failed=i in failed)
 
     # ------------------------------------------------------------------ gymnasium API
 

@@ -10,7 +10,7 @@ from maryland_mj.bench.metrics import compute_metrics
 from maryland_mj.bench.registry import BUILTIN, build_controller
 from maryland_mj.controllers import FOPID, PID, Controller, JointController, paper_fopid, paper_pid
 from maryland_mj.physics.model import default_physics
-from maryland_mj.simulation import ClosedLoop, check_controller, simulate_batch
+from maryland_mj.simulation import Episode, RunSettings, check_controller, simulate_batch
 
 SERIES = (
     "t",
@@ -97,15 +97,18 @@ def same_outcome(alone, batched):
 
 
 def stepped(controller, trajectory="paper", **settings):
-    """The run stepped period by period through its `ClosedLoop` (observe, update,
-    apply), the environment's code path: a reference apart from the row loop."""
+    """The run stepped period by period from outside, as an environment steps it: an
+    `Episode`, given its controller's voltage each period."""
     check_controller(controller)
-    loop = ClosedLoop(trajectory, **settings)
-    controller.reset(loop.control_period, loop.v_max)
-    with loop.running():
-        for _ in range(loop.t.size):
-            loop.apply(controller.update(loop.observe()), f"controller {controller.name!r}")
-    return loop.result(controller)
+    who = f"controller {controller.name!r}"
+    episode = Episode(trajectory, RunSettings.of(None, **settings), controller, who)  # resets it
+    with episode.running():
+        while episode.outcome is None:
+            if episode.hold(controller.update(episode.observe())):
+                episode.step()
+    if isinstance(episode.outcome, Exception):
+        raise episode.outcome
+    return episode.outcome
 
 
 def alone(make, runs, run=simulate, **settings):
@@ -120,7 +123,7 @@ def alone(make, runs, run=simulate, **settings):
 
 def check(make, runs=None, threads=None, **settings):
     """Each run of the batch is `simulate` of it alone, and both are the run stepped
-    through its `ClosedLoop`."""
+    period by period from outside (`Episode`, the environment's path)."""
     runs = runs or [{}] * len(make())
     reference = alone(make, runs, run=stepped, **settings)
     for a, b in zip(reference, alone(make, runs, **settings), strict=True):

@@ -13,7 +13,7 @@ from maryland_mj.controllers.base import Controller
 from maryland_mj.physics.disturbances import check_disturbances, schedule
 from maryland_mj.physics.dynamics import inverse_dynamics
 from maryland_mj.physics.kinematics import forward
-from maryland_mj.simulation import ClosedLoop
+from maryland_mj.simulation import ClosedLoop, Episode, RunSettings
 
 LOAD = [0.1, -0.05, 0.02]  # N·m on motors 1, 2, 3
 T_LOAD = 0.4  # s
@@ -108,52 +108,50 @@ def test_integral_action_rejects_a_step_load():
 def test_platform_impulse_changes_its_momentum_by_the_impulse():
     impulse = np.array([0.03, -0.02, 0.05])  # N·s, world frame
     t0, tc = 0.1, 0.001
-    loop = ClosedLoop(
-        "hold",
+    controller = Zero()
+    settings = RunSettings(
         duration=0.2,
         control_period=tc,
-        disturbances=[{"kind": "platform_force", "shape": "impulse", "time": t0, "value": impulse}],
+        disturbances=(
+            {"kind": "platform_force", "shape": "impulse", "time": t0, "value": impulse},
+        ),
     )
-    plant = loop.plant
+    episode = Episode("hold", settings, controller)
+    loop, plant = episode.run, episode.run.plant
     # Free the platform (no loop closures): only gravity and the impulse act on it. With
-    # no closures there are no residuals to log, nor a mechanism to check.
+    # no closures there is no mechanism to check (the residuals logged mean nothing).
     plant.data.eq_active[:] = 0
-    plant.nres, plant.residual = 0, np.zeros((loop.t.size, 0))
-    plant._site1 = plant._site2 = np.zeros(0, dtype=np.intp)  # the closures' sites: none
     plant.check = lambda k: None
     body = plant.layout.platform_body
     mass = plant.model.body_mass[body]
     free = plant.model.jnt_dofadr[plant.model.body_jntadr[body]]
     k0 = round(t0 / tc)
     momentum = {}
-    controller = Zero()
-    controller.reset(tc, loop.v_max)
-    with loop.running():
-        while not loop.finished:
-            obs = loop.observe()
+    with episode.running():
+        while episode.outcome is None:
+            obs = episode.observe()
             if loop.k in (k0, k0 + 1):
                 momentum[loop.k] = mass * plant.data.qvel[free : free + 3].copy()
-            loop.apply(controller.update(obs))
+            if episode.hold(controller.update(obs)):
+                episode.step()
     gravity = mass * np.array([0.0, 0.0, -loop.params.g]) * tc
     change = momentum[k0 + 1] - momentum[k0] - gravity
     np.testing.assert_allclose(change, impulse, rtol=1e-2)
 
 
 def test_payload_step_changes_the_platform_mass_at_its_time():
-    loop = ClosedLoop(
-        "hold",
-        duration=0.2,
-        disturbances=[{"kind": "payload", "shape": "step", "time": 0.1, "value": 0.3}],
-    )
-    body = loop.plant.layout.platform_body
-    mass0 = loop.plant.model.body_mass[body]
+    payload = {"kind": "payload", "shape": "step", "time": 0.1, "value": 0.3}
     controller = PID(kp=300.0, ki=3000.0, kd=10.0, error="position")
-    controller.reset(loop.control_period, loop.v_max)
+    episode = Episode("hold", RunSettings(duration=0.2, disturbances=(payload,)), controller)
+    plant = episode.run.plant
+    body = plant.layout.platform_body
+    mass0 = plant.model.body_mass[body]
     masses = []
-    with loop.running():
-        while not loop.finished:
-            masses.append(loop.plant.model.body_mass[body])
-            loop.apply(controller.update(loop.observe()))
+    with episode.running():
+        while episode.outcome is None:
+            masses.append(plant.model.body_mass[body])
+            if episode.hold(controller.update(episode.observe())):
+                episode.step()
     assert masses[100] == mass0 and masses[101] == pytest.approx(mass0 + 0.3)
     # the heavier platform sags: the holding torque grew by the oracle's prediction
     heavy = Params().replace(m_p=Params().m_p + 0.3)

@@ -21,7 +21,8 @@ By concept:
   disturbances, parameters, length) an operation on its rows; its physics one seam
   with three backends (`PhysicsBatch`: the rows of one `mujoco.batch.Batch`, which the
   vector environment steps too; `StepPhysics`: one MjData; `DecoupledPhysics`);
-  `lockstep_key`, what runs share to go in one batch;
+  `Episode`, the loop of one run given its voltage period by period (what the
+  environments step); `lockstep_key`, what runs share to go in one batch;
 - `result` — `SimulationResult` and `SimulationDiverged`.
 
 A real rig's imperfections are settings, all off by default: disturbances (load torques,
@@ -33,7 +34,11 @@ from .lockstep import (
     BATCHED_MOTORS,
     PER_RUN,
     SHARED,
+    BatchRow,
+    DecoupledPhysics,
+    Episode,
     PhysicsBatch,
+    StepPhysics,
     lockstep_key,
     simulate,
     simulate_batch,
@@ -70,14 +75,18 @@ __all__ = [
     "PER_RUN",
     "PLANTS",
     "SHARED",
+    "BatchRow",
     "ClosedLoop",
+    "DecoupledPhysics",
     "DecoupledPlant",
+    "Episode",
     "MujocoPlant",
     "PhysicsBatch",
     "Plant",
     "RunSettings",
     "SimulationDiverged",
     "SimulationResult",
+    "StepPhysics",
     "check_controller",
     "check_integrator",
     "check_model_compiles",

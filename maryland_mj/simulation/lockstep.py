@@ -67,8 +67,13 @@ __all__ = [
     "BATCHED_MOTORS",
     "PER_RUN",
     "SHARED",
+    "BatchRow",
+    "DecoupledPhysics",
+    "Episode",
     "PhysicsBatch",
+    "StepPhysics",
     "lockstep_key",
+    "simulate",
     "simulate_batch",
 ]
 
@@ -378,7 +383,7 @@ class _RowSensors:
     def __init__(self, loops: list[ClosedLoop], samples: int) -> None:
         views = [loop.view for loop in loops]
         self.control_period = loops[0].control_period  # shared (`SHARED`)
-        noisy = [v.noise_theta is not None for v in views]
+        noisy = [v.noises is not None for v in views]
         self.noisy = _rows(noisy)
         if self.noisy is not None:
             noises = [v.noises for v in views if v.noises is not None]
@@ -443,9 +448,9 @@ class _RowSensors:
 class _RowDisturbances:
     """The runs' disturbances as operations on the batch's rows: per period, the motor
     load torques and platform forces of every disturbed run written into its bound
-    `qfrc_applied`/`xfrc_applied` row, and a payload step into its own MjModel
-    (`MujocoPlant.load_payload`): the values `MujocoPlant._disturb` sets, in the periods
-    it sets them (while a force acts, and the period after, which writes its zeros)."""
+    `qfrc_applied`/`xfrc_applied` row while a force acts and in the period after (which
+    writes its zeros), and a payload step into its own MjModel
+    (`MujocoPlant.load_payload`) in the period it starts."""
 
     def __init__(self, plants: list[MujocoPlant], samples: int, bound: dict[str, NDArray]):
         disturbed = [i for i, p in enumerate(plants) if p.disturbances is not None]
@@ -748,6 +753,175 @@ class DecoupledPhysics:
         """Nothing to free (the plants keep their rows' arrays as their own)."""
 
 
+class BatchRow:
+    """Row `row` of a physics of many rows, as a physics of one row: what the loop of one
+    run reads and writes once its run lives in a vector environment's batch, which steps
+    every row at once (so there is no `step` here)."""
+
+    def __init__(self, physics, row: int) -> None:
+        self.physics, self.row = physics, row
+        self.rows = {name: rows[row : row + 1] for name, rows in physics.rows.items()}
+        self.residual = physics.residual[row : row + 1]
+        self.messages = physics.messages
+
+    def hook(self) -> contextlib.AbstractContextManager:
+        """Nothing to install: the batch's hooks are entered by whoever steps it."""
+        return contextlib.nullcontext()
+
+    def failure(self, row: int) -> Exception:
+        """What the batch's last step raised for this row."""
+        return self.physics.failure(self.row)
+
+    def close(self) -> None:
+        """Nothing to free: the batch is its owner's."""
+
+
+class Episode:
+    """A run stepped one control period at a time from outside: the loop of one run, given
+    each period's voltage (an environment's action) instead of a controller's update.
+
+    `observe` logs sample k and fills `obs` with what the run's sensors give; `hold`
+    takes the period's voltage (checked, clipped, levelled, logged and set, as the loop
+    does for a controller's); `step` advances the run's own physics through the period
+    and runs the checks that follow. In a vector environment the run's row lives in the
+    batch (`seat`), which steps every row; the episode is then told `stepped`. Each of
+    these needs `running()` entered (MuJoCo's warning collector, the motor callback).
+    The run ends at its last sample (`outcome` is then its `SimulationResult`) or when
+    it diverges (`outcome` is the `SimulationDiverged`, with its MuJoCo messages);
+    another error of the run is raised.
+
+    Parameters
+    ----------
+    trajectory : str or Trajectory
+        As for `simulate`.
+    settings : RunSettings
+        The run's settings.
+    controller : Controller
+        What the result names as the run's controller (never updated).
+    who : str
+        What gives the voltages, as the run's errors name it.
+    """
+
+    def __init__(
+        self, trajectory, settings: RunSettings, controller: Controller, who: str = "action"
+    ) -> None:
+        physics = _physics(settings)
+        self.lockstep = lockstep = _Lockstep(
+            [controller], [{"trajectory": trajectory}], settings, 1, physics
+        )
+        if not lockstep.members:
+            raise lockstep.outcomes[0]
+        (self.member,) = lockstep.members
+        self.member.who = who
+        self.run: ClosedLoop = self.member.loop
+        self.obs = self.run.obs
+        lockstep.physics = physics([self.run.plant], 1, settings.motor)
+        self.rows = _Vectorised(lockstep, lockstep.physics, _Controllers(lockstep.members))
+        self._theta = self._omega = self._hooks = None
+
+    @property
+    def outcome(self) -> SimulationResult | Exception | None:
+        """None while the run goes on; its result or its divergence once it ended."""
+        return self.member.outcome
+
+    @property
+    def seated(self) -> bool:
+        """Whether the run lives in a vector environment's batch (which steps it)."""
+        return isinstance(self.lockstep.physics, BatchRow)
+
+    def running(self) -> _Hooks:
+        """MuJoCo's warning collector and the motor callback of the run's physics (cheap
+        to enter again and again: an environment enters it once per step)."""
+        if self._hooks is None:
+            self._hooks = _Hooks(self.lockstep.physics)
+        return self._hooks
+
+    def observe(self) -> Observation:
+        """Log sample k and return the observation at t_k (`obs`, refilled)."""
+        rows, run = self.rows, self.run
+        theta, omega = rows.observe()
+        self._theta, self._omega = theta, omega
+        k = rows.k
+        run.k, run.theta = k, rows.qpos[0, k, rows.theta_cols]  # for `ClosedLoop.errors`
+        return rows._fill(self.obs, k, 0, theta, omega)
+
+    def hold(self, volt) -> bool:
+        """Hold `volt` (V) for period k, checked as a controller's voltage is; whether the
+        period is to be stepped (not at the run's last sample, nor when the run failed
+        here).
+
+        Raises
+        ------
+        ValueError
+            Not three values, or non-finite while the state is finite (`who` named).
+        """
+        if isinstance(volt, np.ndarray) and volt.shape == (3,) and volt.dtype == np.float64:
+            volts, raw = volt[None], _NO_REJECTS
+        else:  # the run's own `hold` converts or refuses it
+            volts, raw = _MISSING, {0: volt}
+        going = self.rows.hold(volts, raw, self._theta, self._omega)
+        self._raise_other()
+        return going
+
+    def step(self) -> None:
+        """Advance the run's own physics through the held period, then its checks."""
+        rows = self.rows
+        self.stepped(self.lockstep.physics.step(rows.rows, rows.n_sub, rows.remeasure, rows.going))
+
+    def stepped(self, failed: set[int] | frozenset[int]) -> None:
+        """The held period has been stepped (`failed`: {0} when the physics raised for
+        the row): its checks, then sample k + 1 (to `observe`)."""
+        self.rows.stepped(failed)
+        self._raise_other()
+
+    def seat(self, physics, row: int) -> None:
+        """Live in `row` of a vector environment's `physics` (the run's plant seated
+        there at the run's first sample, already observed)."""
+        self.lockstep.physics = BatchRow(physics, row)
+        self.rows.bind(self.lockstep.physics)
+        self._hooks = None
+
+    def _raise_other(self) -> None:
+        outcome = self.member.outcome
+        if isinstance(outcome, Exception) and not isinstance(outcome, SimulationDiverged):
+            raise outcome
+
+
+class _Hooks:
+    """A physics' warning collector and motor callback, entered as one block.
+
+    Entered once per step by an environment, so it enters the two by hand rather than
+    through an ExitStack (19 µs a step more, measured).
+    """
+
+    __slots__ = ("hook", "messages")
+
+    def __init__(self, physics) -> None:
+        self.messages, self.hook = mujoco_messages(physics.messages), physics.hook()
+
+    def __enter__(self) -> None:
+        self.messages.__enter__()
+        try:
+            self.hook.__enter__()
+        except BaseException:
+            self.messages.__exit__(None, None, None)
+            raise
+
+    def __exit__(self, kind, exc, traceback) -> bool:
+        try:
+            self.hook.__exit__(kind, exc, traceback)
+        finally:
+            self.messages.__exit__(kind, exc, traceback)
+        return False
+
+
+_MISSING = np.full((1, 3), np.nan)
+"""The voltage row of a run whose voltage its own `hold` checks (never written to)."""
+
+_NO_REJECTS: dict[int, Any] = {}
+"""What an environment's action, checked before it is held, never is: rejected (read only)."""
+
+
 _NO_FAILURE: frozenset[int] = frozenset()
 """What a period of physics in which no row failed returns."""
 
@@ -778,11 +952,7 @@ class _Lockstep:
         if self.members:
             with self._batch() as physics:
                 controllers = _Controllers(self.members)
-                # Where simulate's plant re-measures the residual at the state reached
-                # (RK4, as resolved from the settings: the default physics included), so
-                # does the batch; it is the plant's decision, shared by every run.
-                first = self.members[0].loop
-                _Vectorised(self, physics, controllers).run(first.n_sub, first.plant.remeasure)
+                _Vectorised(self, physics, controllers).run()
                 controllers.finish()
         for m in self.members:
             self.outcomes[m.index] = m.outcome
@@ -876,11 +1046,30 @@ class _Vectorised:
         shared = np.unique(self.v_max)
         self.v_shared = float(shared[0]) if shared.size == 1 else None
         self.sensors = _RowSensors(loops, samples)
-        self.state = {name: physics.rows[name] for name in ("qpos", "qvel", "act", "ctrl")}
-        self.disturbances = _RowDisturbances(plants, samples, physics.rows)
+        self.plants, self.samples = plants, samples
         self.position = lockstep.row_of
-        self.residuals = physics.residual
+        self.bind(physics)
         self._plan(self.members)
+        # Where the loop is: the sample k, the members going on and their rows (None
+        # while that is every member, in row order).
+        self.k, self.going, self.rows = 0, list(self.members), None
+        # Where the plant re-measures the residual at the state reached (RK4, as resolved
+        # from the settings), so do the rows: the plant's decision, shared (`SHARED`).
+        self.n_sub, self.remeasure = first.n_sub, first.remeasure
+
+    def bind(self, physics) -> None:
+        """Read and write the rows of `physics` (at the start, or when an environment's
+        run moves into a vector environment's batch at its first sample)."""
+        self.physics = physics
+        self.state = {name: physics.rows[name] for name in ("qpos", "qvel", "act", "ctrl")}
+        self.disturbances = _RowDisturbances(self.plants, self.samples, physics.rows)
+        self.residuals = physics.residual
+        # `MujocoPlant.record` of every run: its state rows into its logs' row k.
+        self.logged = [
+            (log, self.state[name])
+            for log, name in ((self.qpos, "qpos"), (self.qvel, "qvel"), (self.current, "act"))
+        ]
+        self.logged.append((self.residual, self.residuals))
 
     def _plan(self, going: list[_Member]) -> None:
         """Each controller batch's members still going and where their rows are: a slice
@@ -908,77 +1097,93 @@ class _Vectorised:
         alone = len(plan) == 1 and not isinstance(plan[0][1], np.ndarray)
         self.single = plan[0] if alone else None
 
-    def run(self, n_sub: int, remeasure: bool) -> None:
-        """Period by period: log, measure, update, check the voltages, disturb, step,
-        check for divergence.
+    def run(self) -> None:
+        """Every period to the end: observe, update, hold, step the physics, then its checks.
 
         While every run goes on, each of these is one NumPy operation on whole arrays
         (slices, no row lists) and one physics call on every row; a member's own loop
         object is touched only when it stops, fails or needs its own `hold`. What a run
         has none of (sensors that change θ, θ̇; PWM levels; disturbances) costs it no
-        call per period, and the arrays are bound once: at one run the loop's own work
-        is about `ClosedLoop`'s (docs/performance.md).
+        call per period: at one run the loop's own work is about the per-run loop's
+        (docs/performance.md).
         """
-        lockstep, physics = self.lockstep, self.lockstep.physics
-        sensors, ends, v_shared = self.sensors, self.ends, self.v_shared
-        measure = sensors.measure if sensors.changes else None
-        levels = sensors.levels if sensors.pwm is not None else None
-        disturb = self.disturbances.apply if self.disturbances.any else None
-        ctrl, voltage, qpos, qvel = self.state["ctrl"], self.voltage, self.qpos, self.qvel
-        theta_cols, omega_cols, fill = self.theta_cols, self.omega_cols, self._fill
-        # `MujocoPlant.record` of every run: its state rows into its logs' row k.
-        logged = [
-            (log, self.state[name])
-            for log, name in ((qpos, "qpos"), (qvel, "qvel"), (self.current, "act"))
-        ]
-        logged.append((self.residual, self.residuals))
-        going, rows = list(self.members), None  # rows None: every member, in row order
-        every = slice(None)
-        k = 0
-        while going:
+        physics, n_sub, remeasure = self.physics, self.n_sub, self.remeasure
+        observe, update, hold, stepped = self.observe, self.update, self.hold, self.stepped
+        while self.going:
+            theta, omega = observe()
+            if not hold(*update(theta, omega), theta, omega):
+                break
+            stepped(physics.step(self.rows, n_sub, remeasure, self.going))
+
+    def observe(self) -> tuple[NDArray, NDArray]:
+        """Log sample k of every run going on and return what its sensors give, θ and θ̇
+        (n, 3) by member row (a stopped run's rows hold nothing of meaning)."""
+        k, rows = self.k, self.rows
+        if rows is None:
+            for log, row in self.logged:
+                log[:, k] = row
+        else:
+            for log, row in self.logged:
+                log[rows, k] = row[rows]
+        theta, omega = self.qpos[:, k, self.theta_cols], self.qvel[:, k, self.omega_cols]
+        if self.sensors.changes:
+            return self.sensors.measure(k, theta, omega)
+        return theta, omega
+
+    def update(self, theta: NDArray, omega: NDArray) -> tuple[NDArray, dict]:
+        """Every controller's voltages of sample k, (n, 3) by member row, and by row what
+        a controller gave that is not three floats, or raised (`BatchUpdate.rejected`)."""
+        if self.single is not None:  # one update of every row, in order
+            update, shown, obs = self.single
+            return update.update(self._fill(obs, self.k, shown, theta, omega)), update.rejected
+        return self._update(self.k, theta, omega)
+
+    def hold(self, volts: NDArray, raw: dict, theta: NDArray, omega: NDArray) -> bool:
+        """Period k's voltages (n, 3) checked, clipped, levelled (PWM), logged and set as
+        the rows' inputs with the period's disturbances; whether any run is to be
+        stepped (a run at its last sample ends here, `raw` and voltages that are not
+        three finite values within ±V_max go through the run's own `ClosedLoop.hold`)."""
+        k, rows, v_shared = self.k, self.rows, self.v_shared
+        mine = volts if rows is None else volts[rows]
+        if v_shared is None:
+            fine = (np.abs(mine) <= self.v_max[self._at()]).all()  # NaN is not fine
+        elif mine.size <= _FEW:  # `clip_voltage`'s test, on Python floats
+            values = mine.ravel().tolist()
+            fine = max(values) <= v_shared and min(values) >= -v_shared
+        else:  # NaN is not fine: it fails both comparisons
+            fine = mine.max() <= v_shared and mine.min() >= -v_shared
+        if fine and not raw and k not in self.ends:
+            applied = volts if self.sensors.pwm is None else self.sensors.levels(volts)
             if rows is None:
-                at = every
-                for log, row in logged:
-                    log[:, k] = row
+                self.voltage[:, k] = applied
+                self.state["ctrl"][:] = applied
             else:
-                at = rows
-                for log, row in logged:
-                    log[at, k] = row[at]
-            theta, omega = qpos[:, k, theta_cols], qvel[:, k, omega_cols]
-            if measure is not None:
-                theta, omega = measure(k, theta, omega)
-            if self.single is not None:  # one update of every row, in order
-                update, rows_shown, obs = self.single
-                volts, raw = update.update(fill(obs, k, rows_shown, theta, omega)), update.rejected
-            else:
-                volts, raw = self._update(k, theta, omega)
-            mine = volts if rows is None else volts[at]
-            if v_shared is None:
-                fine = (np.abs(mine) <= self.v_max[at]).all()  # NaN is not fine
-            elif mine.size <= _FEW:  # `clip_voltage`'s test, on Python floats
-                values = mine.ravel().tolist()
-                fine = max(values) <= v_shared and min(values) >= -v_shared
-            else:  # NaN is not fine: it fails both comparisons
-                fine = mine.max() <= v_shared and mine.min() >= -v_shared
-            if fine and not raw and k not in ends:
-                applied = volts if levels is None else levels(volts)
-                voltage[at, k] = applied if rows is None else applied[at]
-                ctrl[at] = applied if rows is None else applied[at]
-            else:
-                stepping = self._apply_rows(k, going, at, volts, raw, theta, omega)
-                if len(stepping) < len(going):
-                    going, rows = self._regroup(stepping)
-                    if not going:
-                        break
-            if disturb is not None:
-                disturb(k)
-            failed = physics.step(rows, n_sub, remeasure, going)
-            if failed:
-                lockstep._fail_raised(going, failed)
-            # `MujocoPlant.stepped` of period k, run by run; regroup when a run stopped.
-            if (k % CHECK_EVERY == 0 and self._check(k, going)) or failed:
-                going, rows = self._regroup([m for m in going if m.outcome is None])
-            k += 1
+                self.voltage[rows, k] = applied[rows]
+                self.state["ctrl"][rows] = applied[rows]
+        else:
+            stepping = self._apply_rows(k, self.going, self._at(), volts, raw, theta, omega)
+            if len(stepping) < len(self.going):
+                self.going, self.rows = self._regroup(stepping)
+                if not self.going:
+                    return False
+        if self.disturbances.any:
+            self.disturbances.apply(k)
+        return True
+
+    def stepped(self, failed: set[int] | frozenset[int]) -> None:
+        """Period k has been stepped (`failed`: the rows MuJoCo raised for): those runs
+        stop with its error, every CHECK_EVERY periods each run's divergence check
+        (`MujocoPlant.stepped`), then sample k + 1."""
+        k = self.k
+        if failed:
+            self.lockstep._fail_raised(self.going, failed)
+        if (k % CHECK_EVERY == 0 and self._check(k, self.going)) or failed:
+            self.going, self.rows = self._regroup([m for m in self.going if m.outcome is None])
+        self.k = k + 1
+
+    def _at(self) -> slice | NDArray:
+        """The rows going on, as an index: every row (a slice) or their numbers."""
+        return slice(None) if self.rows is None else self.rows
 
     def _check(self, k: int, going: list[_Member]) -> bool:
         """Every going run's divergence check of period k; whether one failed."""
@@ -1086,10 +1291,11 @@ class _Vectorised:
         loop.theta = self.qpos[i, k][self.theta_cols]
         loop.obs.t, loop.obs.theta, loop.obs.omega = self.t[k], theta, omega
         try:
-            loop.hold(volt, member.who)  # the row physics steps it with the others
+            applied = loop.hold(volt, member.who)  # logged there
         except Exception as exc:
             self.lockstep._fail(member, exc)
             return False
+        self.state["ctrl"][i] = applied  # the row physics steps it with the others
         return True
 
 

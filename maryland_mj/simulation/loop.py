@@ -26,9 +26,9 @@ from numpy.typing import NDArray
 from maryland_mj.controllers.base import Controller, Observation
 
 from ..physics.disturbances import schedule
-from ..physics.sensors import pwm_levels, quantise_angle, voltage_step
+from ..physics.sensors import pwm_levels, voltage_step
 from ..physics.trajectories import Trajectory, check_reachable, get_trajectory
-from .plants import DecoupledPlant, MujocoPlant, mujoco_messages
+from .plants import DecoupledPlant, MujocoPlant
 from .references import Reference, reference
 from .result import SimulationDiverged, SimulationResult
 from .settings import EXACT, RunSettings, physics_times, sample_times
@@ -37,12 +37,13 @@ __all__ = ["ClosedLoop", "check_controller", "clip_voltage", "reachable_run_time
 
 
 class _ControllerView:
-    """What the controller is shown per sample, as lists of rows (lists index faster).
+    """What the controller is shown per sample, set up once for the loop that shows it.
 
     The desired motion comes from the true trajectory; the torque and feed-forward
-    voltage from the controller's own (nominal) model; measurement noise, the encoder,
-    the speed measurement and the delay (`physics.sensors`) act on the plant's θ and θ̇
-    here, and only here.
+    voltage from the controller's own (nominal) model (`references`, and for a run
+    alone as lists of rows, which index faster); the measurement noise drawn from its
+    seed (`noises`); the rig's encoder, speed measurement and delay (`physics.sensors`)
+    as the loop's `_RowSensors` apply them to the plant's θ and θ̇.
     """
 
     def __init__(
@@ -51,7 +52,6 @@ class _ControllerView:
         nominal: Reference,
         noise: Mapping | None,
         sensors: Mapping[str, Any] | None = None,
-        control_period: float = 0.0,
     ) -> None:
         self.t = ref.t.tolist()
         self.theta, self.omega, self.alpha = list(ref.theta), list(ref.omega), list(ref.alpha)
@@ -65,7 +65,7 @@ class _ControllerView:
             "torque_des": nominal.torque_des,
             "voltage_ff": nominal.voltage_ff,
         }
-        self.noise_theta = self.noise_omega = self.noises = None
+        self.noises = None  # (θ noise, θ̇ noise), (samples, 3) each
         if noise:
             rng = np.random.default_rng(int(noise.get("seed", 0)))
             n = ref.t.size
@@ -74,41 +74,11 @@ class _ControllerView:
                 sd_theta * rng.standard_normal((n, 3)),
                 sd_omega * rng.standard_normal((n, 3)),
             )
-            self.noise_theta, self.noise_omega = (list(a) for a in self.noises)
         sensors = sensors or {}
         self.counts = sensors.get("encoder_counts")
         self.difference = sensors.get("velocity") == "difference"
         self.delay = sensors.get("delay_periods", 0)
         self.rig = bool(self.counts or self.difference or self.delay)
-        self.control_period = control_period
-        self.measured: list[tuple[NDArray, NDArray]] = []  # what the sensors gave, per sample
-
-    def _measure(self, k: int, theta: NDArray, omega: NDArray) -> tuple[NDArray, NDArray]:
-        """The rig's sensors on sample k; returns the measurement of sample k − delay."""
-        if self.counts:
-            theta = quantise_angle(theta, self.counts)
-        if self.difference:
-            # Backward difference of what the encoder gave; the rig starts at rest.
-            previous = self.measured[k - 1][0] if k else theta
-            omega = (theta - previous) / self.control_period
-        self.measured.append((theta, omega))
-        return self.measured[max(k - self.delay, 0)]
-
-    def observe(self, obs: Observation, k: int, theta: NDArray, omega: NDArray) -> None:
-        """Fill `obs` in place with sample k: measured θ, θ̇ (noisy, quantised, delayed as
-        set) and the references."""
-        if self.noise_theta is not None:
-            theta = theta + self.noise_theta[k]
-            omega = omega + self.noise_omega[k]
-        if self.rig:
-            theta, omega = self._measure(k, theta, omega)
-        obs.theta, obs.omega = theta, omega
-        obs.t = self.t[k]
-        obs.theta_des = self.theta[k]
-        obs.omega_des = self.omega[k]
-        obs.alpha_des = self.alpha[k]
-        obs.torque_des = self.torque[k]
-        obs.voltage_ff = self.voltage[k]
 
 
 def clip_voltage(volt, obs: Observation, v_max: float, who: str) -> NDArray:
@@ -136,46 +106,15 @@ def clip_voltage(volt, obs: Observation, v_max: float, who: str) -> NDArray:
     return volt
 
 
-class _Running:
-    """`ClosedLoop.running`: the warning collector and the plant's motor hook, as one block.
-
-    Entered once per step by an environment, so it enters the two by hand rather than
-    through an ExitStack (19 µs a step before, measured).
-    """
-
-    __slots__ = ("hook", "loop", "messages")
-
-    def __init__(self, loop: ClosedLoop) -> None:
-        self.loop, self.hook = loop, loop.plant.running()
-        self.messages = mujoco_messages(loop.messages)
-
-    def __enter__(self) -> None:
-        self.messages.__enter__()
-        try:
-            self.hook.__enter__()
-        except BaseException:
-            self.messages.__exit__(None, None, None)
-            raise
-
-    def __exit__(self, kind, exc, traceback) -> bool:
-        try:
-            self.hook.__exit__(kind, exc, traceback)
-        finally:
-            self.messages.__exit__(kind, exc, traceback)
-        if isinstance(exc, SimulationDiverged):  # carry MuJoCo's own words along
-            raise exc.with_messages(self.loop.messages) from None
-        return False
-
-
 class ClosedLoop:
-    """One run: what `simulate` and a batch run as a row, and what an environment steps.
+    """One run: what the loop (`simulate`, a batch, an environment's `Episode`) runs as
+    a row.
 
-    Validates the settings, computes the references, builds the plant; then per control
-    period k: `observe` logs sample k and returns what the controller sees, `apply` takes
-    the voltage for the period (checked, clipped to ±V_max, held for Tc/dt physics steps).
-    Stepping needs `running()`: it installs the process-global MuJoCo hooks (the Python
-    motor's callback, the warning collector) for this run, and restores them on exit, so
-    several runs can be stepped in turn in one process. `result` is the finished run.
+    Validates the settings, computes the references, builds the plant and the
+    controller's view; the loop logs into the plant's logs and `voltage`, and keeps `k`
+    (the sample observed last) and `theta` (the plant's angles there) for `errors` and
+    `platform_error`. `hold` is the run's own check of a voltage (the loop's rare path,
+    word for word), `result` the finished run.
 
     Parameters
     ----------
@@ -209,7 +148,7 @@ class ClosedLoop:
         self.ref = reference(traj, self.t, params)
         nominal = settings.nominal_params
         nominal = self.ref if nominal is None else reference(traj, self.t, nominal)
-        self.view = _ControllerView(self.ref, nominal, settings.noise, sensors, control_period)
+        self.view = _ControllerView(self.ref, nominal, settings.noise, sensors)
         self.v_max = params.motor.v_max
         bits = sensors.get("pwm_bits")
         self.pwm_step = voltage_step(self.v_max, bits) if bits else None
@@ -228,20 +167,6 @@ class ClosedLoop:
         self.k = 0
         self.last = self.t.size - 1
 
-    def running(self) -> _Running:
-        """This run's MuJoCo hooks installed (motor callback, warnings), restored after.
-
-        Cheap to enter again and again (an environment enters it once per step).
-        """
-        return _Running(self)
-
-    def observe(self) -> Observation:
-        """Log sample k and return the observation at t_k (the same object, refilled)."""
-        theta, omega = self.plant.record(self.k)
-        self.theta = theta  # the plant's own angles at sample k, for `errors`
-        self.view.observe(self.obs, self.k, theta, omega)
-        return self.obs
-
     def errors(self) -> tuple[NDArray, NDArray]:
         """θ_d − θ (rad) and Tm_des − Kt·i (N·m) at the sample observed last (call it after
         `observe`), from the plant's own state, without measurement noise: what the SSE
@@ -259,23 +184,18 @@ class ClosedLoop:
         d = self.plant.platform_at(k) - self.ref.p[k]
         return math.sqrt(float(d @ d))
 
-    def apply(self, volt, who: str = "controller") -> NDArray:
-        """Hold the voltage for control period k, checked and clipped; return it as applied.
-
-        After the last sample nothing is stepped: the run is complete (`finished`).
-        """
-        volt = self.hold(volt, who)
-        k = self.k
-        if k <= self.last:  # not the last sample, which `hold` finished
-            self.plant.step(k)
-            self.k = k + 1
-        return volt
-
     def hold(self, volt, who: str = "controller") -> NDArray:
-        """The voltage of control period k, checked, clipped and levelled, logged and set
-        as the plant's input, without stepping; return it as applied. At the last sample
-        the run is checked and complete (`finished`); else whoever steps the plant (the
-        loop's `apply`, a batch) steps the period, then calls `stepped`.
+        """The voltage of control period k, checked, clipped, levelled (PWM) and logged;
+        return it as applied (the loop sets it as the plant's input and steps the
+        period). At the last sample the run is checked and complete (`finished`).
+
+        Raises
+        ------
+        ValueError
+            Not three values, or non-finite while the observed state is finite.
+        SimulationDiverged
+            Non-finite because the state already is (the plant's check names the cause
+            where it can), or the last sample's check failed.
         """
         try:
             volt = clip_voltage(volt, self.obs, self.v_max, who)
@@ -289,20 +209,7 @@ class ClosedLoop:
         if k == self.last:
             self.plant.check(k)
             self.k = k + 1
-        else:
-            self.plant.drive(k, volt)
         return volt
-
-    def stepped(self) -> None:
-        """Period k has been stepped by a batch: the plant's checks, then sample k + 1.
-
-        Raises
-        ------
-        SimulationDiverged
-            The plant's periodic check failed (the run stays at sample k).
-        """
-        self.plant.stepped(self.k)
-        self.k += 1
 
     @property
     def finished(self) -> bool:

@@ -78,39 +78,37 @@ class mujoco_messages:
 
 
 class Plant(Protocol):
-    """What the closed loop asks of a plant, once per control period k.
+    """What the closed loop asks of a plant; the physics that advances it is the loop's
+    (`lockstep`'s physics seam: `PhysicsBatch`, `StepPhysics`, `DecoupledPhysics`).
 
-    The loop calls `record` (log sample k, give the true θ, θ̇), then `drive` (set the
-    period's inputs: the voltage held, the disturbances) and `step` (advance its own
-    physics through the period, checking it as it goes) for k = 0, 1, ...; `check`
-    raises `SimulationDiverged` at the first bad sample up to k; `series` gives the logs
-    as `SimulationResult` fields. A plant whose state is a `row` of a batch is driven
-    the same way but stepped by the batch, which then calls `stepped`.
+    The plant holds the run's logs, which the loop fills sample by sample: `qpos_log`,
+    `qvel_log` (the state, or θ and θ̇ for the decoupled plant), `current` (A) and
+    `residual` (the loop closures', m); the loop may replace them with views of its own
+    arrays. `check` raises `SimulationDiverged` at the first bad sample up to k;
+    `series` gives the logs as `SimulationResult` fields.
     """
 
     row: int | None
-    """The row of the batch that steps this plant; None while it steps itself."""
+    """The row of the physics that steps this plant; None before one has it."""
+    n_sub: int
+    """Physics steps per control period."""
+    remeasure: bool
+    """Whether the residual is measured at the state reached (RK4), not one substep behind."""
+    nres: int
+    """Loop-closure residual values per sample (0: no closures)."""
+    disturbances: DisturbanceSchedule | None
+    """What the loop applies to the plant per period (None: nothing)."""
+    input_columns: tuple[slice | NDArray, slice | NDArray]
+    """Where θ sits in `qpos_log` and θ̇ in `qvel_log`."""
 
     def running(self) -> contextlib.AbstractContextManager:
         """What must be installed while the plant steps (a motor callback), or nothing."""
-
-    def record(self, k: int) -> tuple[NDArray, NDArray]:
-        """Log sample k; return its input-link angles θ (rad) and speeds θ̇ (rad/s)."""
 
     def current_at(self, k: int) -> NDArray:
         """The motor currents logged at sample k (A)."""
 
     def platform_at(self, k: int) -> NDArray:
         """The platform's position logged at sample k (m); NaN where it has none."""
-
-    def drive(self, k: int, volt: NDArray) -> None:
-        """Set the inputs of control period k: `volt` (V) held, the disturbances."""
-
-    def step(self, k: int) -> None:
-        """Advance the plant's own physics through control period k (inputs set)."""
-
-    def stepped(self, k: int) -> None:
-        """Period k has been stepped: the checks that follow a period."""
 
     def check(self, k: int) -> None:
         """Raise `SimulationDiverged` at the first bad sample up to k."""
@@ -175,7 +173,6 @@ class MujocoPlant:
         # batch), so that no caller decides it again from an unresolved argument.
         self.remeasure = integrator == "RK4"
         self.disturbances = disturbances
-        self._pushed = False  # a disturbance force was applied in the last period
         if disturbances is not None:
             self._platform = joint_layout(self.model).platform_body
             self._mass0 = float(self.model.body_mass[self._platform])
@@ -194,10 +191,7 @@ class MujocoPlant:
         self.current = np.empty((n, 3))
         self.residual = np.empty((n, self.nres))
         self.checked = 0  # samples before this one have passed the divergence checks
-        # Views of MjData arrays that never move (the efc ones do), fetched once.
-        self._qpos, self._qvel, self._act, self._ctrl = data.qpos, data.qvel, data.act, data.ctrl
-        self._qfrc, self._xfrc = data.qfrc_applied, data.xfrc_applied
-        self._warnings = data.warning.number
+        self._warnings = data.warning.number  # a view that never moves
         self._theta = _as_slice(self.layout.input_qpos)
         self._site1, self._site2 = closure_sites(model)
         self._sites = data.site_xpos  # a view that never moves
@@ -223,15 +217,6 @@ class MujocoPlant:
             )
         return self._hook
 
-    def record(self, k: int) -> tuple[NDArray, NDArray]:
-        """Log sample k; return the measured (θ, θ̇) as views of the log (never rewritten)."""
-        qpos, qvel = self.qpos_log[k], self.qvel_log[k]
-        qpos[:] = self._qpos
-        qvel[:] = self._qvel
-        self.current[k] = self._act
-        self.residual[k] = self.closure_residual()
-        return qpos[self._theta], qvel[self._omega]
-
     def closure_residual(self) -> NDArray:
         """The loop closures' residuals (m), as MuJoCo's constraint rows have them: site1 −
         site2 of each <connect>, at the sites of the last position stage (one substep
@@ -255,49 +240,17 @@ class MujocoPlant:
         start = self.layout.platform_qpos
         return self.qpos_log[k, start : start + 3]
 
-    def step(self, k: int) -> None:
-        """One control period of its own MjData; check for divergence every CHECK_EVERY."""
-        mujoco.mj_step(self.model, self.data, self.n_sub)
-        self.stepped(k)
-
     def attach(self, rows: dict[str, NDArray], row: int) -> None:
-        """Live in `row` of a batch (its bound arrays `rows`): read and write that row's
-        qpos, qvel, act, ctrl, applied forces, clock, warning counters and closure
-        residual instead of the plant's own MjData, which no longer moves."""
+        """Live in `row` of a batch (its bound arrays `rows`): its clock, warning counters
+        and closure residual are that row's, and the plant's own MjData no longer moves."""
         self.row = row
         self._residuals = rows["residual"]
-        self._qpos, self._qvel, self._act = rows["qpos"][row], rows["qvel"][row], rows["act"][row]
-        self._ctrl = rows["ctrl"][row]
-        self._qfrc, self._xfrc = rows["qfrc_applied"][row], rows["xfrc_applied"][row]
         self._times = rows["time"]
         self._warnings = rows["warning"][row, :, 1]  # (lastinfo, number) per warning
 
     def detach(self) -> None:
         """Drop the views into the batch's memory, so that the batch can go."""
-        self._residuals = self._qpos = self._qvel = self._act = self._ctrl = None
-        self._qfrc = self._xfrc = self._times = self._warnings = None
-
-    def drive(self, k: int, volt: NDArray) -> None:
-        """Set the inputs of period k: the voltage, and the disturbances if any."""
-        self._ctrl[:] = volt
-        if self.disturbances is not None:
-            self._disturb(k)
-
-    def stepped(self, k: int) -> None:
-        """Period k has been stepped: check for divergence every CHECK_EVERY periods."""
-        if k % CHECK_EVERY == 0:
-            self.check(k)
-
-    def _disturb(self, k: int) -> None:
-        """Set the disturbances of period k: motor load torques, platform force, payload."""
-        d = self.disturbances
-        if k in d.payload:
-            self.load_payload(k)
-        torque, force = d.motor_torque[k], d.platform_force[k]
-        if self._pushed or torque.any() or force.any():
-            self._qfrc[self._omega] = torque
-            self._xfrc[self._platform, :3] = force
-            self._pushed = bool(torque.any() or force.any())
+        self._residuals = self._times = self._warnings = None
 
     def load_payload(self, k: int) -> None:
         """Put the payload that starts in period k on the platform (this run's MjModel)."""
@@ -419,13 +372,6 @@ class DecoupledPlant:
     def running(self) -> contextlib.AbstractContextManager:
         return contextlib.nullcontext()
 
-    def record(self, k: int) -> tuple[NDArray, NDArray]:
-        x = self.x
-        self.qpos_log[k] = x[:, 2]
-        self.qvel_log[k] = x[:, 1]
-        self.current[k] = x[:, 0]
-        return self.qpos_log[k], self.qvel_log[k]
-
     def current_at(self, k: int) -> NDArray:
         """The motor currents logged at sample k (A)."""
         return self.current[k]
@@ -442,10 +388,6 @@ class DecoupledPlant:
         volt[:] = self.volt
         self.x, self.volt, self.row = x, volt, 0
 
-    def drive(self, k: int, volt: NDArray) -> None:
-        """Hold `volt` (V) for period k (its load torques are in the schedule `w`)."""
-        self.volt[:] = volt
-
     def step(self, k: int) -> None:
         """Period k, exactly: x Φ + V Γ + w, in place (a batch's row may be a view)."""
         # Summed in that order (as one expression would).
@@ -453,9 +395,6 @@ class DecoupledPlant:
         x += np.multiply(self.volt[:, None], self.gamma_v, self._drive)
         x += self.w[k]
         self.x[:] = x
-
-    def stepped(self, k: int) -> None:
-        """Nothing to check per period: `check` runs at the end."""
 
     def check(self, k: int) -> None:
         finite = np.isfinite(self.qpos_log[: k + 1]).all(axis=1)
