@@ -700,7 +700,7 @@ class StepPhysics:
         finally:
             if len(messages) > seen:
                 who[0].messages.extend(messages[seen:])
-        self.residual[0] = plant.closure_residual()
+        plant.closure_residual(out=self.residual[0])
         return _NO_FAILURE
 
     def failure(self, row: int) -> Exception:
@@ -1108,10 +1108,16 @@ class _Vectorised:
         (docs/performance.md).
         """
         physics, n_sub, remeasure = self.physics, self.n_sub, self.remeasure
-        observe, update, hold, stepped = self.observe, self.update, self.hold, self.stepped
+        observe, hold, stepped, fill = self.observe, self.hold, self.stepped, self._fill
         while self.going:
             theta, omega = observe()
-            if not hold(*update(theta, omega), theta, omega):
+            if self.single is not None:  # `update`, inline: one update of every row
+                update, shown, obs = self.single
+                volts = update.update(fill(obs, self.k, shown, theta, omega))
+                raw = update.rejected
+            else:
+                volts, raw = self._update(self.k, theta, omega)
+            if not hold(volts, raw, theta, omega):
                 break
             stepped(physics.step(self.rows, n_sub, remeasure, self.going))
 
@@ -1129,14 +1135,6 @@ class _Vectorised:
         if self.sensors.changes:
             return self.sensors.measure(k, theta, omega)
         return theta, omega
-
-    def update(self, theta: NDArray, omega: NDArray) -> tuple[NDArray, dict]:
-        """Every controller's voltages of sample k, (n, 3) by member row, and by row what
-        a controller gave that is not three floats, or raised (`BatchUpdate.rejected`)."""
-        if self.single is not None:  # one update of every row, in order
-            update, shown, obs = self.single
-            return update.update(self._fill(obs, self.k, shown, theta, omega)), update.rejected
-        return self._update(self.k, theta, omega)
 
     def hold(self, volts: NDArray, raw: dict, theta: NDArray, omega: NDArray) -> bool:
         """Period k's voltages (n, 3) checked, clipped, levelled (PWM), logged and set as

@@ -217,19 +217,26 @@ class MujocoPlant:
             )
         return self._hook
 
-    def closure_residual(self) -> NDArray:
-        """The loop closures' residuals (m), as MuJoCo's constraint rows have them: site1 −
-        site2 of each <connect>, at the sites of the last position stage (one substep
-        behind the state after mj_step), or at the state reached where the plant
-        re-measures (RK4): there the kinematics alone computes the sites, at a third of
-        mj_fwdPosition's cost and with its bits (harmless: mj_step recomputes every
-        stage from the state)."""
+    def closure_residual(self, out: NDArray | None = None) -> NDArray:
+        """The loop closures' residuals (m), as MuJoCo's constraint rows have them: its
+        efc_pos, of the last position stage (one substep behind the state after
+        mj_step), or at the state reached where the plant re-measures (RK4): there the
+        kinematics alone computes the sites and each <connect>'s residual is site1 −
+        site2, the constraint row's own subtraction (`closure_sites`), at a third of
+        mj_fwdPosition's cost and with its bits (harmless: mj_step recomputes every stage
+        from the state). Written into `out` (shape (nres,)) where given."""
         if self._residuals is not None:  # in a batch: its row, measured after each step
             return self._residuals[self.row]
-        if self.remeasure:
-            mujoco.mj_kinematics(self.model, self.data)
+        out = np.empty(self.nres) if out is None else out
+        if not self.remeasure:  # MuJoCo's own rows are current: a third of the cost
+            # efc arrays live on MuJoCo's arena and move between steps: fetched each time.
+            out[:] = self.data.efc_pos[: self.nres]
+            return out
+        mujoco.mj_kinematics(self.model, self.data)
         sites = self._sites  # `take`: a fifth of fancy indexing's cost on six rows
-        return np.subtract(sites.take(self._site1, axis=0), sites.take(self._site2, axis=0)).ravel()
+        first, second = sites.take(self._site1, axis=0), sites.take(self._site2, axis=0)
+        np.subtract(first, second, out=out.reshape(-1, 3))
+        return out
 
     def current_at(self, k: int) -> NDArray:
         """The motor currents logged at sample k (A)."""
