@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from gymnasium.vector.utils import concatenate, iterate
+from numpy.typing import NDArray
 
 from .env import MarylandTrackingEnv
 from .simulation import BATCHED_MOTORS, PhysicsBatch, RunSettings, mujoco_messages
@@ -135,21 +136,7 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
             A member stepped past its episode's end with autoreset disabled, or a step
             before the first reset.
         """
-        if self.closed:
-            raise RuntimeError("the vector environment is closed")
-        try:
-            actions = np.asarray(actions, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"actions must be numbers, shape ({self.num_envs}, 3), got {type(actions).__name__}"
-            ) from None
-        if actions.shape != (self.num_envs, 3):
-            raise ValueError(
-                f"actions must have shape ({self.num_envs}, 3) (three voltages per member), "
-                f"got {actions.shape}"
-            )
-        if self._physics is None:
-            raise RuntimeError("call reset() before step()")
+        actions = self._checked(actions)
         mode = self.autoreset_mode
         resetting = (
             self._autoreset_envs.copy()
@@ -195,6 +182,33 @@ class MarylandTrackingVectorEnv(SyncVectorEnv):
             np.copy(self._truncations),
             infos,
         )
+
+    def _checked(self, actions) -> NDArray[np.float64]:
+        """The actions as an array (num_envs, 3), once the batch is open.
+
+        Raises
+        ------
+        ValueError
+            Not numbers, or not of shape (num_envs, 3).
+        RuntimeError
+            The vector environment is closed, or not reset yet.
+        """
+        if self.closed:
+            raise RuntimeError("the vector environment is closed")
+        try:
+            actions = np.asarray(actions, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"actions must be numbers, shape ({self.num_envs}, 3), got {type(actions).__name__}"
+            ) from None
+        if actions.shape != (self.num_envs, 3):
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, 3) (three voltages per member), "
+                f"got {actions.shape}"
+            )
+        if self._physics is None:
+            raise RuntimeError("call reset() before step()")
+        return actions
 
     def reset(self, *, seed=None, options=None):
         """Reset the members (see `gymnasium.vector.SyncVectorEnv.reset`), their new
