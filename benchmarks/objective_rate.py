@@ -3,10 +3,11 @@
 One evaluation runs every task of the training split (`maryland-train-v1`: 7 runs of 3 s,
 21 simulated seconds) for one point of the PID's search space and makes its score
 (`experiments.tuning.objective.SuiteCost`). The same points (--points, default 6: one
-PID poll) are evaluated one at a time (`SuiteCost.__call__`) and together (`.many`, the
-runs that can share a batch in one `simulate_batch`), interleaved, best of --repeats;
-the costs of both are checked equal bit for bit before anything is printed. Prints CPU
-seconds per evaluation and per simulated second, and the ratio of the two ways.
+PID poll) are evaluated one at a time (`SuiteCost.__call__`) and together
+(`costs.point_costs`, the runs that can share a batch in one `simulate_batch`),
+interleaved, best of --repeats; the costs of both are checked equal bit for bit before
+anything is printed. Prints CPU seconds per evaluation and per simulated second, and the
+ratio of the two ways.
 Usage: python benchmarks/objective_rate.py [--points N] [--repeats N] [--tasks N]
 """
 
@@ -19,6 +20,7 @@ import numpy as np
 
 from maryland_mj.experiments.tuning import TRAIN_SPLIT, SuiteCost, candidate
 from maryland_mj.experiments.tuning import objective as objective_module
+from maryland_mj.experiments.tuning.costs import point_costs
 
 
 def points(n: int, seed: int = 0) -> tuple[SuiteCost, list[np.ndarray]]:
@@ -57,7 +59,7 @@ def main() -> None:
         one = [cost(x) for x in xs]
         alone = min(alone, time.process_time() - t0)
         t0 = time.process_time()
-        many = cost.many(xs)
+        many = point_costs(cost, xs)
         batched = min(batched, time.process_time() - t0)
         if one != many:
             raise SystemExit(f"one at a time and batched differ: {one} vs {many}")

@@ -4,27 +4,31 @@ One evaluation is one closed-loop run of the training trajectory (`minjerk`, 8 s
 metrics, at the protocol's physics (the default: RK4 at 1 ms). The same points (as many
 as --evaluations, default 10: one FOPID poll) are evaluated, in one run and interleaved
 (best of --repeats), four ways: one run at a time (`TuningCost.__call__`) and batched
-(`TuningCost.many`), each in this process and through a process pool on all cores (there
-one batch per worker). `tune` batches in this process (`bench.executors.batched_map`)
-and keeps one point per task on a pool, the faster of each pair here. The
-costs of the four are checked equal bit for bit before anything is printed. Then the
-wall time, budget and evaluation count recorded in the committed tunings.
+(`costs.point_costs`, one `simulate_batch`) in this process, and on a process pool of
+all cores one run per task (`point_costs` on `executors.Processes`) and one batch per
+worker. `tune` batches in this process and keeps one run per task on a pool (the plan of
+`runs.execute_many`), the faster of each pair here; a pool is started per map, as `tune`
+starts it. The costs of the four are checked equal bit for bit before anything is
+printed. Then the wall time, budget and evaluation count recorded in the committed
+tunings.
 Usage: python benchmarks/tuning_rate.py [--evaluations N] [--repeats N] [--duration S]
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import time
 
 import numpy as np
 
-from maryland_mj.bench.executors import BatchTask, batched_map, chunks, open_map
+from maryland_mj.bench.executors import Processes, chunks
 from maryland_mj.bench.registry import tuned_file
 from maryland_mj.controllers.base import ERROR_SIGNALS
 from maryland_mj.documents import read_document
 from maryland_mj.experiments.tuning import Protocol, TuningCost, candidate
+from maryland_mj.experiments.tuning.costs import point_costs
 from maryland_mj.simulation import RunSettings
 
 
@@ -45,12 +49,14 @@ def points(n: int, seed: int = 0, duration: float | None = None):
     return cost, xs
 
 
-def chunk_per_worker(pool):
-    """`pool`'s map with one batch of the points per worker (what `tune` does not do)."""
+def chunk_per_worker(pool: Processes):
+    """One batch of the points per worker of `pool` (what `tune` does not do)."""
 
     def mapped(cost, xs):
-        parts = pool(BatchTask(cost), chunks(list(xs), pool.workers))
-        return [v for part in parts for v in part]
+        parts = chunks(list(xs), pool.workers)
+        out: list = [None] * len(parts)
+        pool.run(functools.partial(point_costs, cost), parts, out.__setitem__)
+        return [v for part in out for v in part]
 
     return mapped
 
@@ -76,19 +82,20 @@ def main() -> None:
     best: dict[str, float] = {}
     best_cpu: dict[str, float] = {}
     costs: dict[str, list[float]] = {}
-    with open_map("sequential") as here, open_map("process") as pool:
-        pool(cost, xs[:cores])  # start the workers
-        cases = {
-            "one at a time, this process": here,
-            "batched, this process": batched_map(here),
-            f"one at a time, pool of {pool.workers}": pool,
-            f"batched, pool of {pool.workers}": chunk_per_worker(pool),
-        }
-        for _ in range(args.repeats):
-            for name, evaluate in cases.items():
-                rate, cpu_rate, costs[name] = timed(evaluate, cost, xs)
-                best[name] = max(best.get(name, 0.0), rate)
-                best_cpu[name] = max(best_cpu.get(name, 0.0), cpu_rate)
+    pool = Processes(cores)
+    cases = {
+        "one at a time, this process": lambda fun, points: [fun(x) for x in points],
+        "batched, this process": point_costs,
+        f"one at a time, pool of {pool.workers}": lambda fun, points: point_costs(
+            fun, points, pool
+        ),
+        f"batched, pool of {pool.workers}": chunk_per_worker(pool),
+    }
+    for _ in range(args.repeats):
+        for name, evaluate in cases.items():
+            rate, cpu_rate, costs[name] = timed(evaluate, cost, xs)
+            best[name] = max(best.get(name, 0.0), rate)
+            best_cpu[name] = max(best_cpu.get(name, 0.0), cpu_rate)
     reference = costs["one at a time, this process"]
     for name, got in costs.items():
         if got != reference:

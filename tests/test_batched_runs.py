@@ -19,6 +19,8 @@ class Bomb(PID):
     '''A PID (batched with its kind) that fails as it is reset when told to.'''
 
     def __init__(self, kp=20.0, ki=0.0, kd=0.5, error="position", how="none"):
+        if how == "refuse":
+            raise ValueError("gains this class refuses")
         super().__init__(kp, ki, kd, error=error)
         self.how = how
 
@@ -104,7 +106,7 @@ def test_the_plan_batches_runs_that_share_a_lockstep_key_and_keeps_the_others_al
     ]
     # The encoder's run shares the batch of its physics; the unknown spec runs alone.
     assert batch_plan(configs, workers=1) == [[0, 1, 2, 3, 4, 7], [5, 6], [8]]
-    # Several workers: one run per task, which the pool balances (executors.batched_map).
+    # Several workers: one run per task, which the pool balances (docs/batching.md).
     assert batch_plan(configs, workers=2) == [[i] for i in range(len(configs))]
     many = [RunConfig(f"pid(kp={kp})", "paper", short) for kp in range(1, 71)]
     assert [len(t) for t in batch_plan(many, workers=1)] == [24, 23, 23]  # BATCH_MAX 32
@@ -126,6 +128,43 @@ def test_a_batch_raising_past_its_runs_fails_only_the_guilty_run(bomb, monkeypat
         _same(record, execute(config))
 
 
+def test_a_run_whose_controller_does_not_build_fails_alone_in_its_batch(bomb, monkeypatch):
+    short = RunSettings(duration=0.2)
+    configs = [
+        RunConfig(f"{bomb}:Bomb", "paper", short),
+        RunConfig(f"{bomb}:Bomb(how='refuse')", "paper", short),  # parses; its build refuses
+        RunConfig(f"{bomb}:Bomb(kp=30.0)", "paper", short),
+    ]
+    sizes = _batch_sizes(monkeypatch)
+    got = execute_many(configs)
+    assert sizes == [2]  # the others still share their batch
+    assert [r.status for r in got] == ["ok", "failed", "ok"]
+    assert got[1].reason == "ValueError: gains this class refuses" and got[1].cause == "refused"
+    for record, config in zip(got, configs, strict=True):
+        _same(record, execute(config))
+
+
+def test_each_run_builds_its_controller_once(monkeypatch):
+    from maryland_mj.bench.registry import ControllerSpec
+
+    builds, real = [], ControllerSpec.build
+    monkeypatch.setattr(ControllerSpec, "build", lambda self: builds.append(self) or real(self))
+    short = RunSettings(duration=0.2)
+    push = short.replace(
+        disturbances=(
+            {"kind": "motor_torque", "shape": "step", "time": 0.1, "value": [0.01, 0.0, 0.0]},
+        )
+    )
+    spec = ControllerSpec.parse("stiff_pid")
+    configs = [
+        RunConfig(spec, "paper", short, "a"),
+        RunConfig(spec, "helix", short, "b"),
+        RunConfig(spec, "paper", push, "c", deviation_from="undisturbed"),  # and its twin
+    ]
+    assert [r.status for r in execute_many(configs)] == ["ok"] * 3
+    assert len(builds) == 4
+
+
 def test_a_batch_whose_process_dies_is_split_until_only_the_guilty_run_fails(bomb):
     short = RunSettings(duration=0.2)
     configs = [
@@ -136,5 +175,6 @@ def test_a_batch_whose_process_dies_is_split_until_only_the_guilty_run_fails(bom
     got = run_all(configs, jobs=1, progress=False)
     assert [r.status for r in got] == ["ok", "failed", "ok", "ok"]
     assert got[1].reason == "WorkerDied: its worker process died (exited with status 3)"
+    assert got[1].cause == "lost"
     for i in (0, 2, 3):
         _same(got[i], execute(configs[i]))

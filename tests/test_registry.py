@@ -4,10 +4,14 @@ never a traceback (bad input: exit 2, nothing written).
 """
 
 import json
+import pickle
 
 import pytest
 
 from maryland_mj import cli
+from maryland_mj.bench import registry
+from maryland_mj.bench.registry import ControllerSpec, build_controller
+from maryland_mj.bench.runs import RunConfig
 
 # --------------------------------------------------- keywords typed against the constructor
 
@@ -135,3 +139,43 @@ def test_user_code_that_exits_or_raises_is_bad_input_not_exit_0(
         ["score", f"{mine}:Mine", "--out", str(out)],
     ):
         bad_input(capsys, argv, message, out)
+
+
+# ------------------------------------------------------------- a spec parsed once, typed
+
+
+def test_a_parsed_spec_builds_what_its_text_builds_and_crosses_processes():
+    text = "PID(kp=300, ki=3000, kd=10, error=position)"
+    spec = ControllerSpec.parse(text)
+    assert (spec.name, spec.kwargs) == (
+        "PID",
+        {"kp": 300.0, "ki": 3000.0, "kd": 10.0, "error": "position"},
+    )
+    assert spec.text == text and str(spec) == "PID(kp=300.0, ki=3000.0, kd=10.0, error='position')"
+    assert ControllerSpec.parse(str(spec)) == spec  # the canonical text reads back as itself
+    assert pickle.loads(pickle.dumps(spec)) == spec
+    built, again = spec.build(), build_controller(text)
+    assert built is not spec.build() and built.describe() == again.describe()
+    assert built.name == again.name == "PID_kp300_ki3000_kd10_errorposition"  # from the text
+    with pytest.raises(ValueError, match="unknown keyword 'kq' for PID"):
+        ControllerSpec.parse("PID(kq=1)")
+
+
+def test_runs_given_one_parsed_spec_are_checked_by_one_build(monkeypatch):
+    builds, real = [], ControllerSpec.build
+    monkeypatch.setattr(ControllerSpec, "build", lambda self: builds.append(self) or real(self))
+    spec = ControllerSpec.parse("stiff_pid")
+    configs = [RunConfig(spec, trajectory, name=trajectory) for trajectory in ("paper", "helix")]
+    assert [c.controller for c in configs] == ["stiff_pid"] * 2  # kept as its text
+    assert all(c.spec is spec for c in configs)
+    for config in configs:
+        config.validate()
+    assert len(builds) == 1
+    # A config given the text parses it once, when first asked.
+    parses, parse = [], ControllerSpec.parse.__func__
+    monkeypatch.setattr(
+        ControllerSpec, "parse", classmethod(lambda cls, t: parses.append(t) or parse(cls, t))
+    )
+    config = RunConfig("pid(kp=1)")
+    assert config.spec is config.spec and parses == ["pid(kp=1)"]
+    assert registry.controller_spec(spec) is spec

@@ -9,7 +9,7 @@ import pytest
 from maryland_mj import cli
 from maryland_mj.bench.outputs import MANIFEST
 from maryland_mj.bench.report import summary_rows
-from maryland_mj.bench.runs import RunConfig
+from maryland_mj.bench.runs import RunConfig, execute
 from maryland_mj.experiments import sweep, sweep_file
 from maryland_mj.experiments.studies import STUDIES
 from maryland_mj.experiments.sweep import Case, CaseStore, run_sweep
@@ -103,9 +103,9 @@ def test_interrupted_sweep_resumes_without_recomputing(tmp_path, monkeypatch):
         run_sweep(cases, store, executor="sequential", progress=stop_after_two)
     assert len(CaseStore(store).load()) == 2  # kept what finished
     calls = []
-    real = sweep.run_cases  # what the sequential executor computes, batch by batch
+    real = sweep.case_result  # what a sweep keeps of each run it computes
     monkeypatch.setattr(
-        sweep, "run_cases", lambda cfgs: calls.extend(c["name"] for c in cfgs) or real(cfgs)
+        sweep, "case_result", lambda record: calls.append(record.config.name) or real(record)
     )
     out = run_sweep(cases, store, executor="sequential")
     assert sorted(calls) == sorted([cases[2].config.name, cases[3].config.name])
@@ -216,13 +216,13 @@ def test_sigterm_in_a_sequential_sweep_stores_no_failed_case(tmp_path, capsys, m
     import os
     import signal
 
-    run_cases = sweep.run_cases
+    case_result = sweep.case_result
 
-    def terminated(configs):  # the signal arrives while the batch runs here
+    def terminated(record):  # the signal arrives while the batch's records are made here
         os.kill(os.getpid(), signal.SIGTERM)
-        return run_cases(configs)
+        return case_result(record)
 
-    monkeypatch.setattr(sweep, "run_cases", terminated)
+    monkeypatch.setattr(sweep, "case_result", terminated)
     path = tmp_path / "s.toml"
     path.write_text('name = "t"\nduration = 0.05\ncontrollers = ["pid", "fopid"]\n')
     out = tmp_path / "o"
@@ -296,7 +296,7 @@ class _Picky(_Client):
 
     def submit(self, fun, configs, key, **kwargs):
         self.sizes.append(len(configs))
-        self.dies = any(c["name"] == self.guilty for c in configs)
+        self.dies = any(c.name == self.guilty for c in configs)
         return super().submit(fun, configs, key, **kwargs)
 
 
@@ -313,7 +313,7 @@ def test_a_dask_batch_that_dies_is_split_until_only_the_guilty_case_fails(tmp_pa
     assert client.sizes == [3, 1, 1, 1]  # one batch on the one thread, then case by case
     assert [e["status"] for e in out] == ["ok", "failed", "ok"]
     assert out[1]["reason"].startswith("WorkerDied")
-    assert out[0]["metrics"] == sweep.run_case(cases[0].config.to_dict())["metrics"]
+    assert out[0]["metrics"] == sweep.case_result(execute(cases[0].config))["metrics"]
 
 
 def test_a_bad_executor_with_fresh_destroys_nothing(tmp_path, capsys):
@@ -508,9 +508,9 @@ def test_resume_recomputes_what_other_code_computed(tmp_path, monkeypatch, capsy
     argv = _sequential_sweep(path, tmp_path / "o")
     assert cli.main(argv) == 0
     calls = []
-    real = sweep.run_cases  # what the sequential executor computes, batch by batch
+    real = sweep.case_result  # what a sweep keeps of each run it computes
     monkeypatch.setattr(
-        sweep, "run_cases", lambda cfgs: calls.extend(c["name"] for c in cfgs) or real(cfgs)
+        sweep, "case_result", lambda record: calls.append(record.config.name) or real(record)
     )
     # Adding a grid value computes only the new case: keys hold no position.
     path.write_text(SWEEP.format(masses="[0.2, 0.25, 0.3]"))

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from maryland_mj import SimulationDiverged, cli, simulate
-from maryland_mj.bench.executors import batched_map, open_map
+from maryland_mj.bench import runs as runs_module
+from maryland_mj.bench.executors import IN_PROCESS
 from maryland_mj.bench.metrics import compute_metrics
 from maryland_mj.bench.provenance import reproduction_rtol
 from maryland_mj.bench.registry import BUILTIN, build_controller, parse_spec, tuned_file
@@ -24,6 +25,7 @@ from maryland_mj.experiments.tuning import (
     candidate,
     tune,
 )
+from maryland_mj.experiments.tuning.costs import cost_map, point_costs
 from maryland_mj.physics.sensors import quantises
 from maryland_mj.simulation import RunSettings
 
@@ -105,7 +107,7 @@ def test_cost_is_training_mse_and_infinite_on_divergence(monkeypatch):
     def diverges(*args, **kwargs):
         raise SimulationDiverged(0.1, "state became NaN/inf")
 
-    monkeypatch.setattr(tuning.search, "simulate", diverges)
+    monkeypatch.setattr(runs_module, "simulate", diverges)  # the run `execute` makes
     assert cost(x) == math.inf
 
 
@@ -124,35 +126,34 @@ def test_batched_costs_are_the_costs_one_at_a_time(tmp_path):
             with pytest.raises(tuning.TuningFailed, match=raises.__name__):
                 cost(xs[1])
             with pytest.raises(tuning.TuningFailed, match=raises.__name__):
-                cost.many(xs)
+                point_costs(cost, xs)
             continue
-        assert cost.many(xs) == [cost(x) for x in xs]  # bit for bit
-    assert cost.many([]) == []
+        assert point_costs(cost, xs) == [cost(x) for x in xs]  # bit for bit
+    assert point_costs(cost, []) == []
 
 
-def test_batched_map_batches_what_one_worker_runs_and_lets_a_pool_balance_items():
-    class Square:
-        def __init__(self):
-            self.chunks = []
+class _Counting:
+    """`Workers` of `workers` tasks at once that runs them here and counts their runs."""
 
-        def __call__(self, x):
-            return x * x
+    def __init__(self, workers):
+        self.workers, self.tasks = workers, []
 
-        def many(self, xs):
-            self.chunks.append(list(xs))
-            return [x * x for x in xs]
+    def run(self, fun, items, done, started=None):
+        for i, item in enumerate(items):
+            self.tasks.append(len(item))
+            done(i, fun(item))
 
-    for workers, sizes in [(1, [7]), (3, []), (10, [])]:
-        square = Square()
-        plain = lambda fun, items: list(map(fun, items))  # noqa: E731
-        plain.workers = workers
-        assert batched_map(plain)(square, range(7)) == [x * x for x in range(7)]
-        assert [len(c) for c in square.chunks] == sizes
-    with open_map("sequential") as pool_map:
-        assert pool_map.workers == 1
-        assert batched_map(pool_map)(abs, [-1, 2]) == [1, 2]  # no `many`: item by item
-        square = Square()
-        assert batched_map(pool_map)(square, [3]) == [9] and square.chunks == []
+
+def test_point_costs_batch_what_one_worker_runs_and_let_a_pool_balance_runs():
+    cand = candidate("PID(error=position)", "position")
+    settings = RunSettings(duration=0.2)
+    cost = TuningCost(cand.name, cand.fixed, cand.space, "hold", "torque", settings)
+    xs = [cand.space.encode({"kp": kp, "ki": 1.0, "kd": 1.0}) for kp in (10, 20, 30, 40)]
+    alone = [cost(x) for x in xs]
+    for workers, tasks in [(1, [4]), (3, [1, 1, 1, 1])]:
+        counting = _Counting(workers)
+        assert point_costs(cost, xs, counting) == alone  # bit for bit
+        assert counting.tasks == tasks
 
 
 @pytest.mark.parametrize("optimizer", ["pattern", "de"])
@@ -164,12 +165,14 @@ def test_a_search_through_batches_is_the_search_one_run_at_a_time(tmp_path, monk
     x0, bounds = cand.space.encode(cand.start), cand.space.bounds()
     search = OPTIMIZERS[optimizer]
     alone = search(cost, x0, bounds, max_evaluations=10, map=map, seed=1)
-    sizes, many = [], TuningCost.many
-    monkeypatch.setattr(
-        TuningCost, "many", lambda self, xs: sizes.append(len(xs)) or many(self, xs)
-    )
-    with open_map("sequential") as pool_map:
-        batched = search(cost, x0, bounds, max_evaluations=10, map=batched_map(pool_map), seed=1)
+    sizes, real = [], runs_module.simulate_batch
+
+    def spy(controllers, *args, **kwargs):
+        sizes.append(len(controllers))
+        return real(controllers, *args, **kwargs)
+
+    monkeypatch.setattr(runs_module, "simulate_batch", spy)
+    batched = search(cost, x0, bounds, max_evaluations=10, map=cost_map(IN_PROCESS), seed=1)
     assert sizes and max(sizes) > 1  # a poll, a generation: one batch
     assert [f for _, f in batched.history] == [f for _, f in alone.history]
     assert np.array_equal(batched.x, alone.x) and batched.fun == alone.fun
@@ -365,11 +368,11 @@ def test_user_controller_with_declared_space_is_tuned_from_the_cli(tmp_path, cap
     [
         ("sequential", "Buggy", ":Buggy(error='position', kp="),
         ("process", "Buggy", "raised KeyError: 'no such key'"),
-        ("process", "DiesAway", "a worker process died (BrokenProcessPool: "),
+        ("process", "DiesAway", "WorkerDied: its worker process died (exited with status 7)"),
         # One job, even in this process's turn: user code is evaluated in a worker, so
         # a controller that ends its process is reported (it ended `tune` with its own
         # status and no word).
-        ("sequential", "DiesAway", "a worker process died (BrokenProcessPool: "),
+        ("sequential", "DiesAway", "WorkerDied: its worker process died (exited with status 7)"),
     ],
 )
 def test_a_controller_that_raises_or_kills_its_worker_stops_the_tuning(

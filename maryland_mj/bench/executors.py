@@ -1,15 +1,13 @@
 """Where independent work runs: in this process, a local process pool, or a Dask cluster.
 
 Runs of a study, cases of a sweep and the cost evaluations of a tuning all go through
-this module. `EXECUTORS` names the choices; `process_pool` is the one place that decides
-how local workers start (forked on Linux: they inherit the imported modules and start in
-milliseconds; spawned elsewhere, and where a deep-learning library is loaded);
-`dask_client` connects to a `dask.distributed` scheduler (no home-made scheduler);
-`open_map` gives an order-preserving ``map`` over any of them, for optimisers that
-evaluate a batch of points at a time; `batched_map` hands such a map's items to a
-function that evaluates many at once (`fun.many`) in one batch where one worker runs them
-(one item per task on a pool of several), and `run_isolated_batches` runs batches of
-items so that only an item whose process dies fails.
+this module, by way of `runs.execute_many` (which plans their batches). `EXECUTORS` names
+the choices and `open_workers` opens one as a `Workers`: `InProcess`, `Processes` (a
+local pool in which a task whose process dies is reported alone, `run_isolated`) or
+`Cluster` (a `dask.distributed` client: no home-made scheduler). `process_pool` is the
+one place that decides how local workers start (forked on Linux: they inherit the
+imported modules and start in milliseconds; spawned elsewhere, and where a deep-learning
+library is loaded).
 """
 
 from __future__ import annotations
@@ -22,23 +20,27 @@ import os
 import re
 import signal
 import sys
-from collections.abc import Callable, Iterable, Iterator
+import uuid
+from collections.abc import Callable, Iterator
+from typing import Protocol
 
 from .. import signals
 
 __all__ = [
     "EXECUTORS",
-    "BatchTask",
+    "IN_PROCESS",
+    "Cluster",
+    "InProcess",
+    "Processes",
     "WorkerDied",
-    "batched_map",
+    "Workers",
     "chunks",
     "dask_client",
     "default_jobs",
-    "open_map",
+    "open_workers",
     "process_pool",
     "run_alone",
     "run_isolated",
-    "run_isolated_batches",
     "worker_setup",
 ]
 
@@ -108,14 +110,16 @@ def process_pool(jobs: int, start_method: str | None = None) -> cf.ProcessPoolEx
 
 
 class WorkerDied(RuntimeError):
-    """The process running an item ended without a result (killed, or exited)."""
+    """The process running an item ended without a result (killed, or exited), or the
+    cluster worker running it was lost (`how` says so)."""
 
-    def __init__(self, exitcode: int | None) -> None:
-        if exitcode is not None and exitcode < 0:
-            how = f"killed by signal {-exitcode} ({signal.Signals(-exitcode).name})"
-        else:
-            how = f"exited with status {exitcode}"
-        super().__init__(f"its worker process died ({how})")
+    def __init__(self, exitcode: int | None = None, how: str | None = None) -> None:
+        if how is None and exitcode is not None and exitcode < 0:
+            how = f"its worker process died (killed by signal {-exitcode} "
+            how += f"({signal.Signals(-exitcode).name}))"
+        elif how is None:
+            how = f"its worker process died (exited with status {exitcode})"
+        super().__init__(how)
         self.exitcode = exitcode
 
 
@@ -216,53 +220,6 @@ def run_isolated(
         done(i, result)
 
 
-def run_isolated_batches(
-    fun: Callable,
-    items: list,
-    batches: list[list[int]],
-    jobs: int,
-    done: Callable[[int, object], None],
-    started: Callable[[], None] | None = None,
-) -> None:
-    """`run_isolated` of `items` grouped into `batches` (lists of item positions).
-
-    A batch of several items goes to one worker as ``fun.many(its items)`` (a list of
-    results equal to `fun` item by item), one of a single item as `fun(item)`.
-    `done(i, result)` is called per item. A batch whose process dies is run again in a
-    process of its own (`run_isolated`); if it dies there too, each of its items is run
-    alone, so that only the guilty one gets a `WorkerDied`.
-    """
-    task = BatchTask(fun)
-
-    def batch_done(b: int, result) -> None:
-        members = batches[b]
-        if isinstance(result, WorkerDied) and len(members) > 1:
-            for i in members:  # the batch died twice: each item alone tells the guilty one
-                try:
-                    done(i, run_alone(fun, items[i]))
-                except WorkerDied as exc:
-                    done(i, exc)
-            return
-        results = [result] if isinstance(result, WorkerDied) else result
-        for i, one in zip(members, results, strict=True):
-            done(i, one)
-
-    grouped = [[items[i] for i in members] for members in batches]
-    run_isolated(task, grouped, jobs, batch_done, started=started)
-
-
-class BatchTask:
-    """What a worker runs for one batch of `run_isolated_batches` (picklable when `fun` is)."""
-
-    def __init__(self, fun: Callable) -> None:
-        self.fun = fun
-
-    def __call__(self, items: list) -> list:
-        if len(items) == 1:
-            return [self.fun(items[0])]
-        return list(self.fun.many(items))
-
-
 _ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:.]+\]|[^\s:/\[\]]+):[0-9]{1,5}$")
 """A Dask scheduler's address as `--scheduler` takes it (distributed's own parser raised
 an unpack error for inproc://x, and a half-made client hung for 20 s on 'nonsense')."""
@@ -308,29 +265,100 @@ def dask_client(address: str):
         client.close()
 
 
-Map = Callable[[Callable, Iterable], list]
+class Workers(Protocol):
+    """Where `runs.execute_many` runs its tasks (a task is one batch of runs)."""
+
+    workers: int
+    """How many tasks run at once (what the batch plan is made for)."""
+
+    def run(
+        self,
+        fun: Callable,
+        items: list,
+        done: Callable[[int, object], None],
+        started: Callable[[], None] | None = None,
+    ) -> None:
+        """`fun` of every item; ``done(i, result)`` as each finishes, `result` a
+        `WorkerDied` for an item whose process (or cluster worker) died; `started()` once
+        all are under way. An exception `fun` raises is raised here."""
 
 
-class _PoolMap:
-    """An order-preserving ``map(fun, items) -> list`` that knows how many items it runs
-    at once (`workers`: 1 in this process, the pool's processes, the cluster's threads)."""
+class InProcess:
+    """Tasks in this process, one after the other: nothing is isolated (what a task does
+    to its process, it does to the command), nothing crosses a process boundary."""
 
-    def __init__(self, run: Map, workers: Callable[[], int]) -> None:
-        self._run, self._workers = run, workers
+    workers = 1
 
-    def __call__(self, fun: Callable, items: Iterable) -> list:
-        return self._run(fun, items)
+    def run(self, fun, items, done, started=None) -> None:
+        if started is not None:
+            started()
+        for i, item in enumerate(items):
+            done(i, fun(item))
+
+
+IN_PROCESS = InProcess()
+"""This process, as `Workers`."""
+
+
+class Processes:
+    """`workers` local worker processes, in which a task whose process dies is reported
+    alone (`run_isolated`: the others' results are kept)."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = max(1, int(workers))
+
+    def run(self, fun, items, done, started=None) -> None:
+        # A pool no larger than the tasks: forked workers all start at once.
+        run_isolated(fun, items, min(self.workers, len(items)) or 1, done, started)
+
+
+class Cluster:
+    """The workers of a connected `distributed.Client`. A task is tried twice (its worker
+    lost once, it runs again elsewhere); lost twice (`KilledWorker`), it is reported as
+    `WorkerDied`. An exception of the task's own is raised, as `Processes` raises it: a
+    run's failure is a record, so what raises is a bug (or the tuning's `TuningFailed`)."""
+
+    def __init__(self, client) -> None:
+        self.client = client
 
     @property
     def workers(self) -> int:
-        return max(1, int(self._workers()))
+        # Asked at each plan: a cluster's workers may come and go.
+        return max(1, sum(self.client.nthreads().values()))
+
+    def run(self, fun, items, done, started=None) -> None:
+        from distributed import KilledWorker, as_completed
+
+        token = uuid.uuid4().hex[:12]
+        futures = []
+        try:
+            futures = [
+                self.client.submit(fun, item, key=f"maryland-{token}-{i}", pure=False, retries=1)
+                for i, item in enumerate(items)
+            ]
+            if started is not None:
+                started()
+            index = {future.key: i for i, future in enumerate(futures)}
+            for future in as_completed(futures):
+                if future.status == "finished":
+                    done(index[future.key], future.result())
+                    continue
+                exc = future.exception()
+                if not isinstance(exc, KilledWorker):
+                    raise exc
+                lost = f"its Dask worker died ({type(exc).__name__}: {exc})"
+                done(index[future.key], WorkerDied(how=lost))
+        except BaseException:
+            if futures:
+                self.client.cancel(futures)
+            raise
 
 
 @contextlib.contextmanager
-def open_map(
+def open_workers(
     executor: str, *, jobs: int | None = None, address: str | None = None, isolate: bool = False
-) -> Iterator[Map]:
-    """An order-preserving ``map(fun, items) -> list`` on the chosen executor.
+) -> Iterator[Workers]:
+    """The chosen executor as `Workers`, for `runs.execute_many`.
 
     Parameters
     ----------
@@ -340,38 +368,26 @@ def open_map(
         Processes of the "process" executor (default: all cores); 1 runs in this process
         unless `isolate` ("sequential" is one job).
     address : str, optional
-        Scheduler address of the "dask" executor.
+        Scheduler address of the "dask" executor (connected here, closed on exit).
     isolate : bool
-        Run one job ("sequential", or "process" with one job) in one worker process
+        Run one job ("sequential", or "process" with one job) in a worker process
         instead of this one (user code: a controller that ends its process then takes
         down the worker, which is reported, not the command).
 
     Yields
     ------
-    callable
-        ``map(fun, items)``; `fun` must be picklable for "process" and "dask". Its
-        ``workers`` attribute is how many items it runs at once (for `batched_map`).
+    Workers
+        `InProcess`, `Processes` or `Cluster`.
     """
     check_executor(executor, address)
-    one_job = executor == "sequential" or (executor == "process" and default_jobs(jobs) == 1)
-    if one_job and not isolate:
-        yield _PoolMap(lambda fun, items: list(map(fun, items)), lambda: 1)
-    elif executor in ("sequential", "process"):
-        workers = 1 if executor == "sequential" else default_jobs(jobs)
-        with process_pool(workers) as pool:
-            yield _PoolMap(lambda fun, items: list(pool.map(fun, items)), lambda: workers)
-    else:
+    workers = 1 if executor == "sequential" else default_jobs(jobs)
+    if executor == "dask":
         with dask_client(address) as client:
-
-            def dask_map(fun, items):
-                futures = client.map(fun, list(items), pure=False)
-                try:
-                    return client.gather(futures)
-                finally:
-                    client.cancel(futures)
-
-            # Asked at each map: a cluster's workers may come and go.
-            yield _PoolMap(dask_map, lambda: sum(client.nthreads().values()))
+            yield Cluster(client)
+    elif workers == 1 and not isolate:
+        yield IN_PROCESS
+    else:
+        yield Processes(workers)
 
 
 def chunks(items: list, n: int) -> list[list]:
@@ -384,40 +400,3 @@ def chunks(items: list, n: int) -> list[list]:
         out.append(items[start:stop])
         start = stop
     return out
-
-
-def batched_map(pool_map: Map) -> Map:
-    """`pool_map` for functions that evaluate many items at once: one batch per map
-    where the map has one worker, one item per task where it has several.
-
-    A function with a ``many(items) -> list`` method (equal item by item to calling it
-    on each, e.g. `experiments.tuning.TuningCost`, which runs its items as one
-    `simulate_batch`) gets all the items of a map in one call when ``pool_map.workers``
-    is 1 (the batch shares the per-period Python work: 1.11x the cost evaluations per
-    second of one run at a time, `benchmarks/tuning_rate.py`). A map of several
-    workers keeps one item per task, which lets the pool balance runs that stop early
-    (diverging points) and cases of unequal cost: a `tune --budget 400` of PID and
-    FOPID with one chunk per worker took 749 s against 472 s one item per task, with the
-    same gains bit for bit, on 2 processes (docs/batching.md). Any other function is
-    mapped item by item. The results come back in item order either way.
-
-    Parameters
-    ----------
-    pool_map : callable
-        A map of `open_map` (or any order-preserving ``map``; without ``workers``, one
-        worker).
-
-    Returns
-    -------
-    callable
-        ``map(fun, items) -> list``.
-    """
-
-    def mapped(fun: Callable, items: Iterable) -> list:
-        items = list(items)
-        if not hasattr(fun, "many") or len(items) < 2 or getattr(pool_map, "workers", 1) > 1:
-            return list(pool_map(fun, items))
-        (values,) = pool_map(BatchTask(fun), [items])
-        return values
-
-    return mapped

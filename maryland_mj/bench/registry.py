@@ -34,7 +34,7 @@ import sys
 import types
 import typing
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -53,8 +53,10 @@ from ..documents import read_document, shipped_file
 __all__ = [
     "BUILTIN",
     "TUNINGS",
+    "ControllerSpec",
     "anchored_spec",
     "build_controller",
+    "controller_spec",
     "format_spec",
     "parse_spec",
     "spec_label",
@@ -429,7 +431,11 @@ def typed_kwargs(spec: str, cls: type) -> dict[str, Any]:
     ValueError
         Naming the spec and the keyword.
     """
-    _, kwargs = _parse_call(spec)
+    return _typed_kwargs(spec, _parse_call(spec)[1], cls)
+
+
+def _typed_kwargs(spec: str, kwargs: dict[str, Any], cls: type) -> dict[str, Any]:
+    """`typed_kwargs` of keywords read already (`_parse_call`)."""
     params = inspect.signature(cls.__init__).parameters
     open_kwargs = any(p.kind is p.VAR_KEYWORD for p in params.values())
     expected = _expected_types(cls)
@@ -590,7 +596,7 @@ PROBE_TIMEOUT_S = 120.0
 """How long a probe waits for a user's module and constructor (a slow one is let be)."""
 
 
-def _probe_user_build(spec: str) -> None:
+def _probe_user_build(spec: str, name: str) -> None:
     """Load and build a user's controller first in a forked child process, once per class.
 
     A user's module or constructor may end the process (``os._exit(0)``), which no
@@ -607,7 +613,7 @@ def _probe_user_build(spec: str) -> None:
     ValueError
         The module or the constructor ended its process.
     """
-    key = (_parse_call(spec)[0], os.getcwd())
+    key = (name, os.getcwd())  # `name`: the spec's, read already
     if key not in _PROBED and hasattr(os, "fork"):
         _PROBED[key] = _probe_in_child(spec, key)
     if _PROBED.get(key) is not None:
@@ -671,41 +677,107 @@ def _class_of(module: types.ModuleType, target: str) -> type:
     return cls
 
 
-def build_controller(spec: str) -> Controller:
-    """A fresh controller from a spec (see module docstring). Bad specs raise ValueError."""
-    name, _ = _parse_call(spec)
+def _factory(name: str, spec: str) -> Callable[..., Controller]:
+    """What builds a spec's controller: a built-in, or a user's class (loaded, probed in a
+    child process first: `_probe_user_build`). ValueError for an unknown name."""
     factory = BUILTIN.get(name)
-    if factory is None:
-        if ":" not in name:
-            damaged = "".join(
-                f"; the committed tuning {path} is damaged ({why}): restore it "
-                "(git checkout) or rerun the tuning that writes it"
-                for path, why in DAMAGED_TUNINGS.items()
-                if name.startswith("tuned_")
-            )
-            raise ValueError(
-                f"unknown controller {name!r}; built-in: {sorted(BUILTIN)}, "
-                f"or give module:Class / file.py:Class{damaged}"
-            )
-        _probe_user_build(spec)
-        factory = _load_class(name)
-    kwargs = typed_kwargs(spec, target_class(factory))
-    try:
-        controller = factory(**kwargs)
-    except TypeError as exc:
-        raise ValueError(f"controller spec {spec!r}: {exc}") from None
-    except ValueError:
-        raise
-    except BaseException as exc:  # a user's constructor may raise anything, SystemExit(0) too
-        _reraise_signal(exc)
+    if factory is not None:
+        return factory
+    if ":" not in name:
+        damaged = "".join(
+            f"; the committed tuning {path} is damaged ({why}): restore it "
+            "(git checkout) or rerun the tuning that writes it"
+            for path, why in DAMAGED_TUNINGS.items()
+            if name.startswith("tuned_")
+        )
         raise ValueError(
-            f"building controller {spec!r} raised {type(exc).__name__}: {exc}"
-        ) from None
-    if not isinstance(controller, Controller):
-        raise ValueError(f"controller spec {spec!r} did not build a controllers.Controller")
-    if kwargs or ":" in name:
-        controller.name = spec_label(spec)
-    return controller
+            f"unknown controller {name!r}; built-in: {sorted(BUILTIN)}, "
+            f"or give module:Class / file.py:Class{damaged}"
+        )
+    _probe_user_build(spec, name)
+    return _load_class(name)
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A controller spec read once: its name and its keywords as the constructor takes them.
+
+    `parse` reads a spec's text (module docstring) and checks it against what it names
+    (the controller exists, its keywords are known and of their types); `build` makes a
+    fresh controller from it as often as asked, without reading the text again. Plain
+    values only, so that it crosses a process boundary with the `RunConfig` that holds
+    it (a user's class is loaded again by name where it is built).
+    """
+
+    name: str
+    """A built-in name (`BUILTIN`) or a user's ``module:Class`` / ``file.py:Class``."""
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    """The keywords, typed against the constructor (`typed_kwargs`)."""
+    text: str = field(default="", compare=False)
+    """The spec as written: what files keep, labels derive from and messages quote
+    (``str()`` is the canonical text instead)."""
+    label: str = field(default="", compare=False)
+    """`spec_label` of the text: the name a built controller takes when it has keywords
+    or is a user's class."""
+    _checked: bool = field(default=False, init=False, compare=False, repr=False)
+
+    @classmethod
+    def parse(cls, spec: str) -> ControllerSpec:
+        """The spec of ``NAME`` or ``NAME(key=value, ...)``.
+
+        Raises
+        ------
+        ValueError
+            Unreadable text, an unknown controller, an unknown keyword or one of the
+            wrong type (naming the spec and the keyword).
+        """
+        name, raw = _parse_call(spec)
+        kwargs = _typed_kwargs(spec, raw, target_class(_factory(name, spec)))
+        plain = {k: v.text if isinstance(v, _Word) else v for k, v in raw.items()}
+        return cls(name, kwargs, spec, _label(name, plain))
+
+    def __str__(self) -> str:
+        return format_spec(self.name, self.kwargs)
+
+    def build(self) -> Controller:
+        """A fresh controller. ValueError for what its constructor refuses, or a
+        constructor that raises anything else (named with the spec)."""
+        factory = _factory(self.name, self.text)
+        try:
+            controller = factory(**self.kwargs)
+        except TypeError as exc:
+            raise ValueError(f"controller spec {self.text!r}: {exc}") from None
+        except ValueError:
+            raise
+        except BaseException as exc:  # a user's constructor may raise anything, SystemExit(0) too
+            _reraise_signal(exc)
+            raise ValueError(
+                f"building controller {self.text!r} raised {type(exc).__name__}: {exc}"
+            ) from None
+        if not isinstance(controller, Controller):
+            raise ValueError(
+                f"controller spec {self.text!r} did not build a controllers.Controller"
+            )
+        if self.kwargs or ":" in self.name:
+            controller.name = self.label
+        return controller
+
+    def check(self) -> None:
+        """Raise now what `build` would: built once per spec (the runs of a suite share
+        theirs), so that a set of runs is checked without building each run twice."""
+        if not self._checked:
+            self.build()
+            object.__setattr__(self, "_checked", True)
+
+
+def controller_spec(spec: str | ControllerSpec) -> ControllerSpec:
+    """`spec` parsed (`ControllerSpec.parse`), or as it is if it is parsed already."""
+    return spec if isinstance(spec, ControllerSpec) else ControllerSpec.parse(spec)
+
+
+def build_controller(spec: str | ControllerSpec) -> Controller:
+    """A fresh controller from a spec (see module docstring). Bad specs raise ValueError."""
+    return controller_spec(spec).build()
 
 
 def format_spec(name: str, kwargs: dict[str, Any]) -> str:
@@ -717,7 +789,11 @@ def format_spec(name: str, kwargs: dict[str, Any]) -> str:
 
 def spec_label(spec: str) -> str:
     """A file-name-safe label for a spec."""
-    name, kwargs = parse_spec(spec)
+    return _label(*parse_spec(spec))
+
+
+def _label(name: str, kwargs: dict[str, Any]) -> str:
+    """`spec_label` of a spec read already (its keywords as written)."""
     base = name.rpartition(":")[2]
     if kwargs:
         base += "_" + "_".join(f"{k}{v}" for k, v in kwargs.items())

@@ -1,8 +1,14 @@
-"""Sets of runs: describe, validate, execute (in parallel processes).
+"""Sets of runs: describe, validate, execute (in batches, in parallel processes).
 
 A `RunConfig` names everything a run needs, as plain values (so it can cross a
 process boundary and be written to JSON); `execute` turns it into a `RunRecord` with
 status "ok" (metrics and the result) or "failed" (the reason; no numbers).
+
+`execute_many` is the one way many runs are executed (`run_all`, sweeps, scores, the
+tuning's costs and evaluations): it plans their batches (`batch_plan`), runs each batch
+on the chosen `executors.Workers` so that only a run whose process dies fails, and
+applies the caller's `RecordReducer` to every record where it was made (a score adds
+its metrics, a sweep makes JSON, a tuning keeps a cost).
 """
 
 from __future__ import annotations
@@ -11,7 +17,8 @@ import copy
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
-from typing import Any
+from functools import cached_property
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
@@ -30,16 +37,21 @@ from ..simulation import (
 )
 from ..simulation import lockstep_key as batch_key
 from ..simulation.settings import read_tables, split_settings
-from .executors import WorkerDied, chunks, default_jobs, run_isolated_batches
+from .executors import IN_PROCESS, Processes, WorkerDied, Workers, chunks, default_jobs
 from .metrics import DEVIATION_REFERENCES, compute_metrics
 from .outputs import json_safe
 from .progress import Progress
-from .registry import build_controller, spec_label
+from .registry import ControllerSpec, spec_label
 
 __all__ = [
+    "BATCH_MAX",
+    "FAILURE_CAUSES",
+    "RecordReducer",
     "RunConfig",
     "RunRecord",
+    "batch_plan",
     "execute",
+    "execute_grouped",
     "execute_many",
     "lockstep_key",
     "paper_runs",
@@ -53,10 +65,13 @@ class RunConfig:
 
     Plain values and frozen settings, so that it crosses a process boundary and is
     written to JSON flat (`to_dict`: the settings' fields beside the controller's);
-    `of` builds one from `RunSettings` fields as keywords, `from_dict` from a file.
+    `of` builds one from `RunSettings` fields as keywords, `from_dict` from a file. The
+    controller may be given parsed (a `registry.ControllerSpec`, shared by the runs of a
+    suite); it is kept as its text, and `spec` is it parsed, once.
     """
 
     controller: str
+    """The controller spec as written (a `ControllerSpec` given is kept as its text)."""
     trajectory: str = "paper"
     settings: RunSettings = field(default_factory=RunSettings)
     """The plant, its physics and the rig, validated (dt and integrator as resolved)."""
@@ -66,6 +81,9 @@ class RunConfig:
     `metrics.DEVIATION_REFERENCES` ("undisturbed" also runs the config without them)."""
 
     def __post_init__(self) -> None:
+        if isinstance(self.controller, ControllerSpec):
+            self.__dict__["spec"] = self.controller  # what `spec` would parse again
+            object.__setattr__(self, "controller", self.controller.text)
         if not isinstance(self.settings, RunSettings):
             raise TypeError(
                 f"settings must be maryland_mj.RunSettings, got {type(self.settings).__name__}"
@@ -99,12 +117,20 @@ class RunConfig:
             raise ValueError(f"run {name!r}: {exc}" if name else str(exc)) from None
         return cls(controller, trajectory, run, name, deviation_from)
 
+    @cached_property
+    def spec(self) -> ControllerSpec:
+        """The controller spec parsed (`ControllerSpec.parse`, once per config; it
+        travels with the config to a worker). ValueError for a spec that does not parse."""
+        return ControllerSpec.parse(self.controller)
+
     def validate(self) -> None:
         """Raise ValueError now for anything that would make the run fail to start.
 
         The settings were checked when made; here the controller spec, the trajectory,
         the settings against its duration and its reachability for these parameters:
         bad input is found before the first simulation, not reported as a failed run.
+        The controller is built once per `spec` (`ControllerSpec.check`): runs given one
+        parsed spec are checked by one build.
         """
         for field_name in ("controller", "trajectory", "name"):
             value = getattr(self, field_name)
@@ -115,7 +141,7 @@ class RunConfig:
                 f"run deviation_from must be one of {list(DEVIATION_REFERENCES)}, "
                 f"got {self.deviation_from!r}"
             )
-        build_controller(self.controller)
+        self.spec.check()
         trajectory = get_trajectory(self.trajectory)
         reachable_run_times(trajectory, self.settings.for_duration(trajectory.duration))
 
@@ -149,6 +175,13 @@ def default_run_name(config: RunConfig) -> str:
     return f"{config.trajectory}_{spec_label(config.controller)}_{config.settings.plant}"
 
 
+FAILURE_CAUSES = ("diverged", "not finite", "refused", "raised", "lost")
+"""Why a run failed (`RunRecord.cause`): it diverged (`SimulationDiverged`, its undisturbed
+twin's included), a metric is not finite, it raised a ValueError (the project's bad-input
+error: a spec that does not build, a controller refusing its gains or its input), it
+raised anything else (a bug), or its worker process died."""
+
+
 @dataclass
 class RunRecord:
     """The outcome of one run: status "ok" with metrics and result, or "failed" with a reason."""
@@ -162,6 +195,9 @@ class RunRecord:
     metrics_time_s: float = 0.0
     messages: tuple[str, ...] = ()
     """MuJoCo's warnings during the run."""
+    cause: str = ""
+    """One of `FAILURE_CAUSES` for a failed run ("" for one that is ok): what a tuning
+    tells a cost (a diverged run costs inf) from a failure (a bug stops it) by."""
 
     def to_json(self) -> dict[str, Any]:
         out = {
@@ -186,7 +222,7 @@ def _simulate(
     """`simulate` of the config (a fresh controller: built from the spec, or a copy of
     `controller`); without its disturbances if told."""
     settings = config.settings if disturbed else config.settings.replace(disturbances=())
-    fresh = build_controller(config.controller) if controller is None else copy.deepcopy(controller)
+    fresh = config.spec.build() if controller is None else copy.deepcopy(controller)
     return simulate(fresh, config.trajectory, settings)
 
 
@@ -217,8 +253,16 @@ def execute(config: RunConfig, controller: Controller | None = None) -> RunRecor
 def _failed(config: RunConfig, exc: BaseException, wall: float) -> RunRecord:
     """The record of a run that raised `exc` (a divergence with its MuJoCo messages)."""
     if isinstance(exc, SimulationDiverged):
-        return RunRecord(config, "failed", str(exc), wall_time_s=wall, messages=exc.messages)
-    return RunRecord(config, "failed", f"{type(exc).__name__}: {exc}", wall_time_s=wall)
+        return RunRecord(
+            config, "failed", str(exc), wall_time_s=wall, messages=exc.messages, cause="diverged"
+        )
+    if isinstance(exc, WorkerDied):
+        cause = "lost"
+    else:
+        cause = "refused" if isinstance(exc, ValueError) else "raised"
+    return RunRecord(
+        config, "failed", f"{type(exc).__name__}: {exc}", wall_time_s=wall, cause=cause
+    )
 
 
 def _finished(
@@ -233,7 +277,7 @@ def _finished(
     bad = _non_finite(metrics)
     if bad:  # a failed run is reported as failed, never as numbers
         reason = f"metric {bad} is not finite (the run went unstable without diverging)"
-        return RunRecord(config, "failed", reason, wall_time_s=sim_time)
+        return RunRecord(config, "failed", reason, wall_time_s=sim_time, cause="not finite")
     return RunRecord(
         config,
         "ok",
@@ -247,71 +291,168 @@ def _finished(
 
 def lockstep_key(config: RunConfig) -> tuple | None:
     """`simulation.lockstep_key` of the config's run: runs with equal keys share a batch in
-    `execute_many`; None for a run that runs alone (or whose spec does not build: it
+    `execute_many`; None for a run that runs alone (or whose spec does not parse: it
     fails alone, in `execute`)."""
     try:
-        build_controller(config.controller)
+        _ = config.spec  # parsed once, kept for the run
     except Exception:
         return None
     return batch_key(config.settings)
 
 
-def execute_many(configs: Sequence[RunConfig]) -> list[RunRecord]:
-    """`execute` of every config, those with equal `lockstep_key`s in one `simulate_batch`.
+T = TypeVar("T")
 
-    Each record equals `execute`'s: status, reason, MuJoCo messages and metrics bit for
-    bit (a batch's result is `simulate`'s); a batched run's wall time is its share of
-    the batch's. A run that raises fails alone. Should a batch raise past its runs (a
-    user's controller raising SystemExit), its configs are executed one at a time
-    instead, so that only the guilty run fails.
+
+class RecordReducer(Protocol[T]):
+    """What a caller keeps of each run's record, e.g. a score's metrics added and the
+    sampled result dropped (`score.scored`), a sweep's JSON (`sweep.case_result`), a
+    tuning's cost. Called in the process that ran the run, so that what crosses back
+    is what it returns; a module-level function or a frozen dataclass (it crosses the
+    process boundary). A run whose worker process died is given to it in the calling
+    process, as a record with cause "lost"."""
+
+    def __call__(self, record: RunRecord) -> T: ...
+
+
+def execute_many(
+    configs: Sequence[RunConfig],
+    reduce: RecordReducer[T] | None = None,
+    *,
+    workers: Workers = IN_PROCESS,
+    done: Callable[[int, T], None] | None = None,
+    started: Callable[[], None] | None = None,
+) -> list[T]:
+    """`reduce(execute(config))` of every config, in batches, on `workers`.
+
+    Configs of one `lockstep_key` run as one `simulate_batch` (`batch_plan`: with one
+    worker, at most `BATCH_MAX` a batch; with several, one run per task). Each record
+    equals `execute`'s: status, reason, MuJoCo messages and metrics bit for bit (a batch's
+    result is `simulate`'s); a batched run's wall time is its share of the batch's. A run
+    that raises fails alone; should a batch raise past its runs (a user's controller
+    raising SystemExit) its runs are executed one at a time. A batch whose worker process
+    dies (on `executors.Processes` or `executors.Cluster`) is run again alone, and should
+    it die again each of its runs alone, so that only the guilty run fails (cause "lost").
+
+    Parameters
+    ----------
+    configs : sequence of RunConfig
+        Not validated here (`run_all` validates).
+    reduce : RecordReducer, optional
+        Applied to each record where it was made (default: the record itself).
+    workers : executors.Workers
+        Where the batches run (default: this process, one after the other).
+    done : callable, optional
+        ``done(i, value)`` as each run's value arrives (not in order).
+    started : callable, optional
+        Called once every batch is under way (`Workers.run`).
+
+    Returns
+    -------
+    list
+        ``reduce``'s value per config, in the order of `configs`.
     """
-    records: list[RunRecord | None] = [None] * len(configs)
-    groups: dict[tuple, list[int]] = {}
-    for i, config in enumerate(configs):
-        key = lockstep_key(config)
-        if key is None:
-            records[i] = execute(config)
+    values: list = [None] * len(configs)
+
+    def finish(i: int, value) -> None:
+        values[i] = value
+        if done is not None:
+            done(i, value)
+
+    if configs:
+        task = _Batch(reduce)
+        _run_plan(
+            task, list(configs), batch_plan(configs, workers.workers), workers, finish, started
+        )
+    return values
+
+
+def _run_plan(task, configs, plan, workers, finish, started=None) -> None:
+    """`task` of every batch of `plan` on `workers`, `finish(i, value)` per run; the runs of
+    a batch lost (twice: `Workers.run` tries it again) go again each alone."""
+    split: list[int] = []
+
+    def batch_done(b: int, values) -> None:
+        members = plan[b]
+        if isinstance(values, WorkerDied) and len(members) > 1:
+            split.extend(members)  # each run alone tells the guilty one
+        elif isinstance(values, WorkerDied):
+            finish(members[0], task.lost(configs[members[0]], values))
         else:
-            groups.setdefault(key, []).append(i)
-    for members in groups.values():
-        together = [configs[i] for i in members]
-        done = _execute_lockstep(together) if len(members) > 1 else [execute(together[0])]
-        for i, record in zip(members, done, strict=True):
-            records[i] = record
-    return records
+            for i, value in zip(members, values, strict=True):
+                finish(i, value)
+
+    workers.run(task, [[configs[i] for i in members] for members in plan], batch_done, started)
+    if split:
+        _run_plan(task, configs, [[i] for i in sorted(split)], workers, finish)
 
 
-execute.many = execute_many  # what `run_all` sends a worker for a batch of configs
+def execute_grouped(
+    groups: Sequence[Sequence[RunConfig]],
+    reduce: RecordReducer[T] | None = None,
+    *,
+    workers: Workers = IN_PROCESS,
+) -> list[list[T]]:
+    """`execute_many` of several groups of configs at once (planned together, so that
+    runs of different groups share batches), its values per group: the runs of each of
+    a tuning's points, of each (suite, controller) pair of a split's score."""
+    values = iter(execute_many([c for group in groups for c in group], reduce, workers=workers))
+    return [[next(values) for _ in group] for group in groups]
+
+
+@dataclass(frozen=True)
+class _Batch:
+    """What a worker runs for one batch of `execute_many` (picklable when `reduce` is)."""
+
+    reduce: RecordReducer | None = None
+
+    def __call__(self, configs: list[RunConfig]) -> list:
+        records = _execute_lockstep(configs) if len(configs) > 1 else [execute(configs[0])]
+        return records if self.reduce is None else [self.reduce(r) for r in records]
+
+    def lost(self, config: RunConfig, exc: WorkerDied):
+        """The value of a run whose worker process died (made in the calling process)."""
+        record = _failed(config, exc, 0.0)
+        return record if self.reduce is None else self.reduce(record)
 
 
 def _execute_lockstep(configs: list[RunConfig]) -> list[RunRecord]:
     """Configs of one `lockstep_key` as one `simulate_batch` (one thread), the
-    undisturbed twin runs that `execute` adds (`deviation_from`) in it too."""
+    undisturbed twin runs that `execute` adds (`deviation_from`) in it too; a run whose
+    controller does not build fails alone, as in `execute`."""
     start = time.perf_counter()
-    shared = configs[0].settings
+    records: list[RunRecord | None] = [None] * len(configs)
+    controllers, members = [], []
+    for i, config in enumerate(configs):  # each run's own controller, built once
+        try:
+            controllers.append(config.spec.build())
+            members.append(i)
+        except STOP:
+            raise
+        except BaseException as exc:
+            records[i] = _failed(config, exc, time.perf_counter() - start)
+    together = [configs[i] for i in members]
+    shared = together[0].settings if together else None
     runs = [
         {"trajectory": c.trajectory}
         | {name: getattr(c.settings, name) for name in PER_RUN[1:] if _differs(c, shared, name)}
-        for c in configs
+        for c in together
     ]
-    twins = [i for i, c in enumerate(configs) if _has_twin(c)]
-    runs += [runs[i] | {"disturbances": ()} for i in twins]
+    twins = [k for k, c in enumerate(together) if _has_twin(c)]
+    runs += [runs[k] | {"disturbances": ()} for k in twins]
     try:
-        controllers = [build_controller(c.controller) for c in configs]
-        controllers += [build_controller(configs[i].controller) for i in twins]
-        results = simulate_batch(controllers, settings=shared, runs=runs)
+        controllers += [together[k].spec.build() for k in twins]
+        results = simulate_batch(controllers, settings=shared, runs=runs) if together else []
     except STOP:
         raise
     except BaseException:  # not one run's failure: each on its own finds the guilty one
         return [execute(c) for c in configs]
-    undisturbed: list[SimulationResult | BaseException | None] = [None] * len(configs)
-    for i, twin in zip(twins, results[len(configs) :], strict=True):
-        undisturbed[i] = twin
+    undisturbed: list[SimulationResult | BaseException | None] = [None] * len(together)
+    for k, twin in zip(twins, results[len(together) :], strict=True):
+        undisturbed[k] = twin
     share = (time.perf_counter() - start) / len(configs)
-    return [
-        _batched_record(c, r, u, share)
-        for c, r, u in zip(configs, results[: len(configs)], undisturbed, strict=True)
-    ]
+    for i, result, twin in zip(members, results[: len(together)], undisturbed, strict=True):
+        records[i] = _batched_record(configs[i], result, twin, share)
+    return records
 
 
 def _has_twin(config: RunConfig) -> bool:
@@ -364,17 +505,15 @@ def run_all(
     jobs: int | None = None,
     progress: bool = True,
     while_waiting: Callable[[], None] | None = None,
-    worker: Callable[[RunConfig], RunRecord] | None = None,
+    reduce: RecordReducer[RunRecord] | None = None,
 ) -> list[RunRecord]:
     """Execute the runs (validated first), `jobs` at a time in processes; results in order.
 
     Every run gets a worker process, `jobs` = 1 and a single run included, so that a run
     whose process dies (a controller calling `os._exit`, a crash in compiled code) fails
-    alone, named, with the others' results kept (`executors.run_isolated`). With one
-    job, runs that can share a batch (equal `lockstep_key`) go to the worker in batches
-    (`batch_plan`) when the worker has a ``many`` (`execute` has: `execute_many`); a
-    batch whose process dies is run again alone, and if it dies again each of its runs
-    alone, so that only the guilty run fails. With several jobs every run is a task.
+    alone, named, with the others' results kept (`execute_many` on `executors.Processes`).
+    With one job, runs that can share a batch (equal `lockstep_key`) go to the worker in
+    batches (`batch_plan`); with several jobs every run is a task.
 
     Parameters
     ----------
@@ -388,12 +527,11 @@ def run_all(
     while_waiting : callable, optional
         Called in this process once the workers are busy (to overlap other work, e.g.
         importing the plotting library, with the simulations).
-    worker : callable, optional
-        What runs one config in a worker process (default `execute`): a module-level
-        function (it crosses the process boundary by name) returning a `RunRecord`, e.g.
-        one that adds metrics of its own and drops the sampled result. Its ``many``
-        attribute, if any, runs a list of configs at once (records equal the worker's
-        one by one), and is what batches are given to.
+    reduce : RecordReducer, optional
+        Applied to each record in the worker process that made it (it crosses the
+        process boundary by name: a module-level function), returning a `RunRecord`,
+        e.g. one with metrics of its own added and the sampled result dropped
+        (`score.scored`). Default: the record as `execute` makes it.
 
     Returns
     -------
@@ -410,33 +548,24 @@ def run_all(
     names = [c.name for c in configs]
     if len(set(names)) != len(names):
         raise ValueError(f"run names must be unique, got {names}")
-    jobs = default_jobs(jobs, len(configs))
     bar = Progress(len(configs), enabled=progress)
-    run = worker or execute
-    batches = (
-        batch_plan(configs, jobs) if hasattr(run, "many") else [[i] for i in range(len(configs))]
-    )
-    records: list[RunRecord | None] = [None] * len(configs)
 
-    def done(i: int, result) -> None:
-        if isinstance(result, WorkerDied):  # only this run: the others are rerun alone
-            result = RunRecord(configs[i], "failed", f"{type(result).__name__}: {result}")
-        records[i] = result
-        bar.step(result.config.name, result.status, result.wall_time_s)
+    def done(i: int, record: RunRecord) -> None:
+        bar.step(record.config.name, record.status, record.wall_time_s)
 
-    run_isolated_batches(run, list(configs), batches, jobs, done, started=while_waiting)
-    return records
+    workers = Processes(default_jobs(jobs, len(configs)))
+    return execute_many(configs, reduce, workers=workers, done=done, started=while_waiting)
 
 
 def batch_plan(configs: Sequence[RunConfig], workers: int) -> list[list[int]]:
-    """The tasks `run_all` gives its workers, as lists of config positions, in the order
-    of their first configs (a sequential sweep computes its cases in order).
+    """The tasks `execute_many` gives its workers, as lists of config positions, in the
+    order of their first configs (a sequential sweep computes its cases in order).
 
     With one worker, the configs of each `lockstep_key` make batches of at most
     `BATCH_MAX` (consecutive runs), the others one per task. With several, every config
     is a task of its own: a pool balances runs of unequal cost one by one, and batches
     per worker measured slower than that on this project's 2-core machine, for the
-    tuning (`executors.batched_map`) and for a suite's score (docs/batching.md).
+    tuning and for a suite's score (docs/batching.md).
     """
     if workers > 1:
         return [[i] for i in range(len(configs))]

@@ -2,10 +2,10 @@
 
 `score_suite` runs every task of a suite (`bench.suite`) for one controller through
 `runs.run_all` (worker processes on all cores, progress; with one job, runs that can
-share a batch in one) and returns the score document (`SCHEMA`, docs/metrics.md
-"Scores"): the controller's spec and fingerprint, the suite's name, version and digest,
-the engine and package versions, per task its status and metrics, and the normalised
-score against the suite's frozen reference:
+share a batch in one; `scored` is what it keeps of each run) and returns the score
+document (`SCHEMA`, docs/metrics.md "Scores"): the controller's spec and fingerprint,
+the suite's name, version and digest, the engine and package versions, per task its
+status and metrics, and the normalised score against the suite's frozen reference:
 
 - per task t, the score s_t = e_ref,t / e_t, the reference's platform RMS tracking error
   over the controller's (1: as good as the reference, 2: half its error); a failed task
@@ -32,7 +32,8 @@ from ..physics.sensors import quantises
 from .baseline import DEFAULT_TOLERANCE, QUANTISED_RTOL, TOLERANCES, compare
 from .metrics import aggregate, recovery
 from .provenance import case_fingerprint, engine_differences, reproduction_rtol, versions
-from .runs import RunConfig, RunRecord, execute, execute_many, run_all
+from .registry import ControllerSpec, controller_spec
+from .runs import RunConfig, RunRecord, execute, run_all
 from .suite import DEFAULT_SUITE, Suite, available_suites, load_suite
 
 __all__ = [
@@ -41,12 +42,12 @@ __all__ = [
     "SCORE_FLOOR",
     "SCORE_SUMMARY",
     "check_score",
-    "execute_task",
     "load_score",
     "overall_score",
     "score_controller",
     "score_document",
     "score_suite",
+    "scored",
     "task_score",
 ]
 
@@ -70,25 +71,14 @@ beside it): aggregates of `metrics.AGGREGATES` (their meaning and unit there) an
 slowest recovery (`metrics.recovery`); the disturbance ones only for a disturbed task."""
 
 
-def execute_task(config: RunConfig) -> RunRecord:
-    """`runs.execute` plus the score's metrics of the sampled run, without the samples.
+def scored(record: RunRecord) -> RunRecord:
+    """A run's record with the score's metrics of the sampled run, without the samples
+    (the `runs.RecordReducer` of a score, applied in the worker that ran it).
 
-    Adds ``peak_voltage_v`` and ``current_saturation_fraction`` (per motor) to the
-    metrics and drops the result, so that a suite's arrays never cross back from the
-    worker processes.
+    Adds ``peak_voltage_v`` (V) and ``current_saturation_fraction`` (per motor, of the
+    control periods at the stall current v_max / Ra) to the metrics and drops the
+    result, so that a suite's arrays never cross back from the worker processes.
     """
-    return _scored(execute(config))
-
-
-def execute_tasks(configs: list[RunConfig]) -> list[RunRecord]:
-    """`execute_task` of each config, through `runs.execute_many` (runs in batches)."""
-    return [_scored(record) for record in execute_many(configs)]
-
-
-execute_task.many = execute_tasks  # what `run_all` sends a worker for a batch
-
-
-def _scored(record: RunRecord) -> RunRecord:
     if record.status == "ok" and record.result is not None:
         r = record.result
         stall = r.params.motor.v_max / r.params.motor.ra  # the most a stalled winding draws
@@ -185,7 +175,7 @@ def score_document(
 
 
 def score_suite(
-    controller: str,
+    controller: str | ControllerSpec,
     suite: Suite | str = DEFAULT_SUITE,
     *,
     jobs: int | None = None,
@@ -197,8 +187,9 @@ def score_suite(
 
     Parameters
     ----------
-    controller : str
-        A controller spec (`registry.build_controller`).
+    controller : str or ControllerSpec
+        A controller spec (`registry.build_controller`), or one parsed already (its
+        tasks share it: it is parsed and checked once).
     suite : Suite or str
         A loaded suite, or a shipped suite's name or a file.
     jobs : int, optional
@@ -218,9 +209,9 @@ def score_suite(
         A bad controller spec or suite, an unknown task name (before any run).
     """
     suite = _chosen(suite, tasks)
-    configs = suite.configs(controller)
-    records = run_all(configs, jobs=jobs, progress=progress, worker=execute_task)
-    return score_document(suite, controller, records, entry)
+    spec = controller_spec(controller)
+    records = run_all(suite.configs(spec), jobs=jobs, progress=progress, reduce=scored)
+    return score_document(suite, spec.text, records, entry)
 
 
 def score_controller(
@@ -271,7 +262,7 @@ def score_controller(
     bar = Progress(len(suite.tasks), enabled=progress)
     records = []
     for config in suite.configs(spec):
-        records.append(_scored(execute(config, controller)))
+        records.append(scored(execute(config, controller)))
         bar.step(config.name, records[-1].status, records[-1].wall_time_s)
     entry = {"label": label, "track": "benchmark", "objective": None, "object": spec}
     return score_document(suite, spec, records, entry, _object_fingerprint(cls))

@@ -27,6 +27,7 @@ from ..documents import read_document
 from ..physics.params import Params
 from ..physics.trajectories import RANDOM_PREFIX, MinimumJerk, get_trajectory
 from ..simulation import RunSettings
+from .registry import ControllerSpec
 from .runs import RunConfig
 
 __all__ = [
@@ -93,8 +94,8 @@ class Task:
     deviation_from: str = "start"
     """What the disturbance metrics measure from (`metrics.DEVIATION_REFERENCES`)."""
 
-    def config(self, controller: str) -> RunConfig:
-        """The run of this task for a controller spec."""
+    def config(self, controller: str | ControllerSpec) -> RunConfig:
+        """The run of this task for a controller spec (text, or parsed)."""
         return RunConfig(controller, self.trajectory, self.settings, self.name, self.deviation_from)
 
 
@@ -120,8 +121,9 @@ class Suite:
     split: str = "test"
     """`SPLITS`: what the suite is for."""
 
-    def configs(self, controller: str) -> list[RunConfig]:
-        """Every task's run for one controller spec, in the suite's order."""
+    def configs(self, controller: str | ControllerSpec) -> list[RunConfig]:
+        """Every task's run for one controller spec, in the suite's order (a parsed spec
+        given is shared by the runs: parsed and checked once)."""
         return [task.config(controller) for task in self.tasks]
 
 
@@ -374,9 +376,11 @@ def _build(path: Path, doc: dict[str, Any], check_reachable: bool) -> Suite:
             f"(a new file, -v{version + 1}); the old file stays as it was"
         )
     if check_reachable:
+        spec = None
         for task in tasks:
             try:
-                task.config(reference).validate()
+                spec = spec or ControllerSpec.parse(reference)  # parsed and built once
+                task.config(spec).validate()
             except ValueError as exc:
                 raise ValueError(f"task {task.name}: {exc}") from None
     return Suite(

@@ -96,7 +96,7 @@ def cmd_score(args: argparse.Namespace) -> int:
     """Score a controller on a suite (or `--check` a stored score)."""
     from ..bench import score
     from ..bench.outputs import check_output_folder
-    from ..bench.registry import build_controller
+    from ..bench.registry import ControllerSpec
     from ..bench.suite import DEFAULT_SUITE, load_suite
 
     timer = Timer()
@@ -107,14 +107,15 @@ def cmd_score(args: argparse.Namespace) -> int:
     controller, entry = _scored_entry(args.controller)
     out = check_output_folder(args.out or "results")
     suite = load_suite(args.suite or DEFAULT_SUITE)
-    build_controller(controller)  # a bad spec is bad input, before any run
+    spec = ControllerSpec.parse(controller)
+    spec.check()  # a bad spec is bad input, before any run (its tasks share this check)
     tasks = None
     if args.tasks is not None:
         tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
         if not tasks:
             raise ValueError("--tasks names no task (leave it out to score the whole suite)")
     doc = score.score_suite(
-        controller, suite, jobs=args.jobs, progress=not args.quiet, tasks=tasks, entry=entry
+        spec, suite, jobs=args.jobs, progress=not args.quiet, tasks=tasks, entry=entry
     )
     timer.add("simulation", sum(t["wall_time_s"] for t in doc["tasks"]))
     print(scorecard(doc))

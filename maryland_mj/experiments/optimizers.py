@@ -281,8 +281,8 @@ def differential_evolution(
 
     def recording_map(f, points):
         # `f` is SciPy's wrapper of `fun` with no extra arguments: `fun` itself goes to
-        # `map`, so that a map that evaluates a cost's points together (`fun.many`,
-        # `bench.executors.batched_map`) sees it; the values are the same.
+        # `map`, so that a map that evaluates a cost's points together (a tuning's
+        # `costs.cost_map`) sees it; the values are the same.
         points = [np.array(p, dtype=float) for p in points]
         values = [_finite(v) for v in map(fun, points)]
         history.extend(zip(points, values, strict=True))

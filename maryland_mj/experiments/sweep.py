@@ -37,23 +37,23 @@ from typing import Any
 from .. import __version__
 from ..bench.executors import (
     EXECUTORS,
-    BatchTask,
+    IN_PROCESS,
+    Cluster,
+    Processes,
     WorkerDied,
     check_executor,
     dask_client,
     default_jobs,
-    run_isolated_batches,
 )
 from ..bench.provenance import case_fingerprint
-from ..bench.registry import parse_spec
-from ..bench.runs import RunConfig, batch_plan, execute, execute_many
+from ..bench.runs import RunConfig, RunRecord, execute_many
 
 __all__ = [
     "EXECUTORS",
     "Case",
     "CaseStore",
+    "case_result",
     "grid",
-    "run_case",
     "run_sweep",
     "validate_cases",
 ]
@@ -83,20 +83,10 @@ class Case:
         return case_fingerprint(self.config.controller)
 
 
-def run_case(config: dict[str, Any]) -> dict[str, Any]:
-    """Run one case from its `RunConfig.to_dict()`; returns JSON data (on any worker)."""
-    return _case_result(execute(RunConfig.from_dict(config)))
-
-
-def run_cases(configs: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """`run_case` of each config, through `bench.runs.execute_many` (runs in batches)."""
-    return [_case_result(r) for r in execute_many([RunConfig.from_dict(c) for c in configs])]
-
-
-run_case.many = run_cases  # what a worker is given for a batch of cases
-
-
-def _case_result(record) -> dict[str, Any]:
+def case_result(record: RunRecord) -> dict[str, Any]:
+    """What a sweep stores of a case's run: plain JSON data, its metrics (units as in
+    `bench.metrics`) only if it is ok (the `runs.RecordReducer` of a sweep, applied on
+    the worker that ran it, so that no sampled result crosses back)."""
     return {
         "name": record.config.name,
         "status": record.status,
@@ -251,7 +241,7 @@ def validate_cases(cases: Sequence[Case]) -> None:
         except ValueError as exc:
             raise ValueError(f"case {case.config.name!r}: {exc}") from None
         config = {k: v for k, v in case.config.to_dict().items() if k != "name"}
-        config["controller"] = list(parse_spec(config["controller"]))
+        config["controller"] = [case.config.spec.name, case.config.spec.kwargs]
         same = json.dumps(_by_value(config), sort_keys=True, default=str)
         if same in seen:
             raise ValueError(
@@ -272,92 +262,14 @@ def _by_value(value: Any) -> Any:
     return value
 
 
-def _failed(case: Case, reason: str) -> dict[str, Any]:
-    return {
-        "name": case.config.name,
-        "status": "failed",
-        "reason": reason,
-        "metrics": {},
-        "wall_time_s": 0.0,
-    }
-
-
-def _run_local(
-    todo: list[tuple[int, Case]], jobs: int, emit: Callable[[int, Case, dict], None]
-) -> None:
-    """A process pool in which a case that kills its worker fails alone (bench.executors);
-    cases that can share a batch go to a worker together (`bench.runs.batch_plan`)."""
-
-    def done(k: int, result) -> None:
-        i, case = todo[k]
-        if isinstance(result, WorkerDied):
-            result = _failed(case, f"{type(result).__name__}: {result}")
-        emit(i, case, result)
-
-    batches = batch_plan([case.config for _, case in todo], jobs)
-    configs = [case.config.to_dict() for _, case in todo]
-    run_isolated_batches(run_case, configs, batches, jobs, done)
-
-
-def _run_here(todo: list[tuple[int, Case]], emit: Callable[[int, Case, dict], None]) -> None:
-    """The cases in this process, in batches (`bench.runs.batch_plan`, one worker)."""
-    for members in batch_plan([case.config for _, case in todo], 1):
-        configs = [todo[k][1].config.to_dict() for k in members]
-        for k, result in zip(members, run_cases(configs), strict=True):
-            emit(*todo[k], result)
-
-
-def _run_dask(
-    todo: list[tuple[int, Case]],
-    client,
-    emit: Callable[[int, Case, dict], None],
-    alone: bool = False,
-):
-    """The cases on a connected `distributed.Client`, as `bench.runs.batch_plan` gives
-    them for the cluster's threads (batches on one thread; `alone`: one case per task).
-    A batch that fails with its worker (twice) is submitted again case by case; a case
-    lost so is recorded as a lost worker, like the process executor's, so a resume
-    reruns it."""
-    from distributed import KilledWorker, as_completed
-
-    if alone:
-        batches = [[k] for k in range(len(todo))]
-    else:
-        workers = max(1, sum(client.nthreads().values()))
-        batches = batch_plan([case.config for _, case in todo], workers)
-    futures = []
-    try:
-        # retries=1: a task whose worker is lost (or that errors on it) runs once more.
-        futures = [
-            client.submit(
-                BatchTask(run_case),
-                [todo[k][1].config.to_dict() for k in members],
-                key=f"cases-{todo[members[0]][1].key}-{len(members)}",
-                pure=False,
-                retries=1,
-            )
-            for members in batches
-        ]
-        index = {fut.key: members for fut, members in zip(futures, batches, strict=True)}
-        for fut in as_completed(futures):
-            members = index[fut.key]
-            if fut.status == "finished":
-                for k, result in zip(members, fut.result(), strict=True):
-                    emit(*todo[k], result)
-                continue
-            exc = fut.exception()
-            if len(members) > 1:  # each case alone tells the guilty one
-                _run_dask([todo[k] for k in members], client, emit, alone=True)
-                continue
-            what = LOST if isinstance(exc, KilledWorker) else "dask"
-            emit(
-                *todo[members[0]],
-                _failed(todo[members[0]][1], f"{what}: {type(exc).__name__}: {exc}"),
-            )
-    except BaseException:
-        if futures:
-            client.cancel(futures)
-        raise
+def _run(todo: list[tuple[int, Case]], workers, emit: Callable[[int, Case, dict], None]) -> None:
+    """The cases on `workers` (`bench.runs.execute_many`: cases that can share a batch go
+    to a worker together where one worker runs them; a case whose worker dies fails
+    alone), each emitted as it finishes."""
+    configs = [case.config for _, case in todo]
+    execute_many(
+        configs, case_result, workers=workers, done=lambda k, result: emit(*todo[k], result)
+    )
 
 
 def run_sweep(
@@ -405,10 +317,23 @@ def run_sweep(
         store = stack.enter_context(CaseStore(store).locked())
         if fresh:
             store.clear()
-        return _resume(cases, store, executor, jobs, client, progress, retry_failed, notice)
+        workers = _workers(cases, executor, jobs, client)
+        return _resume(cases, store, workers, progress, retry_failed, notice)
 
 
-def _resume(cases, store, executor, jobs, client, progress, retry_failed, notice):
+def _workers(cases: Sequence[Case], executor: str, jobs: int | None, client):
+    """Where the cases run (`bench.executors.Workers`): a user's controller file runs
+    in a worker process even on the sequential executor (a controller that ends its
+    process then fails its case), the built-in ones in this process."""
+    if executor == "dask":
+        return Cluster(client)
+    if executor == "process":
+        return Processes(default_jobs(jobs))
+    user_code = any(":" in case.config.controller for case in cases)
+    return Processes(1) if user_code else IN_PROCESS
+
+
+def _resume(cases, store, workers, progress, retry_failed, notice):
     """`run_sweep` once its executor is ready: reuse what the store holds, run the rest."""
     store.repair()
     stored = store.load()
@@ -439,15 +364,7 @@ def _resume(cases, store, executor, jobs, client, progress, retry_failed, notice
             progress(len(results), total, entry)
 
     if todo:
-        user_code = any(":" in case.config.controller for _, case in todo)
-        if executor == "sequential" and not user_code:
-            _run_here(todo, emit)
-        elif executor == "sequential":
-            _run_local(todo, 1, emit)
-        elif executor == "process":
-            _run_local(todo, default_jobs(jobs), emit)
-        else:
-            _run_dask(todo, client, emit)
+        _run(todo, workers, emit)
     return [results[i] for i in range(total)]
 
 

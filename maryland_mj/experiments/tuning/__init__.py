@@ -24,8 +24,10 @@ controller's training and held-out costs are recomputed at the reference setting
 `PHYSICS_TOLERANCE` is not converged, as a search that did not converge.
 
 The package by concept: `protocol` (what the tuned controllers share, the held-out
-cases), `space` (search spaces, candidates), `search` (the training cost, the starts,
-one candidate's search), `evaluation` (held-out cases, the physics check, the ratios),
+cases), `space` (search spaces, candidates), `costs` (a point's cost from its runs,
+through `bench.runs.execute_many`), `objective` (the score objective), `search` (the
+training cost, the starts, one candidate's search), `evaluation` (held-out cases, the
+physics check, the ratios),
 `assessment` (convergence verdicts from the recorded searches), `runner` (`tune`) and
 `files` (`save`, `load`).
 """

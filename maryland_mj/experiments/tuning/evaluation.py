@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ...bench import accuracy
-from ...bench.executors import batched_map
-from ...bench.runs import RunConfig, execute, execute_many
+from ...bench.executors import Workers
+from ...bench.runs import RunConfig, RunRecord, execute_many
 from ...physics.sensors import quantises
 from .objective import loaded_suite, split_cost
 from .protocol import COSTS, PHYSICS_TOLERANCE, Protocol, random_heldout
@@ -37,18 +36,11 @@ def _case_configs(
 
 @dataclass(frozen=True)
 class _CaseSummary:
-    """Run one config and keep only what the tuning document needs (picklable, small)."""
+    """What the tuning document keeps of a run (a `runs.RecordReducer`: picklable, small)."""
 
     cost: str
 
-    def __call__(self, config: RunConfig) -> dict[str, Any]:
-        return self._summary(execute(config))
-
-    def many(self, configs: list[RunConfig]) -> list[dict[str, Any]]:
-        """The summaries of several configs, their runs in batches (`execute_many`)."""
-        return [self._summary(record) for record in execute_many(configs)]
-
-    def _summary(self, record) -> dict[str, Any]:
+    def __call__(self, record: RunRecord) -> dict[str, Any]:
         if record.status != "ok":
             return {"status": record.status, "reason": record.reason}
         m = record.metrics
@@ -60,17 +52,18 @@ class _CaseSummary:
         }
 
 
-def evaluate(entries: dict[str, dict], protocol: Protocol, pool_map: Callable) -> None:
+def evaluate(entries: dict[str, dict], protocol: Protocol, workers: Workers) -> None:
     """Re-simulate every tuned controller on the training run and the held-out cases,
     at the protocol's physics and at the reference physics (`physics_check`); under the
-    score objective, on the training and the validation split (`evaluate_on_splits`)."""
+    score objective, on the training and the validation split (`evaluate_on_splits`).
+    All the runs go to `workers` together (`runs.execute_many`)."""
     if protocol.on_splits:
-        evaluate_on_splits(entries, protocol, pool_map)
+        evaluate_on_splits(entries, protocol, workers)
         return
     cases, configs = _case_configs(entries, protocol, protocol.physics)
     _, references = _case_configs(entries, protocol, protocol.reference_physics)
-    summarise = batched_map(pool_map)  # in batches in this process, one per task on a pool
-    summaries_all = iter(summarise(_CaseSummary(protocol.cost), [*configs, *references]))
+    summary = _CaseSummary(protocol.cost)
+    summaries_all = iter(execute_many([*configs, *references], summary, workers=workers))
     for entry in entries.values():
         summaries = {case: next(summaries_all) for case in cases}
         entry["train_metrics"] = summaries.pop("train")
@@ -81,38 +74,29 @@ def evaluate(entries: dict[str, dict], protocol: Protocol, pool_map: Callable) -
         entry["physics_check"] = physics_check(entry, reference, protocol)
 
 
-@dataclass(frozen=True)
-class _SplitSummary:
-    """`objective.split_cost` of one spec on one split at one physics (picklable)."""
-
-    physics: tuple[tuple[str, Any], ...] = ()
-
-    def __call__(self, item: tuple[str, str]) -> dict[str, Any]:
-        suite, spec = item
-        return split_cost(suite, [spec], dict(self.physics))[0]
-
-
-def evaluate_on_splits(entries: dict[str, dict], protocol: Protocol, pool_map: Callable) -> None:
+def evaluate_on_splits(entries: dict[str, dict], protocol: Protocol, workers: Workers) -> None:
     """The score objective's evaluation: every tuned controller on the training and the
     validation split, at the protocol's physics and at the reference physics.
 
     Fills per entry ``train_metrics`` (cost, score, per-task scores, failed tasks),
     ``heldout`` ({"validation": cost}), ``heldout_metrics`` and ``physics_check``.
     """
-    items = [
-        (s, e["controller"])
-        for e in entries.values()
-        for s in (protocol.split, protocol.validation)
-    ]
-    reference = protocol.reference_physics
-    at_protocol = iter(pool_map(_SplitSummary(), items))
-    at_reference = iter(pool_map(_SplitSummary(tuple(reference.items())), items))
-    for entry in entries.values():
-        train, validation = next(at_protocol), next(at_protocol)
+    specs = [e["controller"] for e in entries.values()]
+    splits = (protocol.split, protocol.validation)
+    at = {
+        (split, name): split_cost(split, specs, physics, workers=workers)
+        for split in splits
+        for name, physics in (("protocol", None), ("reference", protocol.reference_physics))
+    }
+    for k, entry in enumerate(entries.values()):
+        train, validation = (at[split, "protocol"][k] for split in splits)
         entry["train_metrics"] = {"status": "ok", **train}
         entry["heldout"] = {"validation": validation["cost"]}
         entry["heldout_metrics"] = {"validation": {"status": "ok", **validation}}
-        costs = {"train": next(at_reference)["cost"], "validation": next(at_reference)["cost"]}
+        costs = {
+            case: at[split, "reference"][k]["cost"]
+            for case, split in zip(("train", "validation"), splits, strict=True)
+        }
         entry["physics_check"] = physics_check(entry, costs, protocol)
 
 

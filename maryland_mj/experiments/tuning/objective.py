@@ -16,17 +16,18 @@ class refuses (a gain out of its domain) costs inf; a point whose every task fai
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ...bench.registry import build_controller, format_spec
-from ...bench.runs import RunConfig
-from ...bench.score import execute_tasks, score_document
+from ...bench.executors import IN_PROCESS, Workers
+from ...bench.registry import ControllerSpec, format_spec
+from ...bench.runs import RunConfig, RunRecord, execute_grouped
+from ...bench.score import score_document, scored
 from ...bench.suite import Suite, load_suite
+from .costs import point_costs
 from .space import SearchSpace
 
 __all__ = [
@@ -81,9 +82,14 @@ def suite_seconds(suite: str) -> float:
 
 
 def split_cost(
-    suite: str, specs: Sequence[str], physics: dict[str, Any] | None = None
+    suite: str,
+    specs: Sequence[str],
+    physics: dict[str, Any] | None = None,
+    *,
+    workers: Workers = IN_PROCESS,
 ) -> list[dict[str, Any]]:
-    """Score documents' essentials of controller specs on a suite, their runs in batches.
+    """Score documents' essentials of controller specs on a suite, their runs through
+    `runs.execute_many` together (in batches where one worker runs them).
 
     Parameters
     ----------
@@ -92,7 +98,9 @@ def split_cost(
     specs : sequence of str
         Controller specs.
     physics : dict, optional
-        Overrides of every task's physics (``dt``, ``integrator``: the physics check).
+        Overrides of every task's physics (``dt`` in s, ``integrator``: the physics check).
+    workers : executors.Workers
+        Where the runs go (default: this process).
 
     Returns
     -------
@@ -100,37 +108,43 @@ def split_cost(
         Per spec: ``cost`` (1 / score), ``score``, ``tasks`` (task name → its score) and
         ``failed`` (the failed tasks' names).
     """
-    loaded = loaded_suite(suite)
+    groups = [_split_configs(suite, spec, physics) for spec in specs]
+    return [
+        _split_summary(suite, records)
+        for records in execute_grouped(groups, scored, workers=workers)
+    ]
+
+
+def _split_configs(
+    suite: str, spec: str | ControllerSpec, physics: dict[str, Any] | None = None
+) -> list[RunConfig]:
+    """Every task's run of a spec on a suite, at `physics` (a parsed spec is shared by
+    its tasks; a text one that does not build fails each run, which scores 0)."""
     # The score reads the platform's RMS error alone: a disturbed task's undisturbed twin
     # run (for the deviation metrics) changes no score, and costs 3 of a split's 10 runs:
     # the deviation is measured from the start (RunConfig's default), with no twin.
-    configs = [
+    return [
         RunConfig(spec, task.trajectory, task.settings.replace(**(physics or {})), task.name)
-        for spec in specs
-        for task in loaded.tasks
+        for task in loaded_suite(suite).tasks
     ]
-    records = iter(execute_tasks(configs))
-    out = []
-    for spec in specs:
-        doc = score_document(loaded, spec, [next(records) for _ in loaded.tasks])
-        out.append(
-            {
-                "cost": 1.0 / doc["score"],
-                "score": doc["score"],
-                "tasks": {t["name"]: t["score"] for t in doc["tasks"]},
-                "failed": doc["failed"],
-            }
-        )
-    return out
+
+
+def _split_summary(suite: str, records: list[RunRecord]) -> dict[str, Any]:
+    """`split_cost`'s essentials of one spec's records (`score.scored`) on a suite."""
+    doc = score_document(loaded_suite(suite), records[0].config.controller, records)
+    return {
+        "cost": 1.0 / doc["score"],
+        "score": doc["score"],
+        "tasks": {t["name"]: t["score"] for t in doc["tasks"]},
+        "failed": doc["failed"],
+    }
 
 
 @dataclass(frozen=True)
 class SuiteCost:
-    """The score objective at a point of a candidate's search space (picklable).
-
-    Calling it on a point gives 1 / score on `suite` (module docstring); `many` gives
-    the costs of several points with all their tasks' runs in batches.
-    """
+    """The score objective at a point of a candidate's search space (picklable; a
+    `costs.PointCost`): 1 / score on `suite` (module docstring), the point's runs those
+    of the suite's tasks."""
 
     name: str
     fixed: dict[str, Any]
@@ -138,21 +152,26 @@ class SuiteCost:
     suite: str
 
     def __call__(self, x: np.ndarray) -> float:
-        return self.many([x])[0]
+        """The cost of one point, its runs in this process (`costs.point_costs`)."""
+        return point_costs(self, [x])[0]
 
-    def many(self, xs: Sequence[np.ndarray]) -> list[float]:
-        """The costs of several points (each equal to ``self(x)``)."""
-        costs, specs, where = [math.inf] * len(xs), [], []
-        for i, x in enumerate(xs):
-            spec = self.spec(x)
-            try:
-                build_controller(spec)
-            except ValueError:  # gains the class refuses: no point of the space
-                continue
-            specs.append(spec), where.append(i)
-        for i, result in zip(where, split_cost(self.suite, specs), strict=True):
-            costs[i] = result["cost"]
-        return costs
+    def configs(self, x: np.ndarray) -> list[RunConfig]:
+        """The suite's runs at `x`; none for gains the class refuses (no point of the
+        space: inf)."""
+        try:
+            spec = ControllerSpec.parse(self.spec(x))
+            spec.check()  # built once here: a refusal costs no run
+        except ValueError:
+            return []
+        return _split_configs(self.suite, spec)
+
+    def value(self, record: RunRecord) -> RunRecord:
+        """`score.scored` of a run's record (in the worker that ran it)."""
+        return scored(record)
+
+    def point_cost(self, values: list[RunRecord]) -> float:
+        """1 / score of one point's records."""
+        return _split_summary(self.suite, values)["cost"]
 
     def spec(self, x: np.ndarray) -> str:
         """The controller spec of a point."""

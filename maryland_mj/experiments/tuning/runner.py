@@ -7,7 +7,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ...bench.executors import open_map
+from ...bench.executors import open_workers
 from ...bench.provenance import versions
 from ..optimizers import SearchResult
 from .assessment import assess
@@ -152,25 +152,21 @@ def tune(
         # A user's controller is evaluated out of this process even on one job: one that
         # ends its process takes a worker down, which is reported (`_worker_lost`).
         user_code = any(":" in c.name for c in cands)
-        with open_map(executor, jobs=jobs, address=address, isolate=user_code) as pool_map:
+        with open_workers(executor, jobs=jobs, address=address, isolate=user_code) as workers:
             for cand in ordered:
                 doing = f"tuning {cand.label!r}"
                 special = special_of.get(cand.label)
                 nested = nested_start(cand, entries[special]) if special else None
                 began = time.perf_counter()
                 best, starts = search_candidate(
-                    cand, protocol, pool_map, nested, progress, reusable.get(cand.label, ())
+                    cand, protocol, workers, nested, progress, reusable.get(cand.label, ())
                 )
                 wall = time.perf_counter() - began
                 entries[cand.label] = _entry(cand, best, starts, protocol, wall)
             doing = f"evaluating the tuned {', '.join(map(repr, entries))} on the held-out cases"
-            evaluate(entries, protocol, pool_map)
+            evaluate(entries, protocol, workers)
     except TuningFailed as exc:
         raise TuningFailed(f"{doing}: {exc}") from None
-    except _worker_lost() as exc:
-        raise TuningFailed(
-            f"{doing}: a worker process died ({type(exc).__name__}: {exc})"
-        ) from None
     pairs = [(special, general) for general, special in special_of.items()]
     doc = {
         "protocol": protocol.to_dict(),
@@ -197,14 +193,3 @@ def _describe(protocol: Protocol) -> str:
         f"sum over motors of {COSTS[protocol.cost]} on the {protocol.settings.plant} plant "
         f"(the paper's criterion on the {protocol.trajectory} trajectory)"
     )
-
-
-def _worker_lost() -> tuple[type[BaseException], ...]:
-    """What a process pool's or a Dask cluster's map raises when a worker died."""
-    from concurrent.futures.process import BrokenProcessPool
-
-    try:
-        from distributed import KilledWorker
-    except ImportError:
-        return (BrokenProcessPool,)
-    return (BrokenProcessPool, KilledWorker)

@@ -11,12 +11,12 @@ from typing import Any
 
 import numpy as np
 
-from ... import signals
-from ...bench.executors import batched_map
-from ...bench.metrics import compute_metrics
-from ...bench.registry import build_controller, format_spec
-from ...simulation import RunSettings, SimulationDiverged, simulate, simulate_batch
+from ...bench.executors import Workers
+from ...bench.registry import ControllerSpec, format_spec
+from ...bench.runs import RunConfig, RunRecord
+from ...simulation import RunSettings
 from ..optimizers import OPTIMIZERS, SearchResult
+from .costs import cost_map, point_costs
 from .objective import SuiteCost
 from .protocol import COSTS, Protocol
 from .space import Candidate, SearchSpace
@@ -29,7 +29,11 @@ class TuningFailed(RuntimeError):
 
 @dataclass(frozen=True)
 class TuningCost:
-    """The training cost of a point in a candidate's search space (picklable)."""
+    """The training cost of a point in a candidate's search space (picklable; a
+    `costs.PointCost`): the sum over the motors of the protocol's cost metric on one run
+    of the training trajectory. A run that diverges, or gains the class refuses (a
+    ValueError), cost inf; a run that raises anything else stops the tuning
+    (`TuningFailed`), as does one whose worker process dies."""
 
     name: str
     fixed: dict[str, Any]
@@ -40,48 +44,33 @@ class TuningCost:
     """The runs' plant, physics and rig."""
 
     def __call__(self, x: np.ndarray) -> float:
+        """The cost of one point, its run in this process (`costs.point_costs`)."""
+        return point_costs(self, [x])[0]
+
+    def configs(self, x: np.ndarray) -> list[RunConfig]:
+        """The training run at `x`; none for keywords the class refuses (inf)."""
         try:
-            result = simulate(build_controller(self._spec(x)), self.trajectory, self.settings)
-        except (SimulationDiverged, ValueError):  # unstable, or gains the class refuses
+            spec = ControllerSpec.parse(self._spec(x))
+        except ValueError:
+            return []
+        return [RunConfig(spec, self.trajectory, self.settings, name="train")]
+
+    def value(self, record: RunRecord) -> float:
+        """The run's cost (inf: diverged, refused, not finite), or `TuningFailed`."""
+        if record.status == "ok":
+            return float(sum(record.metrics[COSTS[self.cost]]))
+        if record.cause in ("diverged", "refused", "not finite"):
             return math.inf
-        except signals.STOP:
-            raise
-        except BaseException as exc:  # a bug is no cost: it would pass for a diverged run
-            raise TuningFailed(
-                f"evaluating {self._spec(x)} raised {type(exc).__name__}: {exc}"
-            ) from None
-        return self._cost(result)
+        # A bug is no cost: it would pass for a diverged run.
+        how = ":" if record.cause == "lost" else " raised"
+        raise TuningFailed(f"evaluating {record.config.controller}{how} {record.reason}")
 
-    def many(self, xs: Sequence[np.ndarray]) -> list[float]:
-        """The costs of several points, their runs in lockstep (`simulate_batch`).
-
-        Each equals ``self(x)`` bit for bit (a batch's result is `simulate`'s);
-        `bench.executors.batched_map` gives a worker its chunk of a poll or a
-        generation this way.
-        """
-        costs, controllers, where = [math.inf] * len(xs), [], []
-        for i, x in enumerate(xs):
-            try:
-                controllers.append(build_controller(self._spec(x)))
-            except ValueError:  # gains the class refuses: inf, as __call__
-                continue
-            where.append(i)
-        results = simulate_batch(controllers, self.trajectory, self.settings)
-        for i, result in zip(where, results, strict=True):
-            if isinstance(result, SimulationDiverged | ValueError):
-                continue  # unstable, or gains the class refuses: inf, as __call__
-            if isinstance(result, Exception):
-                raise TuningFailed(
-                    f"evaluating {self._spec(xs[i])} raised {type(result).__name__}: {result}"
-                ) from None
-            costs[i] = self._cost(result)
-        return costs
+    def point_cost(self, values: list[float]) -> float:
+        """The cost of the point's one run."""
+        return values[0]
 
     def _spec(self, x: np.ndarray) -> str:
         return format_spec(self.name, {**self.fixed, **self.space.decode(np.asarray(x))})
-
-    def _cost(self, result) -> float:
-        return float(sum(compute_metrics(result)[COSTS[self.cost]]))
 
 
 def _halton(space: SearchSpace, n: int, seed: int) -> list[np.ndarray]:
@@ -168,13 +157,13 @@ def reusable_starts(
 
 
 def _replay(
-    fun: Callable,
+    fun: TuningCost | SuiteCost,
     label: str,
     x0: np.ndarray,
     cand: Candidate,
     reusable: Sequence[dict],
     per_start: int,
-    pool_map: Callable,
+    evaluate: Callable,
 ) -> tuple[SearchResult, dict[str, Any]] | None:
     """A reusable start of the same label, point and bounds, made under this budget per
     start or bound by neither, whose first and best costs re-evaluate bit for bit, as
@@ -190,7 +179,7 @@ def _replay(
         if record["per_start"] != per_start and not unbound:
             continue
         best = cand.space.encode(record["best"])
-        if pool_map(fun, [x0, best]) != [record["start_cost"], record["best_cost"]]:
+        if evaluate(fun, [x0, best]) != [record["start_cost"], record["best_cost"]]:
             continue  # the objective changed since: search again
         result = SearchResult(
             best,
@@ -208,7 +197,7 @@ def _replay(
 def search_candidate(
     cand: Candidate,
     protocol: Protocol,
-    pool_map: Callable,
+    workers: Workers,
     nested: dict[str, float] | None,
     progress: Callable[[str], None] | None,
     reusable: Sequence[dict[str, Any]] = (),
@@ -220,13 +209,18 @@ def search_candidate(
     split than the first (the spec's own, hand-set values): selection reads the
     validation split, and a tuning never ends worse than its hand-set start. A start
     found in ``reusable`` (`reusable_starts`) is taken from there, not searched again.
+    The costs' runs go to `workers` through `runs.execute_many`, a poll or a generation
+    at a time (`costs.cost_map`).
     """
     fun = cost_function(cand, protocol)
+    # A poll or a generation in batches where one worker runs it, one run per task on a
+    # pool (the same costs bit for bit, docs/batching.md).
+    evaluate = cost_map(workers)
     optimizer = OPTIMIZERS[protocol.optimizer]
     results, records = [], []
     starts = start_points(cand, protocol, nested)
     for i, (label, x0) in enumerate(starts):
-        replayed = _replay(fun, label, x0, cand, reusable, protocol.per_start, pool_map)
+        replayed = _replay(fun, label, x0, cand, reusable, protocol.per_start, evaluate)
         if replayed is not None:
             res, record = replayed
         else:
@@ -235,17 +229,14 @@ def search_candidate(
                 x0,
                 cand.space.bounds(),
                 max_evaluations=protocol.per_start,
-                # A poll or a generation as one batch in this process (`TuningCost.many`,
-                # the same costs bit for bit), one point per task on a pool
-                # (docs/batching.md).
-                map=batched_map(pool_map),
+                map=evaluate,
                 seed=protocol.seed + i,
             )
             record = _start_record(label, x0, res, cand.space)
         records.append(record)
         validation = ""
         if protocol.on_splits:
-            records[-1]["validation_cost"] = _validation_cost(fun, res.x, protocol, pool_map)
+            records[-1]["validation_cost"] = _validation_cost(fun, res.x, protocol, evaluate)
             validation = f", validation cost {records[-1]['validation_cost']:.6g}"
         if progress is not None:
             reused = f", reused from {record['reused_from']}" if "reused_from" in record else ""
@@ -272,9 +263,9 @@ def cost_function(cand: Candidate, protocol: Protocol) -> TuningCost | SuiteCost
 
 
 def _validation_cost(
-    fun: SuiteCost, x: np.ndarray, protocol: Protocol, pool_map: Callable
+    fun: SuiteCost, x: np.ndarray, protocol: Protocol, evaluate: Callable
 ) -> float:
-    (cost,) = pool_map(SuiteCost(fun.name, fun.fixed, fun.space, protocol.validation), [x])
+    (cost,) = evaluate(SuiteCost(fun.name, fun.fixed, fun.space, protocol.validation), [x])
     return cost
 
 
