@@ -7,10 +7,10 @@ as --evaluations, default 10: one FOPID poll) are evaluated, in one run and inte
 (`costs.point_costs`, one `simulate_batch`) in this process, and on a process pool of
 all cores one run per task (`point_costs` on `executors.Processes`) and one batch per
 worker. `tune` batches in this process and keeps one run per task on a pool (the plan of
-`runs.execute_many`), the faster of each pair here; a pool is started per map, as `tune`
-starts it. The costs of the four are checked equal bit for bit before anything is
-printed. Then the wall time, budget and evaluation count recorded in the committed
-tunings.
+`runs.execute_many`), the faster of each pair here; the pool's workers are held for
+every map, as `tune` holds them. The costs of the four are checked equal bit for bit
+before anything is printed. Then the wall time, budget and evaluation count recorded in
+the committed tunings.
 Usage: python benchmarks/tuning_rate.py [--evaluations N] [--repeats N] [--duration S]
 """
 
@@ -82,20 +82,19 @@ def main() -> None:
     best: dict[str, float] = {}
     best_cpu: dict[str, float] = {}
     costs: dict[str, list[float]] = {}
-    pool = Processes(cores)
-    cases = {
-        "one at a time, this process": lambda fun, points: [fun(x) for x in points],
-        "batched, this process": point_costs,
-        f"one at a time, pool of {pool.workers}": lambda fun, points: point_costs(
-            fun, points, pool
-        ),
-        f"batched, pool of {pool.workers}": chunk_per_worker(pool),
-    }
-    for _ in range(args.repeats):
-        for name, evaluate in cases.items():
-            rate, cpu_rate, costs[name] = timed(evaluate, cost, xs)
-            best[name] = max(best.get(name, 0.0), rate)
-            best_cpu[name] = max(best_cpu.get(name, 0.0), cpu_rate)
+    with Processes(cores).held() as pool:  # warm workers for every map, as `tune` has
+        point_costs(cost, xs[:cores], pool)  # start the workers
+        cases = {
+            "one at a time, this process": lambda fun, points: [fun(x) for x in points],
+            "batched, this process": point_costs,
+            f"one at a time, pool of {pool.workers}": functools.partial(point_costs, workers=pool),
+            f"batched, pool of {pool.workers}": chunk_per_worker(pool),
+        }
+        for _ in range(args.repeats):
+            for name, evaluate in cases.items():
+                rate, cpu_rate, costs[name] = timed(evaluate, cost, xs)
+                best[name] = max(best.get(name, 0.0), rate)
+                best_cpu[name] = max(best_cpu.get(name, 0.0), cpu_rate)
     reference = costs["one at a time, this process"]
     for name, got in costs.items():
         if got != reference:

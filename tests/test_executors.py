@@ -150,3 +150,30 @@ def test_a_malformed_scheduler_address_is_bad_input_before_anything(address):
         check_executor("dask", address)
     check_executor("dask", "tcp://127.0.0.1:8786")
     check_executor("dask", "tcp://[::1]:8786")
+
+
+def _pid_or_die(x):
+    """This worker's process id, or its death for a negative item."""
+    if x < 0:
+        os._exit(3)
+    return os.getpid()
+
+
+def _run(workers, items):
+    out = {}
+    workers.run(_pid_or_die, items, out.__setitem__)
+    return [out[i] for i in range(len(items))]
+
+
+def test_held_workers_serve_every_run_and_a_broken_pool_is_replaced():
+    """`open_workers` holds its pool: a tuning's maps reuse warm workers; a worker that
+    dies fails its item alone and the next run gets a fresh pool."""
+    from maryland_mj.bench.executors import Processes, WorkerDied
+
+    with Processes(2).held() as workers:
+        first, again = set(_run(workers, [1, 2, 3, 4])), set(_run(workers, [1, 2, 3, 4]))
+        assert first == again and os.getpid() not in first  # the same workers, not here
+        broken = _run(workers, [1, -1, 2])
+        assert isinstance(broken[1], WorkerDied) and "exited with status 3" in str(broken[1])
+        assert set(_run(workers, [1, 2])).isdisjoint(first)  # a new pool
+    assert workers._pool is None  # stopped with the block

@@ -176,22 +176,27 @@ def run_isolated(
     jobs: int,
     done: Callable[[int, object], None],
     started: Callable[[], None] | None = None,
-) -> None:
+    pool: cf.ProcessPoolExecutor | None = None,
+) -> bool:
     """`fun` on every item in a process pool, so that one item cannot take the others down.
 
     `done(i, result)` is called as each item finishes; `result` is a `WorkerDied` for
     an item whose own process died. When a worker dies the pool breaks and every item in
     flight loses its result: those are run again, each in a process of its own, which
     tells the guilty item (it dies again) from the healthy ones. `started()` is called
-    once every item is submitted (to overlap other work with the workers').
+    once every item is submitted (to overlap other work with the workers'). A `pool`
+    given (`process_pool`, held by the caller: `Processes.held`) is used instead of one
+    of `jobs` workers, and left open unless it broke; it is stopped on an exception.
 
     SIGINT / SIGTERM are held while the pool is in use (`signals.deferred`: raised amid
     `concurrent.futures`' locks they would leave one held and hang the exit) and raised
     here between waits of at most `POLL_S`; the workers are then killed, not awaited.
+    Returns whether the pool broke (a worker died).
     """
     lost: list[int] = []
+    own = pool is None
     with signals.deferred():
-        pool = process_pool(jobs)
+        pool = process_pool(jobs) if pool is None else pool
         try:
             futures = {pool.submit(fun, item): i for i, item in enumerate(items)}
             if started is not None:
@@ -211,13 +216,15 @@ def run_isolated(
         except BaseException:  # interrupted: stop the workers now, not after their runs
             _stop(pool)
             raise
-        pool.shutdown(wait=True)
+        if own or lost:  # a broken pool runs nothing more
+            pool.shutdown(wait=True)
     for i in sorted(lost):
         try:
             result = run_alone(fun, items[i])
         except WorkerDied as exc:
             result = exc
         done(i, result)
+    return bool(lost)
 
 
 _ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:.]+\]|[^\s:/\[\]]+):[0-9]{1,5}$")
@@ -302,14 +309,43 @@ IN_PROCESS = InProcess()
 
 class Processes:
     """`workers` local worker processes, in which a task whose process dies is reported
-    alone (`run_isolated`: the others' results are kept)."""
+    alone (`run_isolated`: the others' results are kept).
+
+    Each `run` starts a pool of its own, unless the workers are `held`: then one pool
+    serves every run until the block ends (replaced when a worker dies), so that its
+    workers keep what they loaded and computed. A tuning maps a few points at a time:
+    fresh workers per map cost ~0.5 s each (a FOPID's 6 points of 0.01 s: 542 ms a map
+    against 16 ms on held workers).
+    """
 
     def __init__(self, workers: int) -> None:
         self.workers = max(1, int(workers))
+        self._pool: cf.ProcessPoolExecutor | None = None
+        self._holding = False
+
+    @contextlib.contextmanager
+    def held(self) -> Iterator[Processes]:
+        """One pool for every `run` inside the block; its workers are stopped after it."""
+        self._holding = True
+        try:
+            yield self
+        except BaseException:
+            if self._pool is not None:
+                _stop(self._pool)
+            raise
+        else:
+            if self._pool is not None:
+                self._pool.shutdown(wait=True)
+        finally:
+            self._holding, self._pool = False, None
 
     def run(self, fun, items, done, started=None) -> None:
-        # A pool no larger than the tasks: forked workers all start at once.
-        run_isolated(fun, items, min(self.workers, len(items)) or 1, done, started)
+        if not self._holding:  # a pool no larger than the tasks: forked workers all start
+            run_isolated(fun, items, min(self.workers, len(items)) or 1, done, started)
+            return
+        pool, self._pool = self._pool or process_pool(self.workers), None
+        if not run_isolated(fun, items, self.workers, done, started, pool=pool):
+            self._pool = pool  # kept unless it broke, or was stopped by an exception
 
 
 class Cluster:
@@ -377,7 +413,7 @@ def open_workers(
     Yields
     ------
     Workers
-        `InProcess`, `Processes` or `Cluster`.
+        `InProcess`, `Processes` (its pool held for the block) or `Cluster`.
     """
     check_executor(executor, address)
     workers = 1 if executor == "sequential" else default_jobs(jobs)
@@ -387,7 +423,8 @@ def open_workers(
     elif workers == 1 and not isolate:
         yield IN_PROCESS
     else:
-        yield Processes(workers)
+        with Processes(workers).held() as processes:
+            yield processes
 
 
 def chunks(items: list, n: int) -> list[list]:
