@@ -8,7 +8,14 @@ import pytest
 
 from maryland_mj import Params, simulation
 from maryland_mj.bench import runs as runs_module
-from maryland_mj.bench.runs import RunConfig, batch_plan, execute, execute_many, run_all
+from maryland_mj.bench.runs import (
+    RunConfig,
+    batch_plan,
+    execute,
+    execute_grouped,
+    execute_many,
+    run_all,
+)
 from maryland_mj.simulation import RunSettings
 
 BOMB = """
@@ -178,3 +185,34 @@ def test_a_batch_whose_process_dies_is_split_until_only_the_guilty_run_fails(bom
     assert got[1].cause == "lost"
     for i in (0, 2, 3):
         _same(got[i], execute(configs[i]))
+
+
+class _Counting:
+    """`Workers` of `workers` tasks at once that runs them here and counts their runs."""
+
+    def __init__(self, workers):
+        self.workers, self.tasks = workers, []
+
+    def run(self, fun, items, done, started=None):
+        for i, item in enumerate(items):
+            self.tasks.append(len(item))
+            done(i, fun(item))
+
+
+def test_groups_share_batches_on_one_worker_and_stay_whole_on_several():
+    """A tuning's points (`execute_grouped`): one worker batches them all together; on
+    several, each point's runs are a task, as one worker would plan them."""
+    short = RunSettings(duration=0.2)
+    groups = [
+        [RunConfig("pid", "paper", short, "a"), RunConfig("pid", "helix", short, "b")],
+        [RunConfig("fopid", "paper", short, "c")],
+        [RunConfig("pid", "paper", short.replace(plant="decoupled", integrator=None), "d")],
+    ]
+    alone = [[execute(c) for c in group] for group in groups]
+    for workers, tasks in [(1, [3, 1]), (2, [2, 1, 1])]:
+        counting = _Counting(workers)
+        got = execute_grouped(groups, workers=counting)
+        assert sorted(counting.tasks, reverse=True) == tasks
+        for records, want in zip(got, alone, strict=True):
+            for record, expected in zip(records, want, strict=True):
+                _same(record, expected)
