@@ -401,8 +401,9 @@ def execute_grouped(
     With one worker the groups are planned together (runs of different groups share
     batches); with several, each group as one worker would plan it, so that a group of
     a few runs (a score-objective point: its split's tasks) is a task, or one per
-    `lockstep_key`, not a task per run: 6 such points on 2 processes took 3.7 s so
-    against 4.4 s one run per task, the costs bit for bit the same.
+    `lockstep_key`, not a task per run: 6 such points on 2 processes took 3.7 s a point
+    per task (batched_map's plan, which this keeps) against 4.4 s one run per task, in
+    one sitting, the costs bit for bit the same.
     """
     flat = [c for group in groups for c in group]
     if workers.workers == 1:
