@@ -171,9 +171,13 @@ def test_held_workers_serve_every_run_and_a_broken_pool_is_replaced():
     from maryland_mj.bench.executors import Processes, WorkerDied
 
     with Processes(2).held() as workers:
-        first, again = set(_run(workers, [1, 2, 3, 4])), set(_run(workers, [1, 2, 3, 4]))
-        assert first == again and os.getpid() not in first  # the same workers, not here
+        first = set(_run(workers, [1, 2, 3, 4]))
+        pool = workers._pool
+        held = set(pool._processes)  # its worker processes' ids
+        again = set(_run(workers, [1, 2, 3, 4]))
+        assert workers._pool is pool and first | again <= held  # the same workers
+        assert os.getpid() not in held
         broken = _run(workers, [1, -1, 2])
         assert isinstance(broken[1], WorkerDied) and "exited with status 3" in str(broken[1])
-        assert set(_run(workers, [1, 2])).isdisjoint(first)  # a new pool
+        assert set(_run(workers, [1, 2])).isdisjoint(held) and workers._pool is not pool
     assert workers._pool is None  # stopped with the block
