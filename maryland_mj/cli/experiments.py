@@ -167,13 +167,19 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if not args.no_figures:
         print(f"convergence: {plot}")
     print(timer.summary())
+    _print_unconverged(doc)
+    return 0
+
+
+def _print_unconverged(doc: dict) -> None:
+    """Name the tuned controllers that did not converge (the file is written and says so;
+    a small budget is no failure)."""
     unconverged = [label for label, e in doc["controllers"].items() if not e["converged"]]
-    if unconverged:  # the file is written and says so; a small budget is no failure
+    if unconverged:
         print(
             f"not converged: {', '.join(unconverged)} (see the notes above; a larger "
             "--budget or more --starts)"
         )
-    return 0
 
 
 def _run_cases(study: Study, store: Path, args: argparse.Namespace) -> list[dict]:
