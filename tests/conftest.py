@@ -1,5 +1,6 @@
 """Shared fixtures: compiled models are cached per session (compiling costs ~10 ms); the
-checker of the command line's bad-input contract; a user's controller file."""
+checker of the command line's bad-input contract; a user's controller file; workers that
+count the tasks they are given."""
 
 from pathlib import Path
 
@@ -16,6 +17,25 @@ def model():
 @pytest.fixture(scope="session")
 def model_uniform():
     return load_model(variant="uniform")
+
+
+class _CountingWorkers:
+    """`executors.Workers` of `workers` tasks at once that runs them here and counts the
+    runs of each task."""
+
+    def __init__(self, workers):
+        self.workers, self.tasks = workers, []
+
+    def run(self, fun, items, done, started=None):
+        for i, item in enumerate(items):
+            self.tasks.append(len(item))
+            done(i, fun(item))
+
+
+@pytest.fixture
+def counting_workers():
+    """The class of `Workers` that count their tasks' runs: ``counting_workers(2)``."""
+    return _CountingWorkers
 
 
 @pytest.fixture

@@ -187,19 +187,7 @@ def test_a_batch_whose_process_dies_is_split_until_only_the_guilty_run_fails(bom
         _same(got[i], execute(configs[i]))
 
 
-class _Counting:
-    """`Workers` of `workers` tasks at once that runs them here and counts their runs."""
-
-    def __init__(self, workers):
-        self.workers, self.tasks = workers, []
-
-    def run(self, fun, items, done, started=None):
-        for i, item in enumerate(items):
-            self.tasks.append(len(item))
-            done(i, fun(item))
-
-
-def test_groups_share_batches_on_one_worker_and_stay_whole_on_several():
+def test_groups_share_batches_on_one_worker_and_stay_whole_on_several(counting_workers):
     """A tuning's points (`execute_grouped`): one worker batches them all together; on
     several, each point's runs are a task, as one worker would plan them."""
     short = RunSettings(duration=0.2)
@@ -210,7 +198,7 @@ def test_groups_share_batches_on_one_worker_and_stay_whole_on_several():
     ]
     alone = [[execute(c) for c in group] for group in groups]
     for workers, tasks in [(1, [3, 1]), (2, [2, 1, 1])]:
-        counting = _Counting(workers)
+        counting = counting_workers(workers)
         got = execute_grouped(groups, workers=counting)
         assert sorted(counting.tasks, reverse=True) == tasks
         for records, want in zip(got, alone, strict=True):

@@ -132,26 +132,14 @@ def test_batched_costs_are_the_costs_one_at_a_time(tmp_path):
     assert point_costs(cost, []) == []
 
 
-class _Counting:
-    """`Workers` of `workers` tasks at once that runs them here and counts their runs."""
-
-    def __init__(self, workers):
-        self.workers, self.tasks = workers, []
-
-    def run(self, fun, items, done, started=None):
-        for i, item in enumerate(items):
-            self.tasks.append(len(item))
-            done(i, fun(item))
-
-
-def test_point_costs_batch_what_one_worker_runs_and_let_a_pool_balance_runs():
+def test_point_costs_batch_what_one_worker_runs_and_let_a_pool_balance_runs(counting_workers):
     cand = candidate("PID(error=position)", "position")
     settings = RunSettings(duration=0.2)
     cost = TuningCost(cand.name, cand.fixed, cand.space, "hold", "torque", settings)
     xs = [cand.space.encode({"kp": kp, "ki": 1.0, "kd": 1.0}) for kp in (10, 20, 30, 40)]
     alone = [cost(x) for x in xs]
     for workers, tasks in [(1, [4]), (3, [1, 1, 1, 1])]:
-        counting = _Counting(workers)
+        counting = counting_workers(workers)
         assert point_costs(cost, xs, counting) == alone  # bit for bit
         assert counting.tasks == tasks
 
