@@ -990,16 +990,17 @@ class _Lockstep:
 
 
 class _Vectorised:
-    """The lockstep loop with its per-run Python work done for the whole batch at once.
+    """The loop over rows, its per-run Python work done for all rows at once.
 
-    What `ClosedLoop` does per run and period — log the state (`record`), show the
-    controller its sample (`_ControllerView.observe`: references, noise, encoder, speed
-    by difference, delay), check, clip, level (PWM) and hold the voltage (`apply`), set
-    the disturbances (`MujocoPlant.drive`) — is here one NumPy operation over the runs
-    (`_RowSensors`, `_RowDisturbances`), on logs that are rows of batch-wide arrays; the
-    values are the same, element by element, so each run is still `simulate`'s bit for
-    bit. Controllers are updated in batches only (`Controller.batch`, and `EachUpdate`
-    — each one's own `update`, row by row — where their class declares none). A voltage
+    Per period (`observe`, the controllers' update, `hold`, the physics' step, `stepped`):
+    log the state, show the controllers their sample (references, noise, encoder, speed
+    by difference, delay: `_RowSensors`), check, clip, level (PWM) and hold the
+    voltages, set the disturbances (`_RowDisturbances`), each one NumPy operation over
+    the rows, on logs that are rows of batch-wide arrays; the values are the same,
+    element by element, whatever the number of rows, so each run of a batch is
+    `simulate`'s bit for bit. Controllers are updated in batches only
+    (`Controller.batch`, and `EachUpdate` — each one's own `update`, row by row — where
+    their class declares none; `_Alone` for a run alone). A voltage
     that is not three finite values within ±V_max, and a run's last sample, go through
     the run's own `ClosedLoop.hold` (its checks and errors, word for word). Runs may have
     different lengths: one that has had its last sample stops, the others go on.
@@ -1064,7 +1065,7 @@ class _Vectorised:
         self.state = {name: physics.rows[name] for name in ("qpos", "qvel", "act", "ctrl")}
         self.disturbances = _RowDisturbances(self.plants, self.samples, physics.rows)
         self.residuals = physics.residual
-        # `MujocoPlant.record` of every run: its state rows into its logs' row k.
+        # What is logged of every run per sample: its state rows into its logs' row k.
         self.logged = [
             (log, self.state[name])
             for log, name in ((self.qpos, "qpos"), (self.qvel, "qvel"), (self.current, "act"))
@@ -1171,7 +1172,7 @@ class _Vectorised:
     def stepped(self, failed: set[int] | frozenset[int]) -> None:
         """Period k has been stepped (`failed`: the rows MuJoCo raised for): those runs
         stop with its error, every CHECK_EVERY periods each run's divergence check
-        (`MujocoPlant.stepped`), then sample k + 1."""
+        (`MujocoPlant.check`), then sample k + 1."""
         k = self.k
         if failed:
             self.lockstep._fail_raised(self.going, failed)
