@@ -842,7 +842,7 @@ class Episode:
         theta, omega = rows.observe()
         self._theta, self._omega = theta, omega
         k = rows.k
-        run.k, run.theta = k, rows.qpos[0, k, rows.theta_cols]  # for `ClosedLoop.errors`
+        run.k, run.theta = k, rows.qpos[k, 0, rows.theta_cols]  # for `ClosedLoop.errors`
         return rows._fill(self.obs, k, 0, theta, omega)
 
     def hold(self, volt) -> bool:
@@ -1013,19 +1013,20 @@ class _Vectorised:
         plants = [loop.plant for loop in loops]
         longest = max(loops, key=lambda loop: loop.t.size)
         n, samples, first = len(loops), longest.t.size, plants[0]
-        # Each run's logs become (the start of) its row of one array, so that one
-        # assignment logs all; zeros past a run's end, where a stopped run's row is read
-        # (and never shown to anyone).
-        self.qpos = np.zeros((n, samples, first.qpos_log.shape[1]))
-        self.qvel = np.zeros((n, samples, first.qvel_log.shape[1]))
-        self.current = np.zeros((n, samples, 3))
-        self.residual = np.zeros((n, samples, first.nres))
-        self.voltage = np.zeros((n, samples, 3))
+        # Each run's logs become (the start of) its column of one sample-major array
+        # (samples, runs, ...), so that one assignment of a contiguous block logs a sample
+        # of all; zeros past a run's end, where a stopped run's row is read (and never
+        # shown to anyone). A run alone's column is contiguous, as its own logs were.
+        self.qpos = np.zeros((samples, n, first.qpos_log.shape[1]))
+        self.qvel = np.zeros((samples, n, first.qvel_log.shape[1]))
+        self.current = np.zeros((samples, n, 3))
+        self.residual = np.zeros((samples, n, first.nres))
+        self.voltage = np.zeros((samples, n, 3))
         for i, (loop, plant) in enumerate(zip(loops, plants, strict=True)):
             length = loop.t.size
-            plant.qpos_log, plant.qvel_log = self.qpos[i, :length], self.qvel[i, :length]
-            plant.current, plant.residual = self.current[i, :length], self.residual[i, :length]
-            loop.voltage = self.voltage[i, :length]
+            plant.qpos_log, plant.qvel_log = self.qpos[:length, i], self.qvel[:length, i]
+            plant.current, plant.residual = self.current[:length, i], self.residual[:length, i]
+            loop.voltage = self.voltage[:length, i]
         # What `_ControllerView` shows of the references, stacked over the runs.
         # Sample-major, (samples, n, 3): a sample's rows of every run are one integer
         # index away (a view), as `_ControllerView`'s lists are for one run. A run alone
@@ -1128,11 +1129,11 @@ class _Vectorised:
         k, rows = self.k, self.rows
         if rows is None:
             for log, row in self.logged:
-                log[:, k] = row
+                log[k] = row
         else:
             for log, row in self.logged:
-                log[rows, k] = row[rows]
-        theta, omega = self.qpos[:, k, self.theta_cols], self.qvel[:, k, self.omega_cols]
+                log[k, rows] = row[rows]
+        theta, omega = self.qpos[k][:, self.theta_cols], self.qvel[k][:, self.omega_cols]
         if self.sensors.changes:
             return self.sensors.measure(k, theta, omega)
         return theta, omega
@@ -1154,10 +1155,10 @@ class _Vectorised:
         if fine and not raw and k not in self.ends:
             applied = volts if self.sensors.pwm is None else self.sensors.levels(volts)
             if rows is None:
-                self.voltage[:, k] = applied
+                self.voltage[k] = applied
                 self.state["ctrl"][:] = applied
             else:
-                self.voltage[rows, k] = applied[rows]
+                self.voltage[k, rows] = applied[rows]
                 self.state["ctrl"][rows] = applied[rows]
         else:
             stepping = self._apply_rows(k, self.going, self._at(), volts, raw, theta, omega)
@@ -1203,7 +1204,7 @@ class _Vectorised:
         its last sample (its checks, errors and end). Returns the members to step."""
         v_max = self.v_max
         applied = self.sensors.levels(np.minimum(np.maximum(volts, -v_max), v_max))
-        self.voltage[at, k] = applied[at]
+        self.voltage[k, at] = applied[at]
         self.state["ctrl"][at] = applied[at]
         alone = ~np.isfinite(volts).all(axis=1) | (self.last == k)
         alone[list(raw)] = True
@@ -1287,7 +1288,7 @@ class _Vectorised:
             return False
         loop, i = member.loop, self.position[id(member)]
         loop.k = k  # the shared sample: a member's own counter is set only when used
-        loop.theta = self.qpos[i, k][self.theta_cols]
+        loop.theta = self.qpos[k, i][self.theta_cols]
         loop.obs.t, loop.obs.theta, loop.obs.omega = self.t[k], theta, omega
         try:
             applied = loop.hold(volt, member.who)  # logged there
