@@ -109,10 +109,6 @@ LOST_PLATFORM_MM = 1e3
 decoupled plant's angles beyond the workspace): the workspace's size, never NaN."""
 
 
-_FAILED = frozenset({0})
-"""A run's row (its only one) among those the batch's physics raised for."""
-
-
 class _Policy(Controller):
     """Stands in for the agent in the run's record (`result`)."""
 
@@ -364,7 +360,7 @@ class MarylandTrackingEnv(gymnasium.Env):
         """The held period has been stepped (by a batch; `failed`: MuJoCo raised for the
         run's row): the run's checks, then the new sample observed."""
         episode = self._episode
-        episode.stepped(_FAILED if failed else frozenset())
+        episode.stepped(failed)
         self._note_divergence()
         if episode.outcome is None:
             episode.observe()

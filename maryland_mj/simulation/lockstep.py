@@ -9,7 +9,7 @@ NumPy operation over the rows. A run's set-up, references, rare paths (a voltage
 is not three finite values, its last sample: `ClosedLoop.hold`, word for word) and
 result are its `ClosedLoop`'s; `simulate` is the loop of one run, so a run of a batch
 is `simulate` of its controller alone, bit for bit (tests/test_batch.py, against the
-run stepped through its `ClosedLoop` as the environment steps it). Runs may last
+run stepped period by period by an `Episode`, as the environment steps it). Runs may last
 different times: one that has had its last sample, or failed, stops; the others go on.
 
 The controllers are updated in batches only: together where their class says it can
@@ -330,26 +330,29 @@ class _Alone(BatchUpdate):
     def __init__(self, controller: Controller) -> None:
         super().__init__([0])
         self.controller = controller
-        self.missing = np.full((1, 3), np.nan)
 
     def update(self, obs: Observation) -> NDArray[np.float64]:
         try:
             volt = self.controller.update(obs)
         except Exception as exc:  # the run ends with it, in its own `hold`
-            self.rejected = {0: exc}
-            return self.missing
-        if isinstance(volt, np.ndarray) and volt.shape == (3,) and volt.dtype == np.float64:
-            if self.rejected:
-                self.rejected = {}
-            return volt[None]
-        self.rejected = {0: volt}
-        return self.missing
+            volt = exc
+        row, self.rejected = _voltage_row(volt)
+        return row
 
     def keep(self, mask: NDArray[np.bool_]) -> None:
         """Nothing to drop: the one run stops with its loop."""
 
     def finish(self) -> None:
         """Nothing to hand back: the controller's own `update` kept its state."""
+
+
+def _voltage_row(volt) -> tuple[NDArray[np.float64], dict[int, Any]]:
+    """A run alone's voltage (V) as its row (1, 3), and what of it is rejected: nothing
+    for three float64 values; else `volt` itself (an exception a controller raised, a
+    list, another shape), its row NaN, for the run's own `hold` to convert or refuse."""
+    if isinstance(volt, np.ndarray) and volt.shape == (3,) and volt.dtype == np.float64:
+        return volt[None], _NO_REJECTS
+    return _MISSING, {0: volt}
 
 
 def _rows(mask: list[bool] | NDArray[np.bool_]) -> slice | NDArray[np.intp] | None:
@@ -452,7 +455,7 @@ class _RowDisturbances:
     writes its zeros), and a payload step into its own MjModel
     (`MujocoPlant.load_payload`) in the period it starts."""
 
-    def __init__(self, plants: list[MujocoPlant], samples: int, bound: dict[str, NDArray]):
+    def __init__(self, plants: list[MujocoPlant], samples: int):
         disturbed = [i for i, p in enumerate(plants) if p.disturbances is not None]
         self.any = bool(disturbed)
         if not self.any:
@@ -473,7 +476,11 @@ class _RowDisturbances:
         first = plants[disturbed[0]]
         # One layout for all: the input dofs, the platform body.
         self.dofs, self.platform = first.input_columns[1], first.layout.platform_body
-        self.qfrc, self.xfrc = bound["qfrc_applied"], bound["xfrc_applied"]
+
+    def bind(self, bound: dict[str, NDArray]) -> None:
+        """Write into the bound `qfrc_applied`/`xfrc_applied` rows of a physics."""
+        if self.any:
+            self.qfrc, self.xfrc = bound["qfrc_applied"], bound["xfrc_applied"]
 
     def apply(self, k: int) -> None:
         """Set the disturbances of period k in every disturbed run's row and model."""
@@ -855,23 +862,20 @@ class Episode:
         ValueError
             Not three values, or non-finite while the state is finite (`who` named).
         """
-        if isinstance(volt, np.ndarray) and volt.shape == (3,) and volt.dtype == np.float64:
-            volts, raw = volt[None], _NO_REJECTS
-        else:  # the run's own `hold` converts or refuses it
-            volts, raw = _MISSING, {0: volt}
-        going = self.rows.hold(volts, raw, self._theta, self._omega)
+        going = self.rows.hold(*_voltage_row(volt), self._theta, self._omega)
         self._raise_other()
         return going
 
     def step(self) -> None:
         """Advance the run's own physics through the held period, then its checks."""
         rows = self.rows
-        self.stepped(self.lockstep.physics.step(rows.rows, rows.n_sub, rows.remeasure, rows.going))
+        rows.stepped(self.lockstep.physics.step(rows.rows, rows.n_sub, rows.remeasure, rows.going))
+        self._raise_other()
 
-    def stepped(self, failed: set[int] | frozenset[int]) -> None:
-        """The held period has been stepped (`failed`: {0} when the physics raised for
-        the row): its checks, then sample k + 1 (to `observe`)."""
-        self.rows.stepped(failed)
+    def stepped(self, failed: bool = False) -> None:
+        """The held period has been stepped by a batch (`failed`: MuJoCo raised for the
+        run's row): its checks, then sample k + 1 (to `observe`)."""
+        self.rows.stepped(_ROW_FAILED if failed else _NO_FAILURE)
         self._raise_other()
 
     def seat(self, physics, row: int) -> None:
@@ -919,11 +923,15 @@ _MISSING = np.full((1, 3), np.nan)
 """The voltage row of a run whose voltage its own `hold` checks (never written to)."""
 
 _NO_REJECTS: dict[int, Any] = {}
-"""What an environment's action, checked before it is held, never is: rejected (read only)."""
+"""The rejects of a period in which a run alone's voltage is three float64 values (read
+only)."""
 
 
 _NO_FAILURE: frozenset[int] = frozenset()
 """What a period of physics in which no row failed returns."""
+
+_ROW_FAILED: frozenset[int] = frozenset({0})
+"""What a period of physics in which a run alone's row failed returns."""
 
 
 class _Lockstep:
@@ -1048,7 +1056,7 @@ class _Vectorised:
         shared = np.unique(self.v_max)
         self.v_shared = float(shared[0]) if shared.size == 1 else None
         self.sensors = _RowSensors(loops, samples)
-        self.plants, self.samples = plants, samples
+        self.disturbances = _RowDisturbances(plants, samples)
         self.position = lockstep.row_of
         self.bind(physics)
         self._plan(self.members)
@@ -1064,7 +1072,7 @@ class _Vectorised:
         run moves into a vector environment's batch at its first sample)."""
         self.physics = physics
         self.state = {name: physics.rows[name] for name in ("qpos", "qvel", "act", "ctrl")}
-        self.disturbances = _RowDisturbances(self.plants, self.samples, physics.rows)
+        self.disturbances.bind(physics.rows)
         self.residuals = physics.residual
         # What is logged of every run per sample: its state rows into its logs' row k.
         self.logged = [
