@@ -54,6 +54,7 @@ __all__ = [
     "JointController",
     "Observation",
     "SearchSpace",
+    "is_voltage",
 ]
 
 ERROR_SIGNALS = ("speed", "position")
@@ -164,6 +165,12 @@ _OBSERVED = tuple(f.name for f in fields(Observation) if f.name != "t")
 """The per-joint fields of an `Observation` (each a row of a batch's)."""
 
 
+def is_voltage(volt: Any) -> bool:
+    """Whether an update gave what a batch takes as it is: three float64 values, shape
+    (3,). Anything else is `rejected` and checked by its run's own rules."""
+    return isinstance(volt, np.ndarray) and volt.shape == (3,) and volt.dtype == np.float64
+
+
 class EachUpdate(BatchUpdate):
     """The default batch: each controller's own `update`, one row at a time, on an
     `Observation` of its own filled with its row (views of the batch's rows).
@@ -196,7 +203,7 @@ class EachUpdate(BatchUpdate):
                 volt = controller.update(own)
             except Exception as exc:  # that run's controller failed: the run ends alone
                 volt = exc
-            if isinstance(volt, np.ndarray) and volt.shape == (3,) and volt.dtype == np.float64:
+            if is_voltage(volt):
                 volts[row] = volt
             else:
                 self.rejected[row] = volt

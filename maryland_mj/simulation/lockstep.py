@@ -53,7 +53,13 @@ import numpy as np
 from mujoco.batch import Batch, SimulationError
 from numpy.typing import NDArray
 
-from maryland_mj.controllers.base import BatchUpdate, Controller, EachUpdate, Observation
+from maryland_mj.controllers.base import (
+    BatchUpdate,
+    Controller,
+    EachUpdate,
+    Observation,
+    is_voltage,
+)
 
 from ..physics.motor_callbacks import batch_motor_callbacks
 from ..physics.sensors import pwm_levels, quantise_angle
@@ -350,7 +356,7 @@ def _voltage_row(volt) -> tuple[NDArray[np.float64], dict[int, Any]]:
     """A run alone's voltage (V) as its row (1, 3), and what of it is rejected: nothing
     for three float64 values; else `volt` itself (an exception a controller raised, a
     list, another shape), its row NaN, for the run's own `hold` to convert or refuse."""
-    if isinstance(volt, np.ndarray) and volt.shape == (3,) and volt.dtype == np.float64:
+    if is_voltage(volt):
         return volt[None], _NO_REJECTS
     return _MISSING, {0: volt}
 
