@@ -7,6 +7,7 @@ at a random time, and emulates the interpreter's exit in the child (the threads
 `concurrent.futures` joins at exit included: a lock left held there hangs it).
 """
 
+import contextlib
 import json
 import os
 import signal
@@ -128,6 +129,8 @@ def test_signals_at_random_times_end_with_130_or_143(tmp_path):
         expected = 130 if r["signal"] == signal.SIGINT else 143
         # Killed by SIGTERM's default action before the handler is in place: 143 too.
         allowed = {expected, -signal.SIGTERM} if expected == 143 else {expected}
+        if r["status"] not in allowed or r["hung"] or r["left"]:
+            print(json.dumps(r, indent=1))  # whole, log included: the assertion abbreviates
         assert r["status"] in allowed, r
         assert not r["hung"], r
         assert not r["left"], r
@@ -184,6 +187,59 @@ def test_a_swallowed_signal_still_decides_the_exit_code(tmp_path, capsys, monkey
     assert cli.main([*argv, "--no-figures"]) == 130
     assert capsys.readouterr().err.strip().splitlines()[-1] == "maryland-bench: interrupted"
     assert not out.exists()
+
+
+def _compare_pid(tmp_path) -> list[str]:
+    """A short compare into tmp_path / "o"."""
+    argv = ["compare", "--controllers", "pid", "--duration", "0.05", "--quiet", "--no-figures"]
+    return [*argv, "--out", str(tmp_path / "o")]
+
+
+def test_an_interruption_that_surfaces_as_another_error_still_exits_130(
+    tmp_path, capsys, monkeypatch
+):
+    """A signal whose exception was swallowed in a library, which then fails on the state
+    it left half-changed: the signal's exit status and line, not a traceback."""
+    from maryland_mj.cli import runs as cli_runs
+
+    def half_changed(*args, **kwargs):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+        except KeyboardInterrupt:
+            pass
+        raise RuntimeError("a lock released twice")
+
+    monkeypatch.setattr(cli_runs, "simulate_runs", half_changed)
+    assert cli.main(_compare_pid(tmp_path)) == 130
+    assert capsys.readouterr().err.strip().splitlines() == ["maryland-bench: interrupted"]
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_error_without_a_signal_keeps_its_traceback(tmp_path, monkeypatch):
+    from maryland_mj.cli import runs as cli_runs
+
+    def bug(*args, **kwargs):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(cli_runs, "simulate_runs", bug)
+    with pytest.raises(RuntimeError, match="a bug"):
+        cli.main(_compare_pid(tmp_path))
+
+
+def test_a_sigint_as_the_handler_is_taken_away_exits_130(tmp_path, capsys, monkeypatch):
+    """The interpreter's own KeyboardInterrupt, in the instant after the command's handler
+    was replaced by the one before it (the harness above once met it: status 99)."""
+    real = signals.handled
+
+    @contextlib.contextmanager
+    def late():
+        with real():
+            yield
+        raise KeyboardInterrupt  # Python's default SIGINT handler, back in place
+
+    monkeypatch.setattr(signals, "handled", late)
+    assert cli.main(_compare_pid(tmp_path)) == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "maryland-bench: interrupted"
 
 
 def _in_process(fun, items, jobs, done, started=None):

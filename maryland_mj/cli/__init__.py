@@ -45,23 +45,40 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code."""
+    """Run the command line; returns the exit code.
+
+    SIGINT / SIGTERM give 130 / 143 wherever they land: while the command runs
+    (`signals.handled`), in the instant the handler is put in place or taken away (the
+    interpreter's own KeyboardInterrupt), or where the interruption surfaced as an
+    exception of another kind (a library's state it left half-changed).
+    """
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # bad usage (2), or --help / --version (0)
         return int(exc.code or 0)
-    with signals.handled():
-        stop = None
-        try:
-            code = _dispatch(args)
-        except signals.STOP as exc:
-            code, stop = 1, exc  # the exit status is the signal's (below)
-        with signals.deferred():
-            code, message = signals.exit_code(code, stop)
-            if message is not None:
-                print(f"{PROG}: {message}", file=sys.stderr)
-            return code
+    try:
+        with signals.handled():
+            stop = None
+            try:
+                code = _dispatch(args)
+            except BaseException as exc:
+                if not isinstance(exc, signals.STOP) and signals.received() is None:
+                    raise  # a bug, no signal's doing: its traceback
+                code, stop = 1, exc  # the exit status is the signal's (below)
+            with signals.deferred():
+                return _exit(code, stop)
+    except signals.STOP as exc:  # outside the handler's reach, by the interpreter's own
+        return _exit(1, exc)
+
+
+def _exit(code: int, stop: BaseException | None) -> int:
+    """The exit status of a command that returned `code` or was stopped by `stop`,
+    the signal's one line printed."""
+    code, message = signals.exit_code(code, stop)
+    if message is not None:
+        print(f"{PROG}: {message}", file=sys.stderr)
+    return code
 
 
 def _dispatch(args: argparse.Namespace) -> int:
