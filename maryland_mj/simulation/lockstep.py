@@ -160,19 +160,23 @@ def simulate_batch(
         raise ValueError(f"threads must be a whole number >= 1, got {threads!r}")
     base = RunSettings() if settings is None else settings
     plant, motor = overrides.get("plant", base.plant), overrides.get("motor", base.motor)
-    if plant == "mujoco" and motor not in BATCHED_MOTORS:  # no Batch: each its own MjData
+    physics = _physics(plant, motor, len(controllers))
+    if physics is StepPhysics:  # one MjData per run: each run is a loop of its own
         return [
-            _Lockstep([c], [kw], settings, threads, StepPhysics).run()[0]
+            _Lockstep([c], [kw], settings, threads, physics).run()[0]
             for c, kw in zip(controllers, per_run, strict=True)
         ]
-    physics = PhysicsBatch if plant == "mujoco" else DecoupledPhysics
     return _Lockstep(controllers, per_run, settings, threads, physics).run()
 
 
-def _physics(settings: RunSettings) -> type:
-    """The physics of a run alone: its own MjData by mj_step (a one-row Batch costs
-    more), or the decoupled plant's exact step."""
-    return StepPhysics if settings.mujoco else DecoupledPhysics
+def _physics(plant: str, motor: str, runs: int) -> type:
+    """The physics seam that steps `runs` runs of a plant and motor together: the
+    decoupled plant's rows; one `mujoco.batch.Batch` of many runs; else each run's own
+    MjData by mj_step — a run alone (a one-row Batch costs about twice as much) or a
+    motor whose callback a Batch refuses (the interpreted Python motor)."""
+    if plant != "mujoco":
+        return DecoupledPhysics
+    return PhysicsBatch if runs > 1 and motor in BATCHED_MOTORS else StepPhysics
 
 
 def simulate(
@@ -214,7 +218,7 @@ def simulate(
     """
     check_controller(controller)
     settings = RunSettings.of(settings, **overrides)
-    physics = _physics(settings)
+    physics = _physics(settings.plant, settings.motor, 1)
     run = _Lockstep([controller], [{"trajectory": trajectory}], settings, 1, physics).run()
     (outcome,) = run
     if isinstance(outcome, BaseException):
@@ -818,7 +822,7 @@ class Episode:
     def __init__(
         self, trajectory, settings: RunSettings, controller: Controller, who: str = "action"
     ) -> None:
-        physics = _physics(settings)
+        physics = _physics(settings.plant, settings.motor, 1)
         self.lockstep = lockstep = _Lockstep(
             [controller], [{"trajectory": trajectory}], settings, 1, physics
         )
