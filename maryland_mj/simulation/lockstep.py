@@ -696,6 +696,7 @@ class StepPhysics:
         }
         # A copy: MuJoCo's efc arrays live on its arena and move between steps.
         self.residual = plant.closure_residual()[None].copy()
+        self._measured = self.residual[0]  # the row the plant measures into, each period
         self.messages: list[str] = []
         self.raised: Exception | None = None
 
@@ -717,7 +718,7 @@ class StepPhysics:
         finally:
             if len(messages) > seen:
                 who[0].messages.extend(messages[seen:])
-        plant.closure_residual(out=self.residual[0])
+        plant.closure_residual(out=self._measured)
         return _NO_FAILURE
 
     def failure(self, row: int) -> Exception:
@@ -726,7 +727,7 @@ class StepPhysics:
 
     def close(self) -> None:
         """Drop the views into the plant's MjData."""
-        self.rows = self.residual = self.raised = None
+        self.rows = self.residual = self._measured = self.raised = None
 
 
 class DecoupledPhysics:
