@@ -10,9 +10,12 @@ Two places must not be interrupted at an arbitrary bytecode: code holding
 `concurrent.futures`' locks (waiting on a process pool; a lock left held there hangs the
 interpreter's exit) and the clean-up itself. They run inside `deferred()`, where the
 handler only records the signal, and call `raise_pending()` at points of their choosing.
-A raise that lands where Python ignores exceptions (a finaliser) is not lost either:
+A raise that lands where Python ignores exceptions (a finaliser, a weakref callback such
+as the import system's) is not lost either: it is dropped quietly (no "Exception
+ignored" traceback) and raised again a moment later, outside it (`_swallowed`); and
 `exit_code` decides the exit status from the signals received, not from which exception
-reached the top.
+reached the top. `bench.outputs.publish` raises a signal received before it moves any
+result in, so no command writes results after one.
 
 Code that catches everything a run may raise (a user's controller may raise anything)
 must re-raise `STOP` first.
@@ -21,7 +24,9 @@ must re-raise `STOP` first.
 from __future__ import annotations
 
 import contextlib
+import functools
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 
@@ -65,6 +70,39 @@ def _handler(signum: int, frame) -> None:
     raise _exception(signum)
 
 
+AGAIN_S = 0.002
+"""How soon a signal's exception that a finaliser swallowed is raised again (s)."""
+
+_AGAIN = signal.SIGALRM if hasattr(signal, "setitimer") else None
+"""The timer signal that raises it again (none where there is no interval timer)."""
+
+
+def _swallowed(unraisable, previous) -> None:
+    """`sys.unraisablehook` within `handled()`: a signal's exception that landed where
+    Python ignores exceptions is dropped without a traceback and raised again when the
+    timer fires `AGAIN_S` later, by then outside the finaliser (one still running then
+    swallows it again, and the timer is set again); any other unraisable exception goes
+    to the `previous` hook."""
+    if isinstance(unraisable.exc_value, STOP) and _received:
+        _state["raised"] = False
+        if _AGAIN is not None:
+            signal.setitimer(signal.ITIMER_REAL, AGAIN_S)
+        return
+    previous(unraisable)
+
+
+def _again(signum: int, frame) -> None:
+    """The timer's handler: raise the signal received, unless the command is already
+    stopping (raised) or holding it (`deferred`: tried again later)."""
+    if not _received or _state["raised"]:
+        return
+    if _state["deferring"]:
+        signal.setitimer(signal.ITIMER_REAL, AGAIN_S)
+        return
+    _state["raised"] = True
+    raise _exception(_received[0])
+
+
 def received() -> int | None:
     """The first signal received since `handled()` was entered (None: none)."""
     return _received[0] if _received else None
@@ -95,11 +133,20 @@ def handled() -> Iterator[None]:
         return
     _reset()
     previous = {s: signal.signal(s, _handler) for s in EXIT_CODES}
+    if _AGAIN is not None:
+        previous[_AGAIN] = signal.signal(_AGAIN, _again)
+    hook, sys.unraisablehook = (
+        sys.unraisablehook,
+        functools.partial(_swallowed, previous=sys.unraisablehook),
+    )
     try:
         yield
     finally:
+        if _AGAIN is not None:
+            signal.setitimer(signal.ITIMER_REAL, 0)  # a raise not yet made is not made
         for s, handler in previous.items():
             signal.signal(s, handler)
+        sys.unraisablehook = hook
         _reset()  # what this command received is no concern of the next
 
 

@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 
@@ -240,6 +241,75 @@ def test_a_sigint_as_the_handler_is_taken_away_exits_130(tmp_path, capsys, monke
     monkeypatch.setattr(signals, "handled", late)
     assert cli.main(_compare_pid(tmp_path)) == 130
     assert capsys.readouterr().err.strip().splitlines()[-1] == "maryland-bench: interrupted"
+
+
+class _SignalsInFinaliser:
+    """An object whose finaliser receives `signum` and is still running when the handler
+    runs (so the handler's exception lands where Python ignores exceptions)."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+
+    def __del__(self) -> None:
+        os.kill(os.getpid(), self.signum)
+        for _ in range(100):  # bytecode after the signal: the handler runs in here
+            pass
+
+
+@pytest.mark.skipif(not hasattr(signal, "setitimer"), reason="no interval timer")
+def test_a_signal_swallowed_by_a_finaliser_is_raised_again_without_a_traceback(capsys):
+    """As the import system's weakref callback once swallowed CI's Ctrl-C, printing
+    'Exception ignored ... Traceback': now quiet, and raised again just after."""
+    with signals.handled():
+        with pytest.raises(KeyboardInterrupt):
+            _SignalsInFinaliser(signal.SIGINT)  # its __del__ runs at once
+            for _ in range(1000):  # the raise comes back within AGAIN_S
+                time.sleep(signals.AGAIN_S)
+            pytest.fail("the swallowed signal was not raised again")
+        assert signals.received() == signal.SIGINT
+    err = capsys.readouterr().err
+    assert "Exception ignored" not in err and "Traceback" not in err, err
+
+
+def test_a_signal_swallowed_while_deferred_waits_for_raise_pending():
+    with signals.handled(), signals.deferred():
+        _SignalsInFinaliser(signal.SIGTERM)  # recorded only: the handler does not raise
+        time.sleep(20 * signals.AGAIN_S)
+        with pytest.raises(signals.Terminated):
+            signals.raise_pending()
+
+
+def test_other_unraisable_exceptions_still_reach_the_hook_there_was():
+    seen = []
+
+    class Failing:
+        def __del__(self):
+            raise RuntimeError("a finaliser's own error")
+
+    previous = sys.unraisablehook
+    sys.unraisablehook = seen.append
+    try:
+        with signals.handled():
+            Failing()
+        assert [type(u.exc_value) for u in seen] == [RuntimeError]
+    finally:
+        sys.unraisablehook = previous
+    assert sys.unraisablehook is previous  # handled() put it back
+
+
+def test_publish_moves_nothing_in_once_a_signal_was_received(tmp_path):
+    from maryland_mj.bench.outputs import publish
+
+    out = tmp_path / "made" / "o"
+
+    def write(scratch):
+        (scratch / "metrics.json").write_text("{}")
+        with signals.deferred():  # received while held (as amid a pool's wait)
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with signals.handled(), pytest.raises(KeyboardInterrupt):
+        publish(out, write, "metrics.json")
+    assert not (tmp_path / "made").exists()  # the folders it made went with it
 
 
 def _in_process(fun, items, jobs, done, started=None):

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import signals
 from .metrics import CSV_METRICS, METRIC_UNITS
 from .provenance import versions
 
@@ -200,8 +201,9 @@ def publish(
     (as the folder's manifest, `MANIFEST`, recorded them) that match a `stale` pattern
     and that this command did not write are removed — never a file the tool did not
     write, whatever its name —, and the new `marker` is moved in last, then the manifest.
-    A failure while writing (a full disk, a figure that cannot be drawn) leaves the
-    previous results as they were; a kill amid the renames leaves no marker, never an
+    A failure while writing (a full disk, a figure that cannot be drawn), or a SIGINT /
+    SIGTERM received by then (`signals.raise_pending`), leaves the previous results as
+    they were; a kill amid the renames leaves no marker, never an
     old one beside new files. Returns the files moved in, the marker last.
     """
     out_dir = Path(out_dir)
@@ -215,6 +217,7 @@ def publish(
     try:
         try:
             write(scratch)
+            signals.raise_pending()  # a signal received meanwhile: nothing is moved in
         except BaseException:  # failed or interrupted: no empty folder of ours is left
             shutil.rmtree(scratch, ignore_errors=True)
             for folder in made:  # innermost first; rmdir leaves one that holds anything
