@@ -181,3 +181,28 @@ def test_held_workers_serve_every_run_and_a_broken_pool_is_replaced():
         assert isinstance(broken[1], WorkerDied) and "exited with status 3" in str(broken[1])
         assert set(_run(workers, [1, 2])).isdisjoint(held) and workers._pool is not pool
     assert workers._pool is None  # stopped with the block
+
+
+def _handlers() -> tuple:
+    return (
+        signal.getsignal(signal.SIGINT),
+        signal.getsignal(signal.SIGTERM),
+        signal.getsignal(signal.SIGALRM),
+        sys.unraisablehook is sys.__unraisablehook__,
+    )
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forked workers")
+def test_a_worker_forked_inside_the_command_keeps_none_of_its_handlers():
+    """Ctrl-C is the parent's, SIGTERM kills, and nothing of `signals.handled` (its
+    SIGTERM handler, its timer's, its unraisable hook) is left in the worker."""
+    from maryland_mj import signals
+    from maryland_mj.bench.executors import process_pool
+
+    with signals.handled():
+        pool = process_pool(1)
+        try:
+            got = pool.submit(_handlers).result(timeout=60)
+        finally:
+            pool.shutdown(wait=True)
+    assert got == (signal.SIG_IGN, signal.SIG_DFL, signal.SIG_DFL, True)

@@ -80,10 +80,13 @@ def worker_setup() -> None:
 
     PR_SET_PDEATHSIG (Linux) makes the kernel kill a worker whose parent died, even by
     SIGKILL, so no orphan keeps computing. A forked worker would otherwise inherit the
-    command's SIGTERM handler.
+    command's handlers (`signals.handled`: SIGTERM's, the timer's, the unraisable hook).
     """
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    if hasattr(signal, "SIGALRM"):
+        signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    sys.unraisablehook = sys.__unraisablehook__
     if sys.platform.startswith("linux"):
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
