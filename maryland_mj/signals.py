@@ -127,7 +127,8 @@ def deferred() -> Iterator[None]:
 
 @contextlib.contextmanager
 def handled() -> Iterator[None]:
-    """Install the handler for SIGINT and SIGTERM (main thread only), restore on exit."""
+    """Install the handler for SIGINT and SIGTERM (main thread only), and the unraisable
+    hook and timer that raise again a signal a finaliser swallowed; restore on exit."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
