@@ -369,8 +369,15 @@ class MarylandTrackingEnv(gymnasium.Env):
         """`step`'s answer once the period has been stepped and the sample observed:
         (observation, reward, terminated, truncated, info)."""
         loop = self._loop
+        reward = 0.0
+        if self._diverged is None and not loop.finished:
+            reward = self._accumulate()
+            if not math.isfinite(reward):  # the state ran away: end it now (`Episode.check`)
+                self._episode.check()
+                self._note_divergence()
         terminated = self._diverged is not None
-        reward = 0.0 if terminated or loop.finished else self._accumulate()
+        if terminated:
+            reward = 0.0
         truncated = loop.finished
         info = self._info()
         if truncated:

@@ -92,6 +92,10 @@ def test_the_vector_env_is_sync_vector_env_bit_for_bit(options, steps):
     terminated = np.sum([out[2] for out in got[1:]], axis=0)
     assert (ended >= 2).all()  # every member ran more than one episode
     assert terminated.tolist() == [0, 1, 1]
+    # A member whose state runs away ends at its first reward that is not finite (the
+    # check then, `Episode.check`), not at the loop's next periodic one: none is NaN/inf.
+    rewards = np.array([out[1] for out in got[1:]])
+    assert np.isfinite(rewards).all(), np.flatnonzero(~np.isfinite(rewards).all(axis=1))
     ended_infos = [out[4].get("final_info", out[4]) for out in got[1:] if out[2].any()]
     messages = [m for info in ended_infos for m in info["diverged"] if m]
     assert len(messages) == 2 and all(m.startswith("simulation diverged at t=") for m in messages)

@@ -889,6 +889,14 @@ class Episode:
         self.rows.stepped(_ROW_FAILED if failed else _NO_FAILURE)
         self._raise_other()
 
+    def check(self) -> None:
+        """The run's divergence check now, up to the sample observed last, as the loop
+        runs it every CHECK_EVERY periods: a run that has gone bad ends here with the
+        same `SimulationDiverged` (the first bad sample, found looking back), not up to
+        CHECK_EVERY − 1 periods later."""
+        self.rows.check()
+        self._raise_other()
+
     def seat(self, physics, row: int) -> None:
         """Live in `row` of a vector environment's `physics` (the run's plant seated
         there at the run's first sample, already observed)."""
@@ -1199,6 +1207,12 @@ class _Vectorised:
         if (k % CHECK_EVERY == 0 and self._check(k, self.going)) or failed:
             self.going, self.rows = self._regroup([m for m in self.going if m.outcome is None])
         self.k = k + 1
+
+    def check(self) -> None:
+        """Every going run's divergence check now, up to the sample logged last (the
+        loop itself checks every CHECK_EVERY periods); a run that failed it stops."""
+        if self._check(self.k, self.going):
+            self.going, self.rows = self._regroup([m for m in self.going if m.outcome is None])
 
     def _at(self) -> slice | NDArray:
         """The rows going on, as an index: every row (a slice) or their numbers."""
