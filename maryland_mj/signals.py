@@ -99,8 +99,7 @@ def _again(signum: int, frame) -> None:
     if _state["deferring"]:
         signal.setitimer(signal.ITIMER_REAL, AGAIN_S)
         return
-    _state["raised"] = True
-    raise _exception(_received[0])
+    raise_pending()
 
 
 def received() -> int | None:

@@ -1205,14 +1205,18 @@ class _Vectorised:
         if failed:
             self.lockstep._fail_raised(self.going, failed)
         if (k % CHECK_EVERY == 0 and self._check(k, self.going)) or failed:
-            self.going, self.rows = self._regroup([m for m in self.going if m.outcome is None])
+            self._drop_ended()
         self.k = k + 1
 
     def check(self) -> None:
         """Every going run's divergence check now, up to the sample logged last (the
         loop itself checks every CHECK_EVERY periods); a run that failed it stops."""
         if self._check(self.k, self.going):
-            self.going, self.rows = self._regroup([m for m in self.going if m.outcome is None])
+            self._drop_ended()
+
+    def _drop_ended(self) -> None:
+        """Go on with the members whose run has not ended (their rows regrouped)."""
+        self.going, self.rows = self._regroup([m for m in self.going if m.outcome is None])
 
     def _at(self) -> slice | NDArray:
         """The rows going on, as an index: every row (a slice) or their numbers."""
